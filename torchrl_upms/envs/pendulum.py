@@ -1,0 +1,63 @@
+"""A scripted teacher for gymnasium's ``Pendulum-v1`` (energy swing-up, then PD at the top).
+
+``Pendulum-v1`` obeys ``theta'' = 15 sin(theta) + 3 u`` (g = 10, m = l = 1) with ``theta = 0``
+upright and torque ``u`` in ``[-2, 2]``. With ``E = theta'^2 / 2 + 15 (cos(theta) - 1)`` (0 at
+the upright rest), ``dE/dt = 3 u theta'``, so ``u = clip(-k E theta')`` pumps energy in until
+the pole is near the top, where a PD law ``u = -10 theta - 2 theta'`` catches and holds it.
+
+The teacher attends (``U_T = 0``) while the pole is far from upright (``|theta| > 0.4``) or
+moving fast (``|theta'| > 1.5``): the gate a human would use to catch a falling pole.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_upms import keys
+from torchrl_upms.teachers import GatedTeacher
+
+CATCH_ANGLE = 0.6  # rad: below it, PD; above it, energy pumping
+GATE_ANGLE = 0.4  # rad: the teacher attends beyond it
+GATE_SPEED = 1.5  # rad/s: ... or beyond this angular speed
+
+
+def _angle_speed(observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    theta = torch.atan2(observation[..., 1:2], observation[..., 0:1])
+    return theta, observation[..., 2:3]
+
+
+def pendulum_teacher_action(tensordict: TensorDictBase) -> torch.Tensor:
+    """The teacher's torque ``[*B, 1]`` from ``"observation"`` = ``[cos, sin, theta_dot]``."""
+    theta, speed = _angle_speed(tensordict.get(keys.OBSERVATION))
+    energy = 0.5 * speed**2 + 15.0 * (torch.cos(theta) - 1.0)
+    pump = -0.5 * energy * speed
+    # At rest at the bottom (E < 0, speed = 0) pumping gives 0: kick it.
+    pump = torch.where(speed.abs() < 1e-3, torch.full_like(pump, 1.0), pump)
+    catch = -10.0 * theta - 2.0 * speed
+    torque = torch.where(theta.abs() < CATCH_ANGLE, catch, pump)
+    return torque.clamp(-2.0, 2.0)
+
+
+def pendulum_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
+    """Bool ``[*B, 1]``: the pole is far from upright or moving fast."""
+    theta, speed = _angle_speed(tensordict.get(keys.OBSERVATION))
+    return (theta.abs() > GATE_ANGLE) | (speed.abs() > GATE_SPEED)
+
+
+def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
+    """A :class:`~torchrl_upms.teachers.GatedTeacher` for ``Pendulum-v1``.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv
+        >>> teacher = make_pendulum_teacher()
+        >>> td = teacher(GymEnv("Pendulum-v1").reset())
+        >>> td["teacher", "action"].shape
+        torch.Size([1])
+    """
+    return GatedTeacher(
+        pendulum_teacher_action,
+        pendulum_should_intervene,
+        sticky=sticky,
+        in_keys=[keys.OBSERVATION],
+    )

@@ -1,0 +1,118 @@
+"""Exploration policies for UA-RS. Each writes ``("explorer", "action")``."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded, TensorSpec
+
+from torchrl_upms import keys
+
+
+def _unbatched(spec: TensorSpec, action_ndim: int) -> TensorSpec:
+    while spec.ndim > action_ndim:
+        spec = spec[0]
+    return spec
+
+
+class UniformExplorer(TensorDictModuleBase):
+    """Uniformly random actions from an action spec (the library's default explorer).
+
+    Args:
+        action_spec: the env's action spec. A batched spec is reduced to one row's.
+        action_ndim: the number of action dims (1 for a flat action vector).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> explorer = UniformExplorer(Bounded(-1.0, 1.0, shape=(2,)))
+        >>> explorer(TensorDict({}, [5]))["explorer", "action"].shape
+        torch.Size([5, 2])
+    """
+
+    in_keys: list[NestedKey] = []
+    out_keys = [keys.EXPLORER_ACTION]
+
+    def __init__(self, action_spec: TensorSpec, *, action_ndim: int = 1) -> None:
+        super().__init__()
+        self.action_spec = _unbatched(action_spec, action_ndim)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(keys.EXPLORER_ACTION, self.action_spec.rand(tensordict.batch_size))
+        return tensordict
+
+
+class GaussianExplorer(TensorDictModuleBase):
+    """Gaussian noise around another action (the learner's by default), kept in the spec.
+
+    Args:
+        action_spec: the env's action spec, used to clip (when bounded).
+        sigma: the noise's standard deviation, in action units.
+        in_key: the action to perturb.
+        action_ndim: the number of action dims.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> explorer = GaussianExplorer(Bounded(-1.0, 1.0, shape=(2,)), sigma=0.5)
+        >>> td = TensorDict({("learner", "action"): torch.zeros(3, 2)}, [3])
+        >>> bool(explorer(td)["explorer", "action"].abs().le(1).all())
+        True
+    """
+
+    out_keys = [keys.EXPLORER_ACTION]
+
+    def __init__(
+        self,
+        action_spec: TensorSpec,
+        sigma: float = 0.3,
+        *,
+        in_key: NestedKey = keys.LEARNER_ACTION,
+        action_ndim: int = 1,
+    ) -> None:
+        super().__init__()
+        if not sigma >= 0:
+            raise ValueError(f"sigma must be >= 0, got {sigma!r}.")
+        self.action_spec = _unbatched(action_spec, action_ndim)
+        self.sigma = float(sigma)
+        self.in_key = in_key
+        self.in_keys = [in_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        base = tensordict.get(self.in_key)
+        action = base + self.sigma * torch.randn_like(base)
+        if isinstance(self.action_spec, Bounded):
+            low = self.action_spec.space.low.to(action)
+            high = self.action_spec.space.high.to(action)
+            action = torch.maximum(torch.minimum(action, high), low)
+        tensordict.set(keys.EXPLORER_ACTION, action)
+        return tensordict
+
+
+class AuthorsLaneExplorer(TensorDictModuleBase):
+    """The explorer of the authors' lane-following code: ``v ~ U(0, 1)``, ``omega ~ U(0, pi)``.
+
+    In DuckietownEnv's ``[-1, 1]`` action units that omega is clipped to 1 (a full left turn)
+    about 68% of the time: a quirk of the original, kept here to reproduce it, not a design.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> a = AuthorsLaneExplorer()(TensorDict({}, [1000]))["explorer", "action"]
+        >>> bool((a[:, 1] <= 1).all()) and bool((a[:, 0] >= 0).all())
+        True
+    """
+
+    in_keys: list[NestedKey] = []
+    out_keys = [keys.EXPLORER_ACTION]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        draws = torch.rand(*tensordict.batch_size, 2)
+        v = draws[..., :1]
+        omega = (draws[..., 1:] * math.pi).clamp_max(1.0)
+        tensordict.set(keys.EXPLORER_ACTION, torch.cat([v, omega], -1))
+        return tensordict

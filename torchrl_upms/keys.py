@@ -1,0 +1,62 @@
+"""Every nested key torchrl_upms reads or writes, defined once.
+
+All tensors are float32 ``[*batch, 1]`` unless said otherwise. Import the constants from
+here instead of writing key literals anywhere else.
+
+Examples:
+    >>> from torchrl_upms import keys
+    >>> keys.TEACHER_UNCERTAINTY
+    ('teacher', 'uncertainty')
+"""
+
+from __future__ import annotations
+
+from tensordict import NestedKey
+
+# Environment side.
+OBSERVATION: NestedKey = "observation"
+PIXELS: NestedKey = "pixels"
+ACTION: NestedKey = "action"
+LANE_POSE: NestedKey = ("lane", "pose")  # [dist, angle, dot_dir]
+PENALTY: NestedKey = "penalty"  # bool
+OUT_OF_BOUNDS: NestedKey = "out_of_bounds"  # bool
+REWARD: NestedKey = "reward"
+DONE: NestedKey = "done"
+TERMINATED: NestedKey = "terminated"
+TRUNCATED: NestedKey = "truncated"
+
+# Teacher side.
+TEACHER_ACTION: NestedKey = ("teacher", "action")  # zeros where the teacher gave none
+TEACHER_UNCERTAINTY: NestedKey = ("teacher", "uncertainty")  # >= 0, inf = not attending
+TEACHER_QUERIED: NestedKey = ("teacher", "queried")  # bool: its action was asked for
+TEACHER_IN_CONTROL: NestedKey = ("teacher", "in_control")  # bool state: it acted last step
+
+# Learner side.
+LEARNER_ACTION: NestedKey = ("learner", "action")  # mean prediction
+LEARNER_UNCERTAINTY: NestedKey = ("learner", "uncertainty")  # >= 0
+LEARNER_VARIANCE: NestedKey = ("learner", "variance")  # [*batch, action_dim]
+
+# Explorer side (never stored in the rollout, only passed between modules).
+EXPLORER_ACTION: NestedKey = ("explorer", "action")
+
+# Mixing policy.
+MIX_ALPHA_TEACHER: NestedKey = ("mix", "alpha_teacher")
+MIX_ALPHA_LEARNER: NestedKey = ("mix", "alpha_learner")
+MIX_P_TEACHER: NestedKey = ("mix", "p_teacher")
+MIX_SOURCE: NestedKey = ("mix", "source")  # int64: 0 teacher, 1 learner, 2 explorer
+MIX_IMPOSSIBLE: NestedKey = ("mix", "impossible")  # bool
+
+# Values of MIX_SOURCE.
+SOURCE_TEACHER = 0
+SOURCE_LEARNER = 1
+SOURCE_EXPLORER = 2
+
+
+def next_key(key: NestedKey) -> tuple[str, ...]:
+    """Returns ``key`` under ``"next"``.
+
+    Examples:
+        >>> next_key(("teacher", "in_control"))
+        ('next', 'teacher', 'in_control')
+    """
+    return ("next",) + ((key,) if isinstance(key, str) else tuple(key))

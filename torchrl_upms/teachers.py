@@ -1,0 +1,163 @@
+"""The teacher protocol and a gated (intervening) teacher.
+
+A teacher reports how uncertain it is (``("teacher", "uncertainty")``, ``U_T >= 0``,
+``inf`` when it is not attending) and, when asked, an action (``("teacher", "action")``).
+:class:`~torchrl_upms.mixing.RationalMixPolicy` accepts two kinds of teacher:
+
+* any :class:`~tensordict.nn.TensorDictModuleBase` writing both keys on every row, or
+* a :class:`TeacherBase` (anything with ``uncertainty_step`` and ``action_step``): the mixing
+  policy calls ``uncertainty_step`` on the whole batch and ``action_step`` only on the rows
+  whose teacher action is needed, so an expensive or human teacher is asked only then.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Protocol, Sequence, runtime_checkable
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Binary
+from torchrl.envs import TensorDictPrimer
+
+from torchrl_upms import keys
+
+
+@runtime_checkable
+class LazyTeacher(Protocol):
+    """What :class:`~torchrl_upms.mixing.RationalMixPolicy` needs from a lazy teacher."""
+
+    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``("teacher", "uncertainty")`` ``[*B, 1]`` for every row."""
+        ...
+
+    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``("teacher", "action")`` for every row of ``tensordict``."""
+        ...
+
+
+def teacher_state_primer() -> TensorDictPrimer:
+    """A transform that carries ``("teacher", "in_control")`` from step to step.
+
+    :class:`~torchrl_upms.mixing.RationalMixPolicy` writes
+    ``("next", "teacher", "in_control")`` (did the teacher act this step?); this primer
+    declares the key in the env's observation spec so that TorchRL carries it to the next
+    step, and resets it to ``False`` at every reset. A sticky :class:`GatedTeacher` reads it.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> env = TransformedEnv(GymEnv("Pendulum-v1"), teacher_state_primer())
+        >>> bool(env.reset()["teacher", "in_control"])
+        False
+    """
+    spec = Binary(n=1, shape=(1,), dtype=torch.bool)
+    return TensorDictPrimer({keys.TEACHER_IN_CONTROL: spec}, default_value=False)
+
+
+class TeacherBase(TensorDictModuleBase):
+    """Base class of teachers with separate uncertainty and action steps.
+
+    Subclasses implement :meth:`uncertainty_step` (cheap, runs on every row) and
+    :meth:`action_step` (possibly expensive, runs only on the rows that need it).
+    Called as a module, a teacher runs both steps on every row.
+    """
+
+    out_keys = [keys.TEACHER_UNCERTAINTY, keys.TEACHER_ACTION]
+
+    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``("teacher", "uncertainty")`` ``[*B, 1]`` for every row."""
+        raise NotImplementedError
+
+    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``("teacher", "action")`` for every row of ``tensordict``."""
+        raise NotImplementedError
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self.uncertainty_step(tensordict)
+        return self.action_step(tensordict)
+
+
+class GatedTeacher(TeacherBase):
+    """A teacher that is either fully attentive (``U = 0``) or absent (``U = inf``).
+
+    This is the simulated teacher of the UPMS experiments and the model of a human with an
+    intervention button: ``U_T = 0`` where ``should_intervene`` says so or, with ``sticky``,
+    where the teacher was in control the previous step (``("teacher", "in_control")``, carried
+    by :func:`teacher_state_primer`); elsewhere ``U_T = inf`` and it gives no action.
+
+    Args:
+        act: a module writing ``("teacher", "action")``, or a callable
+            ``tensordict -> action tensor``. Only ever called on the rows that need it.
+        should_intervene: a callable ``tensordict -> bool tensor`` of shape ``[*B]`` or
+            ``[*B, 1]``.
+        sticky: keep attending while in control (hysteresis). Needs
+            :func:`teacher_state_primer` on the env.
+        in_keys: the keys ``act`` reads; only those are copied for the rows it is asked on.
+            Defaults to ``act.in_keys`` when ``act`` is a module, else every entry.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> teacher = GatedTeacher(
+        ...     lambda td: -td["observation"][..., :1],
+        ...     lambda td: td["observation"][..., 0].abs() > 0.5,
+        ...     sticky=False,
+        ... )
+        >>> td = TensorDict({"observation": torch.tensor([[0.9], [0.1]])}, [2])
+        >>> teacher.uncertainty_step(td)["teacher", "uncertainty"].squeeze(-1)
+        tensor([0., inf])
+    """
+
+    def __init__(
+        self,
+        act: TensorDictModuleBase | Callable[[TensorDictBase], torch.Tensor],
+        should_intervene: Callable[[TensorDictBase], torch.Tensor],
+        *,
+        sticky: bool = True,
+        in_keys: Sequence[NestedKey] | None = None,
+    ) -> None:
+        super().__init__()
+        self.act = act
+        self.should_intervene = should_intervene
+        self.sticky = sticky
+        if in_keys is None:
+            in_keys = getattr(act, "in_keys", None)
+        # What the action step reads (None: unknown, it gets every entry of its rows).
+        self.action_in_keys = None if in_keys is None else list(in_keys)
+        in_keys = list(in_keys or [])
+        if sticky and keys.TEACHER_IN_CONTROL not in in_keys:
+            in_keys.append(keys.TEACHER_IN_CONTROL)
+        self.in_keys = in_keys
+
+    @staticmethod
+    def make_primer() -> TensorDictPrimer:
+        """The transform a sticky teacher needs on its env (see :func:`teacher_state_primer`)."""
+        return teacher_state_primer()
+
+    def attending(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B, 1]``: where the teacher attends (``U_T = 0``)."""
+        batch = tensordict.batch_size
+        attend = torch.as_tensor(self.should_intervene(tensordict), dtype=torch.bool)
+        attend = attend.reshape(*batch, 1)
+        if self.sticky:
+            in_control = tensordict.get(keys.TEACHER_IN_CONTROL, None)
+            if in_control is None:
+                raise KeyError(
+                    f"GatedTeacher(sticky=True) reads {keys.TEACHER_IN_CONTROL!r}, which is "
+                    "missing: append `teacher_state_primer()` to the env "
+                    "(env.append_transform(teacher_state_primer())) or pass sticky=False."
+                )
+            attend = attend | in_control.reshape(*batch, 1).bool()
+        return attend
+
+    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        attend = self.attending(tensordict)
+        u = torch.where(attend, 0.0, torch.inf).to(torch.float32)
+        tensordict.set(keys.TEACHER_UNCERTAINTY, u)
+        return tensordict
+
+    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if isinstance(self.act, TensorDictModuleBase):
+            return self.act(tensordict)
+        tensordict.set(keys.TEACHER_ACTION, self.act(tensordict))
+        return tensordict

@@ -1,0 +1,242 @@
+"""Learner-side uncertainty estimators: MC dropout and ensembles.
+
+Both read ``in_keys``, run all stochastic samples (dropout masks, or ensemble members) in one
+batched forward, and write under ``prefix`` (``"learner"`` by default):
+
+* ``(prefix, "action")``: the mean prediction ``[*B, A]``,
+* ``(prefix, "variance")``: the predictive variance per action dim ``[*B, A]``,
+* ``(prefix, "uncertainty")``: that variance reduced over action dims ``[*B, 1]``.
+
+The variance is the population variance over samples (``correction=0``).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Literal, Sequence
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import Composite, TensorSpec
+
+REDUCTIONS = ("mean", "max", "sum")
+
+
+def _reduce(variance: torch.Tensor, reduction: str) -> torch.Tensor:
+    if reduction == "mean":
+        return variance.mean(-1, keepdim=True)
+    if reduction == "max":
+        return variance.amax(-1, keepdim=True)
+    return variance.sum(-1, keepdim=True)
+
+
+def _check_reduction(reduction: str) -> None:
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction={reduction!r} is not one of {REDUCTIONS}.")
+
+
+class _UncertaintyBase(TensorDictModuleBase):
+    """Shared key handling of the estimators (reads ``in_keys``, writes three keys)."""
+
+    def __init__(
+        self,
+        in_keys: Sequence[NestedKey],
+        prefix: str,
+        reduction: str,
+        action_spec: TensorSpec | None,
+    ) -> None:
+        super().__init__()
+        _check_reduction(reduction)
+        # A sequence of keys; a lone string is one key. Nested keys go inside the sequence.
+        self.in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
+        self.prefix = prefix
+        self.reduction = reduction
+        self.action_key = (prefix, "action")
+        self.variance_key = (prefix, "variance")
+        self.uncertainty_key = (prefix, "uncertainty")
+        self.out_keys = [self.action_key, self.uncertainty_key, self.variance_key]
+        spec = Composite()
+        if action_spec is not None:
+            spec[self.action_key] = action_spec.clone()
+        self._spec = spec
+
+    @property
+    def spec(self) -> Composite:
+        """The spec of ``(prefix, "action")`` when one was given (unbatched)."""
+        return self._spec
+
+    def _inputs(self, tensordict: TensorDictBase) -> list[torch.Tensor]:
+        inputs = []
+        for key in self.in_keys:
+            value = tensordict.get(key, None)
+            if value is None:
+                raise KeyError(f"{type(self).__name__} reads {key!r}, which is missing.")
+            inputs.append(value)
+        return inputs
+
+    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """All stochastic predictions, ``[S, *B, A]``."""
+        raise NotImplementedError
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        samples = self.samples(tensordict)
+        mean = samples.mean(0)
+        variance = samples.var(0, correction=0) if samples.shape[0] > 1 else torch.zeros_like(mean)
+        tensordict.set(self.action_key, mean)
+        tensordict.set(self.variance_key, variance)
+        tensordict.set(self.uncertainty_key, _reduce(variance, self.reduction))
+        return tensordict
+
+
+def _flatten_batch(x: torch.Tensor, ndim: int) -> torch.Tensor:
+    return x.reshape(-1, *x.shape[ndim:])
+
+
+class MCDropoutUncertainty(_UncertaintyBase):
+    """Monte-Carlo dropout: ``num_samples`` stochastic passes in one batched forward.
+
+    The input batch is repeated ``num_samples`` times along the batch dim (an expanded batch)
+    and pushed through ``module`` once, so dropout draws an independent mask per sample and
+    row. With ``trunk`` given, the deterministic trunk (e.g. the convolutional part of a CNN)
+    runs once per row and only ``module`` (the head holding the dropout) is repeated: the fast
+    option for image learners.
+
+    Dropout stays active while ``module`` is in training mode (TorchRL collectors do not switch
+    modules to eval). In eval mode a single deterministic pass is made and the variance is 0.
+
+    Args:
+        module: maps the inputs (or the trunk's features) to an action ``[N, A]``; holds the
+            dropout layers.
+        num_samples: the number of MC samples (25 in the paper).
+        in_keys: the keys fed to ``trunk`` (or ``module``), in order (a sequence of keys;
+            write a nested key inside it, e.g. ``[("agent", "obs")]``).
+        prefix: the key prefix of the outputs.
+        reduction: ``"mean"`` (the paper), ``"max"`` or ``"sum"`` over action dims.
+        trunk: an optional deterministic feature extractor run once per row.
+        action_spec: optional spec of the action, exposed in :attr:`spec`.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict import TensorDict
+        >>> net = nn.Sequential(nn.Linear(3, 32), nn.ReLU(), nn.Dropout(0.1), nn.Linear(32, 2))
+        >>> learner = MCDropoutUncertainty(net, num_samples=25)
+        >>> td = learner(TensorDict({"observation": torch.randn(8, 3)}, [8]))
+        >>> td["learner", "action"].shape, td["learner", "uncertainty"].shape
+        (torch.Size([8, 2]), torch.Size([8, 1]))
+        >>> bool((td["learner", "uncertainty"] > 0).all())
+        True
+        >>> _ = learner.eval()
+        >>> float(learner(td)["learner", "uncertainty"].abs().max())
+        0.0
+    """
+
+    def __init__(
+        self,
+        module: nn.Module,
+        num_samples: int = 25,
+        *,
+        in_keys: Sequence[NestedKey] = ("observation",),
+        prefix: str = "learner",
+        reduction: Literal["mean", "max", "sum"] = "mean",
+        trunk: nn.Module | None = None,
+        action_spec: TensorSpec | None = None,
+    ) -> None:
+        if num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {num_samples}.")
+        super().__init__(in_keys, prefix, reduction, action_spec)
+        self.module = module
+        self.trunk = trunk
+        self.num_samples = int(num_samples)
+
+    def features(self, *inputs: torch.Tensor) -> list[torch.Tensor]:
+        """The trunk's output (or the inputs themselves when there is no trunk)."""
+        if self.trunk is None:
+            return list(inputs)
+        out = self.trunk(*inputs)
+        return [out] if isinstance(out, torch.Tensor) else list(out)
+
+    def predict(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """One stochastic (training-mode) or deterministic (eval) pass, ``[*B, A]``.
+
+        This is what a training loss uses.
+        """
+        return self.module(*self.features(*inputs))
+
+    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
+        batch = tensordict.batch_size
+        nb = len(batch)
+        feats = [_flatten_batch(x, nb) for x in self.features(*self._inputs(tensordict))]
+        s = self.num_samples if self.module.training else 1
+        if s > 1:
+            feats = [x.expand(s, *x.shape).reshape(-1, *x.shape[1:]) for x in feats]
+        out = self.module(*feats)
+        return out.reshape(s, *batch, out.shape[-1])
+
+
+class EnsembleUncertainty(_UncertaintyBase):
+    """An ensemble of same-shaped networks, all run in one ``vmap``-ed forward.
+
+    The members' parameters are stacked with :meth:`TensorDict.from_modules` (a
+    ``TensorDictParams``, so they are trained by an optimizer over :meth:`parameters`), and a
+    parameter-free copy of the first member is called under ``torch.vmap`` with
+    ``randomness="different"``. Unlike ``tensordict.nn.EnsembleModule`` this pickles, so it
+    runs in multi-process collectors.
+
+    Args:
+        modules: the members (same architecture, different initialisations).
+        in_keys: the keys fed to each member, in order.
+        prefix: the key prefix of the outputs.
+        reduction: ``"mean"``, ``"max"`` or ``"sum"`` over action dims.
+        action_spec: optional spec of the action, exposed in :attr:`spec`.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict import TensorDict
+        >>> nets = [nn.Sequential(nn.Linear(3, 16), nn.Tanh(), nn.Linear(16, 2)) for _ in range(5)]
+        >>> learner = EnsembleUncertainty(nets)
+        >>> td = learner(TensorDict({"observation": torch.randn(4, 3)}, [4]))
+        >>> learner.predict(td["observation"]).shape  # one prediction per member
+        torch.Size([5, 4, 2])
+        >>> bool((td["learner", "uncertainty"] > 0).all())
+        True
+    """
+
+    def __init__(
+        self,
+        modules: Sequence[nn.Module],
+        *,
+        in_keys: Sequence[NestedKey] = ("observation",),
+        prefix: str = "learner",
+        reduction: Literal["mean", "max", "sum"] = "mean",
+        action_spec: TensorSpec | None = None,
+    ) -> None:
+        modules = list(modules)
+        if len(modules) < 2:
+            raise ValueError(f"An ensemble needs at least 2 modules, got {len(modules)}.")
+        super().__init__(in_keys, prefix, reduction, action_spec)
+        self.params = TensorDict.from_modules(*modules, as_module=True)
+        base = copy.deepcopy(modules[0]).to("meta")
+        # Not registered as a submodule: its (meta) parameters must not reach optimizers.
+        self.__dict__["_base"] = base
+        self.num_members = len(modules)
+
+    def train(self, mode: bool = True) -> "EnsembleUncertainty":
+        super().train(mode)
+        self._base.train(mode)
+        return self
+
+    def _call(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
+        with params.to_module(self._base):
+            return self._base(*inputs)
+
+    def predict(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """Every member's prediction, ``[K, *B, A]`` (what a training loss uses)."""
+        in_dims = (0,) + (None,) * len(inputs)
+        return torch.vmap(self._call, in_dims, randomness="different")(self.params, *inputs)
+
+    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
+        return self.predict(*self._inputs(tensordict))
