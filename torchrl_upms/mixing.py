@@ -81,7 +81,9 @@ def rational_weights(
     total = alpha_t + alpha_l
     impossible = total <= eps
     p_teacher = torch.where(
-        impossible, torch.full_like(total, 0.5), alpha_t / total.clamp_min(torch.finfo(total.dtype).tiny)
+        impossible,
+        torch.full_like(total, 0.5),
+        alpha_t / total.clamp_min(torch.finfo(total.dtype).tiny),
     )
     return alpha_t, alpha_l, p_teacher, impossible
 
@@ -168,6 +170,10 @@ class RationalMixPolicy(TensorDictModuleBase):
         explorer: an optional module writing ``("explorer", "action")``; enables UA-RS.
         explore_weight: ``w`` of UA-RS: ``"chosen"`` = the probability of the chosen component
             (the authors' code) or ``"confidence"`` = its alpha (the paper's Alg. 4 wording).
+            Note: with a binary teacher (``U_T`` in ``{0, inf}``) ``"chosen"`` never explores:
+            an attending teacher has ``alpha_T = 1`` so ``E'`` is the teacher, and an absent one
+            has ``p_T = 0`` so the learner is kept with ``w = 1``. ``"confidence"`` explores
+            where the teacher is absent and the learner is not fully confident.
         query: ``"attentive"`` or ``"acting"``, see above.
         eps: the impossibility threshold on ``alpha_T + alpha_L``.
         action_spec: the spec of ``"action"``, for :attr:`spec`; defaults to the learner's.

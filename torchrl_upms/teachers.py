@@ -12,7 +12,8 @@ A teacher reports how uncertain it is (``("teacher", "uncertainty")``, ``U_T >= 
 
 from __future__ import annotations
 
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from collections.abc import Callable, Sequence
+from typing import Protocol, runtime_checkable
 
 import torch
 from tensordict import NestedKey, TensorDictBase

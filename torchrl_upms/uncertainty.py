@@ -13,7 +13,8 @@ The variance is the population variance over samples (``correction=0``).
 from __future__ import annotations
 
 import copy
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -224,7 +225,7 @@ class EnsembleUncertainty(_UncertaintyBase):
         self.__dict__["_base"] = base
         self.num_members = len(modules)
 
-    def train(self, mode: bool = True) -> "EnsembleUncertainty":
+    def train(self, mode: bool = True) -> EnsembleUncertainty:
         super().train(mode)
         self._base.train(mode)
         return self

@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs import GymEnv, TransformedEnv
 
 from torchrl_upms import keys
-from torchrl_upms.teachers import GatedTeacher
+from torchrl_upms.teachers import GatedTeacher, teacher_state_primer
 
 CATCH_ANGLE = 0.6  # rad: below it, PD; above it, energy pumping
 GATE_ANGLE = 0.4  # rad: the teacher attends beyond it
@@ -61,3 +62,16 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
         sticky=sticky,
         in_keys=[keys.OBSERVATION],
     )
+
+
+def make_pendulum_env(**kwargs) -> TransformedEnv:
+    """``GymEnv("Pendulum-v1")`` with :func:`~torchrl_upms.teachers.teacher_state_primer`.
+
+    A module-level factory, so it can be handed to multi-process collectors.
+
+    Examples:
+        >>> env = make_pendulum_env()
+        >>> env.reset()["teacher", "in_control"].shape
+        torch.Size([1])
+    """
+    return TransformedEnv(GymEnv("Pendulum-v1", **kwargs), teacher_state_primer())
