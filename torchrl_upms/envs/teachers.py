@@ -1,0 +1,122 @@
+"""PurePursuitTeacher: a privileged lane-following teacher for LaneFollowingEnv (and any env
+that writes ``("robot", "pose")`` and ``("lane", "route")`` for a :class:`TileMap`)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_upms import keys
+from torchrl_upms.envs.lane_following import MAX_SPEED, MAX_YAW_RATE
+from torchrl_upms.envs.maps import TileMap, heading_vector, load_map, right_vector
+from torchrl_upms.teachers import TeacherBase
+
+TEACHER_SPEED = 0.52  # v: 0.63 m/s, one lap of udem1 in 512 steps at 30 frames/s
+GATE_THRESHOLD = 0.04  # m: L1 deviation from the lane centre curve beyond which it steps in
+
+
+class PurePursuitTeacher(TeacherBase):
+    """Pure pursuit on the right-lane centre curve, with the authors' intervention gate.
+
+    Action: the route point ``lookahead`` metres ahead of the robot's projection, expressed in
+    the robot frame ``(f, l)``, gives the arc curvature ``kappa = 2 l / (f^2 + l^2)``; the yaw
+    rate is ``speed * kappa``, in action units ``omega = yaw / max_yaw_rate`` (clipped).
+
+    Gate (ALGORITHMS.md, simulated teacher): ``U_T = 0`` when the L1 distance between the robot
+    and its closest point on the centre curve exceeds ``threshold`` (0.04 m), or with
+    ``sticky`` while the teacher was in control the previous step; else ``U_T = inf``. With
+    ``always=True`` it always attends (``U_T = 0``, supervised learning).
+
+    Args:
+        tile_map: the map (or its name) whose route the teacher follows.
+        speed: the forward command ``v`` in ``[0, 1]``.
+        lookahead: metres along the route.
+        threshold: the gate's L1 deviation, metres.
+        sticky: hysteresis: keep attending while in control (needs
+            :func:`~torchrl_upms.teachers.teacher_state_primer` on the env).
+        always: always attend.
+        max_speed, max_yaw_rate: the env's action scales.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_upms.envs.lane_following import LaneFollowingEnv
+        >>> env = LaneFollowingEnv("loop_empty", num_envs=8, obs="state", seed=0)
+        >>> teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
+        >>> rollout = env.rollout(512, lambda td: td.set("action", teacher(td)["teacher", "action"]))
+        >>> int(rollout["next", "out_of_bounds"].sum())
+        0
+    """
+
+    def __init__(
+        self,
+        tile_map: TileMap | str = "udem1",
+        *,
+        speed: float = TEACHER_SPEED,
+        lookahead: float = 0.2,
+        threshold: float = GATE_THRESHOLD,
+        sticky: bool = True,
+        always: bool = False,
+        max_speed: float = MAX_SPEED,
+        max_yaw_rate: float = MAX_YAW_RATE,
+    ) -> None:
+        super().__init__()
+        self.map = load_map(tile_map) if isinstance(tile_map, str) else tile_map
+        self.speed = float(speed)
+        self.lookahead = float(lookahead)
+        self.threshold = float(threshold)
+        self.sticky = sticky
+        self.always = always
+        self.max_speed = float(max_speed)
+        self.max_yaw_rate = float(max_yaw_rate)
+        self.in_keys = [keys.ROBOT_POSE, keys.LANE_ROUTE]
+        if sticky and not always:
+            self.in_keys.append(keys.TEACHER_IN_CONTROL)
+        self.action_in_keys = [keys.ROBOT_POSE, keys.LANE_ROUTE]
+
+    @staticmethod
+    def _read(tensordict: TensorDictBase, key) -> torch.Tensor:
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(f"PurePursuitTeacher reads {key!r}, which is missing.")
+        return value
+
+    def deviation(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """L1 distance ``[*B, 1]`` from the robot to its closest point on the centre curve."""
+        pose = self._read(tensordict, keys.ROBOT_POSE)
+        s = self._read(tensordict, keys.LANE_ROUTE)[..., 0]
+        point, _ = self.map.route_point(s.reshape(-1))
+        xz = pose[..., :2].reshape(-1, 2)
+        return (xz - point.to(xz)).abs().sum(-1).reshape(*pose.shape[:-1], 1)
+
+    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch = tensordict.batch_size
+        if self.always:
+            attend = torch.ones(*batch, 1, dtype=torch.bool, device=tensordict.device)
+        else:
+            attend = self.deviation(tensordict) > self.threshold
+            if self.sticky:
+                in_control = tensordict.get(keys.TEACHER_IN_CONTROL, None)
+                if in_control is None:
+                    raise KeyError(
+                        f"PurePursuitTeacher(sticky=True) reads {keys.TEACHER_IN_CONTROL!r}: "
+                        "append teacher_state_primer() to the env or pass sticky=False."
+                    )
+                attend = attend | in_control.reshape(*batch, 1).bool()
+        u = torch.where(attend, 0.0, torch.inf).to(torch.float32)
+        tensordict.set(keys.TEACHER_UNCERTAINTY, u)
+        return tensordict
+
+    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        pose = self._read(tensordict, keys.ROBOT_POSE)
+        s = self._read(tensordict, keys.LANE_ROUTE)[..., 0]
+        flat = pose.reshape(-1, 3)
+        target, _ = self.map.route_point(s.reshape(-1) + self.lookahead)
+        d = target.to(flat) - flat[:, :2]
+        f = (d * heading_vector(flat[:, 2])).sum(-1)
+        lat = -(d * right_vector(flat[:, 2])).sum(-1)  # left > 0
+        kappa = 2 * lat / (f**2 + lat**2).clamp_min(1e-6)
+        v = torch.full_like(kappa, self.speed)
+        omega = (v * self.max_speed * kappa / self.max_yaw_rate).clamp(-1.0, 1.0)
+        action = torch.stack([v, omega], -1).reshape(*pose.shape[:-1], 2)
+        tensordict.set(keys.TEACHER_ACTION, action)
+        return tensordict
