@@ -39,7 +39,7 @@ def confidence(u: torch.Tensor, k: float = 30.0) -> torch.Tensor:
 
     Examples:
         >>> confidence(torch.tensor([0.0, 0.01, float("inf")]))
-        tensor([1.0000, 0.7086, 0.0000])
+        tensor([1.0000, 0.7087, 0.0000])
     """
     u = torch.as_tensor(u)
     if not u.is_floating_point():

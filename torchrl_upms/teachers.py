@@ -52,7 +52,7 @@ def teacher_state_primer() -> TensorDictPrimer:
         False
     """
     spec = Binary(n=1, shape=(1,), dtype=torch.bool)
-    return TensorDictPrimer({keys.TEACHER_IN_CONTROL: spec}, default_value=False)
+    return TensorDictPrimer({keys.TEACHER_IN_CONTROL: spec}, default_value=False, expand_specs=True)
 
 
 class TeacherBase(TensorDictModuleBase):

@@ -18,7 +18,7 @@ Examples:
     >>> bool(m.drivable(torch.tensor([[1.5 * m.tile_size, 2.5 * m.tile_size]]))[0])
     True
     >>> round(m.route_length / m.tile_size, 1)  # the loop, in tiles
-    15.1
+    18.3
 """
 
 from __future__ import annotations

@@ -42,7 +42,9 @@ class PurePursuitTeacher(TeacherBase):
         >>> from torchrl_upms.envs.lane_following import LaneFollowingEnv
         >>> env = LaneFollowingEnv("loop_empty", num_envs=8, obs="state", seed=0)
         >>> teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
-        >>> rollout = env.rollout(512, lambda td: td.set("action", teacher(td)["teacher", "action"]))
+        >>> def drive(td):
+        ...     return td.set("action", teacher(td)["teacher", "action"])
+        >>> rollout = env.rollout(512, drive)
         >>> int(rollout["next", "out_of_bounds"].sum())
         0
     """

@@ -1,0 +1,145 @@
+"""Learner networks: the UPMS authors' kind of small residual CNN, and an MLP.
+
+Both come wrapped in :class:`~torchrl_upms.uncertainty.MCDropoutUncertainty` by the
+``make_*_learner`` factories, so they write ``("learner", "action")`` and
+``("learner", "uncertainty")``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+from tensordict import NestedKey
+from torch import nn
+
+from torchrl_upms import keys
+from torchrl_upms.uncertainty import MCDropoutUncertainty
+
+MC_MODES = ("head", "full")
+
+
+class PerImageStandardize(nn.Module):
+    """uint8 or float images ``[N, C, H, W]`` -> zero mean, unit variance per image.
+
+    The denominator is ``max(std, 1 / sqrt(C * H * W))`` so a flat image does not blow up.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.float()
+        flat = x.flatten(1)
+        mean = flat.mean(-1).view(-1, 1, 1, 1)
+        std = flat.std(-1, correction=0).clamp_min(flat.shape[-1] ** -0.5).view(-1, 1, 1, 1)
+        return (x - mean) / std
+
+
+class ResidualBlock(nn.Module):
+    """Two 3x3 convs (the first with stride 2) plus a 1x1/2 conv skip; optional dropout."""
+
+    def __init__(self, channels: int, dropout: float = 0.0) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Conv2d(channels, channels, 3, padding=1),
+        )
+        self.skip = nn.Conv2d(channels, channels, 1, stride=2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x) + self.skip(x)
+
+
+class LaneCNNTrunk(nn.Module):
+    """Standardise -> 5x5/2 conv (32) -> 3x3/2 max-pool -> residual block -> flatten."""
+
+    def __init__(self, channels: int = 32, dropout: float = 0.0) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            PerImageStandardize(),
+            nn.Conv2d(3, channels, 5, stride=2, padding=2),
+            nn.MaxPool2d(3, stride=2, padding=1),
+            ResidualBlock(channels, dropout),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.net(pixels)
+
+
+def mlp_head(in_features: int, hidden: Sequence[int], out_features: int, dropout: float):
+    """Dense layers with ReLU and dropout after each hidden layer, then a linear output."""
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_features, width), nn.ReLU(), nn.Dropout(dropout)]
+        in_features = width
+    layers.append(nn.Linear(in_features, out_features))
+    return nn.Sequential(*layers)
+
+
+def make_camera_learner(
+    camera_size: tuple[int, int] = (60, 80),
+    *,
+    num_samples: int = 25,
+    dropout: float = 0.1,
+    mc: Literal["head", "full"] = "head",
+    action_dim: int = 2,
+    in_key: NestedKey = keys.PIXELS,
+) -> MCDropoutUncertainty:
+    """The authors' kind of CNN learner with MC dropout (188k parameters at 60x80).
+
+    Args:
+        camera_size: ``(H, W)`` of the input images ``[N, 3, H, W]``.
+        num_samples: MC dropout samples.
+        dropout: the drop probability (the authors kept 0.9, i.e. 0.1).
+        mc: ``"head"`` (fast, default): dropout only in the dense head, the convolutional
+            trunk runs once per image and only the head is sampled; ``"full"``: dropout also in
+            the residual block and every sample runs the whole net (the authors' setting).
+        action_dim: the size of the action (``(v, omega)``: 2).
+        in_key: where the images are.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> learner = make_camera_learner(num_samples=5)
+        >>> pixels = torch.randint(0, 255, (4, 3, 60, 80), dtype=torch.uint8)
+        >>> td = TensorDict({"pixels": pixels}, [4])
+        >>> learner(td)["learner", "uncertainty"].shape
+        torch.Size([4, 1])
+        >>> sum(p.numel() for p in learner.parameters())
+        188034
+    """
+    if mc not in MC_MODES:
+        raise ValueError(f"mc={mc!r} is not one of {MC_MODES}.")
+    trunk = LaneCNNTrunk(dropout=dropout if mc == "full" else 0.0)
+    with torch.no_grad():
+        features = trunk(torch.zeros(1, 3, *camera_size)).shape[-1]
+    head = mlp_head(features, (64, 32), action_dim, dropout)
+    if mc == "head":
+        return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], trunk=trunk)
+    return MCDropoutUncertainty(nn.Sequential(trunk, head), num_samples, in_keys=[in_key])
+
+
+def make_state_learner(
+    obs_dim: int,
+    *,
+    action_dim: int = 2,
+    hidden: Sequence[int] = (64, 64),
+    num_samples: int = 25,
+    dropout: float = 0.1,
+    in_key: NestedKey = keys.OBSERVATION,
+) -> MCDropoutUncertainty:
+    """An MLP learner with MC dropout for vector observations.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> learner = make_state_learner(7)
+        >>> learner(TensorDict({"observation": torch.randn(3, 7)}, [3]))["learner", "action"].shape
+        torch.Size([3, 2])
+    """
+    head = mlp_head(obs_dim, hidden, action_dim, dropout)
+    return MCDropoutUncertainty(head, num_samples, in_keys=[in_key])
