@@ -1,0 +1,289 @@
+"""MixPolicyBase: the mechanics every teacher/learner mixing policy shares.
+
+A mixing policy runs the teacher's uncertainty step and the learner, lets its rule
+(:meth:`MixPolicyBase.decide`) pick a source per row (0 teacher, 1 learner, 2 explorer), asks
+the teacher for an action only on the rows that need one, runs the explorer only where it
+acts, and writes the executed ``"action"`` with every ``("mix", ...)`` key on every call.
+:class:`~torchrl_upms.mixing.RationalMixPolicy` (UPMS) and the baselines of
+:mod:`torchrl_upms.baselines` differ only in their rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec
+
+from torchrl_upms import keys
+from torchrl_upms.teachers import LazyTeacher
+
+QUERY_RULES = ("attentive", "acting", "every")
+
+
+@dataclass
+class Decision:
+    """What a rule decided for each row (all ``[*B, 1]``)."""
+
+    source: torch.Tensor  # int64: 0 teacher, 1 learner, 2 explorer
+    p_teacher: torch.Tensor  # the probability the teacher acts under this rule
+    alpha_teacher: torch.Tensor
+    alpha_learner: torch.Tensor
+    impossible: torch.Tensor  # bool
+
+
+def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
+    """Reads an uncertainty and checks it is ``[*B, 1]``, not NaN and not negative.
+
+    Raises:
+        KeyError: the key is missing (named).
+        ValueError: wrong shape (both shapes given), NaN or negative values (key named).
+    """
+    u = tensordict.get(key, None)
+    if u is None:
+        raise KeyError(
+            f"The mixing policy needs {key!r} in the tensordict, but it is missing "
+            f"(present: {sorted(map(str, tensordict.keys(True, True)))})."
+        )
+    expected = (*tensordict.batch_size, 1)
+    if tuple(u.shape) != expected:
+        raise ValueError(
+            f"{key!r} must have shape [*batch, 1] = {list(expected)}, got {list(u.shape)}."
+        )
+    if not bool((u >= 0).all()):
+        if bool(torch.isnan(u).any()):
+            raise ValueError(f"{key!r} contains NaN; uncertainties must be >= 0 (inf allowed).")
+        raise ValueError(
+            f"{key!r} contains negative values (min {u.min().item():.4g}); uncertainties must "
+            "be >= 0."
+        )
+    return u
+
+
+def _rows(tensordict: TensorDictBase, in_keys: list[NestedKey] | None, mask: torch.Tensor):
+    """``tensordict[mask]``, indexing only ``in_keys`` (all entries when None)."""
+    if in_keys is not None:
+        tensordict = tensordict.select(*in_keys, strict=False)
+    return tensordict[mask]
+
+
+class MixPolicyBase(TensorDictModuleBase):
+    """Shared mechanics of the mixing policies; subclasses implement :meth:`decide`.
+
+    Args:
+        teacher: a :class:`~torchrl_upms.teachers.TeacherBase` (lazy: its ``action_step`` runs
+            only on the rows that need it) or any module writing ``("teacher", "action")`` and
+            ``("teacher", "uncertainty")`` on every row.
+        learner: a module writing ``("learner", "action")`` and ``("learner", "uncertainty")``.
+        explorer: an optional module writing ``("explorer", "action")``.
+        query: which rows query the teacher beyond those where it acts: ``"acting"`` (none),
+            ``"attentive"`` (finite ``U_T``: an attentive teacher labels), ``"every"`` (all).
+        teacher_first_episode: in episode 0 (see :meth:`set_episode`) the teacher acts and
+            labels everywhere (the paper's protocol).
+        action_spec: the spec of ``"action"`` for :attr:`spec`; defaults to the learner's.
+        validate: check the uncertainties (shape, NaN, sign) on every call.
+    """
+
+    def __init__(
+        self,
+        teacher: TensorDictModuleBase | LazyTeacher,
+        learner: TensorDictModuleBase,
+        *,
+        explorer: TensorDictModuleBase | None = None,
+        query: Literal["attentive", "acting", "every"] = "acting",
+        teacher_first_episode: bool = False,
+        action_spec: TensorSpec | None = None,
+        validate: bool = True,
+    ) -> None:
+        super().__init__()
+        if query not in QUERY_RULES:
+            raise ValueError(f"query={query!r} is not one of {QUERY_RULES}.")
+        self.teacher = teacher
+        self.learner = learner
+        self.explorer = explorer
+        self.query = query
+        self.teacher_first_episode = teacher_first_episode
+        self.validate = validate
+        self.lazy_teacher = isinstance(teacher, LazyTeacher)
+        self.episode = 0
+        self.horizon: int | None = None
+        self.teacher_only = False
+        produced = {
+            keys.TEACHER_UNCERTAINTY,
+            keys.TEACHER_ACTION,
+            keys.LEARNER_ACTION,
+            keys.LEARNER_UNCERTAINTY,
+        }
+        in_keys: list[NestedKey] = []
+        for module in (teacher, learner, explorer):
+            for key in getattr(module, "in_keys", []):
+                if key not in in_keys and key not in produced:
+                    in_keys.append(key)
+        self.in_keys = in_keys
+        self.out_keys = [
+            keys.TEACHER_UNCERTAINTY,
+            keys.TEACHER_ACTION,
+            keys.TEACHER_QUERIED,
+            keys.LEARNER_ACTION,
+            keys.LEARNER_UNCERTAINTY,
+            *[key for key in getattr(learner, "out_keys", []) if key not in produced],
+            keys.MIX_ALPHA_TEACHER,
+            keys.MIX_ALPHA_LEARNER,
+            keys.MIX_P_TEACHER,
+            keys.MIX_SOURCE,
+            keys.MIX_IMPOSSIBLE,
+            keys.ACTION,
+            keys.next_key(keys.TEACHER_IN_CONTROL),
+        ]
+        self._spec = self._make_spec(action_spec)
+        self._asked: torch.Tensor | None = None
+        self._teacher_actions: torch.Tensor | None = None
+
+    # ----------------------------------------------------------------- specs
+    def _make_spec(self, action_spec: TensorSpec | None) -> Composite:
+        if action_spec is None:
+            learner_spec = getattr(self.learner, "spec", None)
+            if isinstance(learner_spec, Composite):
+                for key in (keys.ACTION, keys.LEARNER_ACTION):
+                    if action_spec is None and key in learner_spec.keys(True, True):
+                        action_spec = learner_spec[key]
+            elif isinstance(learner_spec, TensorSpec):
+                action_spec = learner_spec
+        unit = Bounded(0.0, 1.0, shape=(1,), dtype=torch.float32)
+        spec = Composite(
+            {
+                keys.MIX_ALPHA_TEACHER: unit.clone(),
+                keys.MIX_ALPHA_LEARNER: unit.clone(),
+                keys.MIX_P_TEACHER: unit.clone(),
+                keys.MIX_SOURCE: Categorical(3, shape=(1,), dtype=torch.int64),
+                keys.MIX_IMPOSSIBLE: Binary(n=1, shape=(1,), dtype=torch.bool),
+                keys.TEACHER_QUERIED: Binary(n=1, shape=(1,), dtype=torch.bool),
+            }
+        )
+        if action_spec is not None:
+            spec[keys.ACTION] = action_spec.clone()
+        return spec
+
+    @property
+    def spec(self) -> Composite:
+        """Specs of ``"action"`` (when known) and of the mixing keys, unbatched."""
+        return self._spec
+
+    # -------------------------------------------------------------- schedule
+    def set_episode(self, episode: int, horizon: int | None = None) -> None:
+        """Tells the policy a new episode starts (its schedule may depend on it)."""
+        self.episode = int(episode)
+        self.horizon = horizon
+        self.teacher_only = self.teacher_first_episode and self.episode == 0
+        self.on_episode_start()
+
+    def on_episode_start(self) -> None:
+        """Hook: per-episode state of a rule (e.g. DAgger's beta)."""
+
+    # ------------------------------------------------------------------ rule
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        """Picks the source of every row. Subclasses implement it."""
+        raise NotImplementedError
+
+    def teacher_action(self, tensordict: TensorDictBase, mask: torch.Tensor) -> torch.Tensor:
+        """The teacher's actions ``[*B, A]`` on ``mask`` rows, asking it only once per row.
+
+        A rule that needs the teacher's action to decide (EnsembleDAgger) calls this; the
+        rows it asks count as queried.
+        """
+        mask = mask.reshape(tensordict.batch_size)
+        assert self._teacher_actions is not None and self._asked is not None
+        new = mask & ~self._asked
+        if bool(new.any()):
+            if self.lazy_teacher:
+                rows = _rows(tensordict, getattr(self.teacher, "action_in_keys", None), new)
+                rows = self.teacher.action_step(rows)
+                values = rows.get(keys.TEACHER_ACTION)
+            else:
+                full = tensordict.get(keys.TEACHER_ACTION, None)
+                if full is None:
+                    raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
+                values = full[new]
+            out = self._teacher_actions
+            out[new] = values.to(out.dtype).reshape(out[new].shape)
+            self._asked = self._asked | new
+        return self._teacher_actions
+
+    def _explorer_action(self, tensordict: TensorDictBase, mask: torch.Tensor, like):
+        action = torch.zeros_like(like)
+        rows = _rows(tensordict, list(self.explorer.in_keys), mask)
+        values = self.explorer(rows).get(keys.EXPLORER_ACTION)
+        action[mask] = values.to(action.dtype).reshape(action[mask].shape)
+        return action
+
+    # --------------------------------------------------------------- forward
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        batch = tensordict.batch_size
+        if self.lazy_teacher:
+            self.teacher.uncertainty_step(tensordict)
+        else:
+            self.teacher(tensordict)
+        self.learner(tensordict)
+        if self.validate:
+            u_t = check_uncertainty(tensordict, keys.TEACHER_UNCERTAINTY)
+            u_l = check_uncertainty(tensordict, keys.LEARNER_UNCERTAINTY)
+        else:
+            u_t = tensordict.get(keys.TEACHER_UNCERTAINTY)
+            u_l = tensordict.get(keys.LEARNER_UNCERTAINTY)
+        learner_action = tensordict.get(keys.LEARNER_ACTION, None)
+        if learner_action is None:
+            raise KeyError(f"The learner did not write {keys.LEARNER_ACTION!r}.")
+        self._teacher_actions = torch.zeros_like(learner_action)
+        self._asked = torch.zeros(batch, dtype=torch.bool, device=learner_action.device)
+
+        if self.teacher_only:
+            ones = torch.ones_like(u_t)
+            decision = Decision(
+                source=torch.full(
+                    u_t.shape, keys.SOURCE_TEACHER, dtype=torch.int64, device=u_t.device
+                ),
+                p_teacher=ones,
+                alpha_teacher=ones,
+                alpha_learner=torch.zeros_like(u_t),
+                impossible=torch.zeros_like(u_t, dtype=torch.bool),
+            )
+            wanted = torch.ones_like(u_t, dtype=torch.bool)
+        else:
+            decision = self.decide(tensordict, u_t, u_l)
+            wanted = self._query_rule(u_t)
+        source = decision.source
+        teacher_acts = source == keys.SOURCE_TEACHER
+        teacher_action = self.teacher_action(tensordict, (teacher_acts | wanted).reshape(batch))
+        queried = self._asked.reshape(*batch, 1).clone()
+
+        action = torch.where(teacher_acts, teacher_action, learner_action)
+        explores = source == keys.SOURCE_EXPLORER
+        if bool(explores.any()):
+            if self.explorer is None:
+                raise RuntimeError(f"{type(self).__name__} chose the explorer but has none.")
+            explorer_action = self._explorer_action(
+                tensordict, explores.reshape(batch), learner_action
+            )
+            action = torch.where(explores, explorer_action, action)
+
+        tensordict.set(keys.TEACHER_ACTION, teacher_action.clone())
+        tensordict.set(keys.TEACHER_QUERIED, queried)
+        tensordict.set(keys.MIX_ALPHA_TEACHER, decision.alpha_teacher)
+        tensordict.set(keys.MIX_ALPHA_LEARNER, decision.alpha_learner)
+        tensordict.set(keys.MIX_P_TEACHER, decision.p_teacher)
+        tensordict.set(keys.MIX_SOURCE, source)
+        tensordict.set(keys.MIX_IMPOSSIBLE, decision.impossible)
+        tensordict.set(keys.ACTION, action)
+        tensordict.set(keys.next_key(keys.TEACHER_IN_CONTROL), teacher_acts)
+        self._teacher_actions = self._asked = None
+        return tensordict
+
+    def _query_rule(self, u_t: torch.Tensor) -> torch.Tensor:
+        if self.query == "every":
+            return torch.ones_like(u_t, dtype=torch.bool)
+        if self.query == "attentive":
+            return torch.isfinite(u_t)
+        return torch.zeros_like(u_t, dtype=torch.bool)
