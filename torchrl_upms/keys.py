@@ -50,7 +50,12 @@ MIX_P_TEACHER: NestedKey = ("mix", "p_teacher")
 MIX_SOURCE: NestedKey = ("mix", "source")  # int64: 0 teacher, 1 learner, 2 explorer
 MIX_IMPOSSIBLE: NestedKey = ("mix", "impossible")  # bool
 
-# Values of MIX_SOURCE.
+# Rows of the aggregated dataset (besides the observation keys).
+LABEL: NestedKey = "label"  # the action to imitate
+LABEL_SOURCE: NestedKey = "label_source"  # int64: 0 teacher label, 1 self-label
+EPISODE: NestedKey = "episode"  # int64: the episode the row was collected in
+
+# Values of MIX_SOURCE (and of LABEL_SOURCE: 0 and 1).
 SOURCE_TEACHER = 0
 SOURCE_LEARNER = 1
 SOURCE_EXPLORER = 2

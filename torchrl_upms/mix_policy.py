@@ -17,6 +17,7 @@ import torch
 from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec
+from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_upms import keys
 from torchrl_upms.teachers import LazyTeacher
@@ -61,6 +62,12 @@ def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tenso
             "be >= 0."
         )
     return u
+
+
+def is_deterministic() -> bool:
+    """True under a non-random exploration type (DETERMINISTIC, MODE, MEAN, MEDIAN)."""
+    etype = exploration_type()
+    return etype is not None and etype != ExplorationType.RANDOM
 
 
 def _rows(tensordict: TensorDictBase, in_keys: list[NestedKey] | None, mask: torch.Tensor):

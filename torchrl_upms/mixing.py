@@ -16,10 +16,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
-from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_upms import keys
-from torchrl_upms.mix_policy import Decision, MixPolicyBase
+from torchrl_upms.mix_policy import Decision, MixPolicyBase, is_deterministic
 from torchrl_upms.teachers import LazyTeacher
 
 ON_IMPOSSIBLE = ("teacher", "learner", "raise")
@@ -86,11 +85,6 @@ def rational_weights(
         alpha_t / total.clamp_min(torch.finfo(total.dtype).tiny),
     )
     return alpha_t, alpha_l, p_teacher, impossible
-
-
-def _is_deterministic() -> bool:
-    etype = exploration_type()
-    return etype is not None and etype != ExplorationType.RANDOM
 
 
 class RationalMixPolicy(MixPolicyBase):
@@ -190,7 +184,7 @@ class RationalMixPolicy(MixPolicyBase):
 
     def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
         alpha_t, alpha_l, p_teacher, impossible = rational_weights(u_t, u_l, self.k, self.eps)
-        deterministic = _is_deterministic()
+        deterministic = is_deterministic()
         if deterministic:
             teacher_acts = alpha_t >= alpha_l
         else:

@@ -183,6 +183,7 @@ class LaneFollowingEnv(EnvBase):
             self._cam_forward, self._cam_right = fwd.to(dev), right.to(dev)
             self._cam_ground = ground.to(dev)
             self._sky = torch.tensor(SKY, device=dev).view(1, 3, 1)
+        self._scheduled: torch.Tensor | None = None
         self._make_spec()
         self.rng = torch.Generator(device=dev)
         self._set_seed(seed)
@@ -256,6 +257,26 @@ class LaneFollowingEnv(EnvBase):
             todo[idx[ok]] = False
         raise RuntimeError("Could not draw valid start poses on this map.")
 
+    def set_start_poses(self, poses: torch.Tensor | None) -> None:
+        """Schedules the start poses ``[num_envs, 3]`` of every later reset (``None``: draw).
+
+        A reset without explicit ``("robot", "start_pose")`` then restarts env ``i`` at
+        ``poses[i]``; this is how a collector gives every algorithm the same starts.
+        """
+        if poses is not None:
+            poses = torch.as_tensor(poses, dtype=torch.float32, device=self.device)
+            if poses.shape != (self.num_envs, 3):
+                raise ValueError(
+                    f"start poses must have shape [num_envs, 3] = [{self.num_envs}, 3], got "
+                    f"{list(poses.shape)}."
+                )
+            bad = ~self.map.valid_pose(poses[:, :2], poses[:, 2])
+            if bool(bad.any()):
+                raise ValueError(
+                    f"start poses {bad.nonzero().flatten().tolist()} are off the road."
+                )
+        self._scheduled = poses
+
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.num_envs
@@ -276,6 +297,8 @@ class LaneFollowingEnv(EnvBase):
                         f"{keys.START_POSE!r} holds invalid poses (off the road) for envs "
                         f"{idx[bad].tolist()}: {poses[bad].tolist()}."
                     )
+            elif self._scheduled is not None:
+                poses = self._scheduled[idx]
             else:
                 poses = self.sample_start_poses(len(idx))
             self._start[idx] = poses

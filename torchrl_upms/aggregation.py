@@ -1,0 +1,194 @@
+"""The aggregated dataset (DAgger's ``D``) on a torchrl replay buffer, and the label rules.
+
+Every collected batch goes through a :class:`LabelRule`, which picks the rows to keep and
+their label: the teacher's action where it was queried (or, for rules that aggregate only
+teacher-controlled steps, where it acted), and with self-labelling the learner's mean action
+where no teacher label exists and the learner was in control. Stored rows hold the
+observation keys, ``"label"``, ``"label_source"`` (0 teacher, 1 self-label) and ``"episode"``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+
+from torchrl_upms import keys
+
+TEACHER_LABEL_RULES = ("queried", "acting")
+STORAGES = ("memory", "memmap")
+
+
+@dataclass(frozen=True)
+class LabelRule:
+    """Which collected rows are aggregated, and with which label.
+
+    Args:
+        teacher: ``"queried"``: every row where the teacher gave its action (in control, or
+            attentive); ``"acting"``: only rows where the teacher was in control (AggreVaTe,
+            HG-DAgger).
+        self_label: also aggregate ``(s, learner mean action)`` where no teacher label exists
+            and the learner was in control (the ``-SL`` variants).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> batch = TensorDict({
+        ...     ("teacher", "queried"): torch.tensor([[True], [False], [False]]),
+        ...     ("mix", "source"): torch.tensor([[0], [1], [2]]),
+        ... }, [3])
+        >>> teacher_rows, self_rows = LabelRule(self_label=True).select(batch)
+        >>> teacher_rows.tolist(), self_rows.tolist()
+        ([True, False, False], [False, True, False])
+    """
+
+    teacher: Literal["queried", "acting"] = "queried"
+    self_label: bool = False
+
+    def __post_init__(self) -> None:
+        if self.teacher not in TEACHER_LABEL_RULES:
+            raise ValueError(f"teacher={self.teacher!r} is not one of {TEACHER_LABEL_RULES}.")
+
+    def select(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bool masks ``[*B]``: rows with a teacher label, rows with a self-label."""
+        for key in (keys.TEACHER_QUERIED, keys.MIX_SOURCE):
+            if key not in batch.keys(True, True):
+                raise KeyError(f"The label rule reads {key!r}, which the batch lacks.")
+        queried = batch.get(keys.TEACHER_QUERIED).reshape(batch.batch_size)
+        source = batch.get(keys.MIX_SOURCE).reshape(batch.batch_size)
+        teacher = queried if self.teacher == "queried" else queried & (source == 0)
+        self_rows = ~queried & (source == keys.SOURCE_LEARNER)
+        if not self.self_label:
+            self_rows = torch.zeros_like(self_rows)
+        return teacher, self_rows
+
+
+class AggregatedDataset:
+    """The aggregated ``(observation, label)`` rows, on a ``TensorDictReplayBuffer``.
+
+    Args:
+        obs_keys: the observation keys the learner reads (stored with each row).
+        max_size: the capacity in rows (allocated at the first write).
+        label_rule: the :class:`LabelRule`.
+        storage: ``"memory"`` (``LazyTensorStorage``) or ``"memmap"`` (``LazyMemmapStorage``,
+            on disk under ``scratch_dir``).
+        scratch_dir: where a memmap storage lives.
+        seed: the seed of the shuffling generator used by :meth:`epoch`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> data = AggregatedDataset(["observation"], max_size=100)
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(4, 3),
+        ...     ("teacher", "queried"): torch.tensor([[True], [True], [False], [False]]),
+        ...     ("teacher", "action"): torch.ones(4, 2),
+        ...     ("learner", "action"): torch.zeros(4, 2),
+        ...     ("mix", "source"): torch.tensor([[0], [1], [1], [0]]),
+        ... }, [4])
+        >>> data.extend(batch, episode=0)
+        2
+        >>> [b["label"].shape for b in data.epoch(batch_size=1)]
+        [torch.Size([1, 2]), torch.Size([1, 2])]
+    """
+
+    def __init__(
+        self,
+        obs_keys: Sequence[NestedKey],
+        max_size: int,
+        *,
+        label_rule: LabelRule | None = None,
+        storage: Literal["memory", "memmap"] = "memory",
+        scratch_dir: str | Path | None = None,
+        seed: int = 0,
+    ) -> None:
+        if storage not in STORAGES:
+            raise ValueError(f"storage={storage!r} is not one of {STORAGES}.")
+        if max_size < 1:
+            raise ValueError(f"max_size must be >= 1, got {max_size}.")
+        self.obs_keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
+        self.label_rule = label_rule or LabelRule()
+        self.max_size = int(max_size)
+        if storage == "memory":
+            store = LazyTensorStorage(self.max_size)
+        else:
+            store = LazyMemmapStorage(self.max_size, scratch_dir=scratch_dir)
+        self.buffer = TensorDictReplayBuffer(storage=store)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    def rows(self, batch: TensorDictBase, episode: int) -> TensorDictBase:
+        """The labelled rows ``batch`` contributes under the label rule (flat)."""
+        flat = batch.reshape(-1)
+        teacher_rows, self_rows = self.label_rule.select(flat)
+        keep = teacher_rows | self_rows
+        missing = [k for k in self.obs_keys if k not in flat.keys(True, True)]
+        if missing:
+            raise KeyError(f"The batch lacks the observation keys {missing}.")
+        picked = flat[keep]
+        label = torch.where(
+            teacher_rows[keep].unsqueeze(-1),
+            picked.get(keys.TEACHER_ACTION),
+            picked.get(keys.LEARNER_ACTION),
+        )
+        n = int(keep.sum())
+        out = TensorDict(
+            {k: picked.get(k) for k in self.obs_keys}, batch_size=[n], device=flat.device
+        )
+        out.set(keys.LABEL, label.detach().float())
+        out.set(keys.LABEL_SOURCE, (~teacher_rows[keep]).long().unsqueeze(-1))
+        out.set(keys.EPISODE, torch.full((n, 1), int(episode), dtype=torch.long))
+        return out
+
+    def extend(self, batch: TensorDictBase, episode: int) -> int:
+        """Aggregates the rows of ``batch``; returns how many were added."""
+        rows = self.rows(batch, episode)
+        if len(rows) == 0:
+            return 0
+        if len(self) + len(rows) > self.max_size:
+            raise RuntimeError(
+                f"The aggregated dataset is full ({len(self)} + {len(rows)} > max_size="
+                f"{self.max_size}); rows would be overwritten. Give a larger max_size."
+            )
+        self.buffer.extend(rows.cpu())
+        return len(rows)
+
+    def all(self) -> TensorDictBase:
+        """Every stored row, in insertion order."""
+        return self.buffer.storage[torch.arange(len(self))]
+
+    def epoch(self, batch_size: int) -> Iterator[TensorDictBase]:
+        """One shuffled pass over every row, in minibatches (the last may be smaller)."""
+        n = len(self)
+        order = torch.randperm(n, generator=self.generator)
+        for b in range(math.ceil(n / batch_size)):
+            yield self.buffer.storage[order[b * batch_size : (b + 1) * batch_size]]
+
+    # ------------------------------------------------------------ checkpoint
+    def dump(self, path: str | Path) -> None:
+        """Writes the rows and the shuffling generator's state under ``path``."""
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        if len(self):
+            self.buffer.dumps(path / "buffer")
+        torch.save({"len": len(self), "generator": self.generator.get_state()}, path / "meta.pt")
+
+    def load(self, path: str | Path) -> None:
+        """Restores what :meth:`dump` wrote."""
+        path = Path(path)
+        meta = torch.load(path / "meta.pt", weights_only=False)
+        if meta["len"]:
+            self.buffer.loads(path / "buffer")
+        self.generator.set_state(meta["generator"])
+        if len(self) != meta["len"]:
+            raise RuntimeError(
+                f"Checkpoint at {path} holds {meta['len']} rows but {len(self)} were restored."
+            )

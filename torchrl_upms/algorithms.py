@@ -1,0 +1,217 @@
+"""One registry of interactive imitation-learning algorithms.
+
+An :class:`Algorithm` is a mixing rule (a :class:`~torchrl_upms.mix_policy.MixPolicyBase`
+subclass and its parameters), whether it needs an explorer, and a label rule. The schedule over
+episodes lives in the rule (``set_episode``): every algorithm here gives episode 0 to the
+teacher alone (the paper's protocol). Adding an algorithm is adding one :func:`register` call.
+
+Examples:
+    >>> algo = make_algorithm("dagger", p=0.95)
+    >>> algo.params["p"], algo.labels
+    (0.95, LabelRule(teacher='queried', self_label=False))
+    >>> make_algorithm("dagger2")
+    Traceback (most recent call last):
+    ...
+    ValueError: Unknown algorithm 'dagger2'; known: aggrevate, dagger, dropout-dagger, ...
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_upms.aggregation import LabelRule
+from torchrl_upms.baselines import (
+    AggreVaTePolicy,
+    BetaMixPolicy,
+    DropoutDAggerPolicy,
+    EnsembleDAggerPolicy,
+    TakeoverPolicy,
+    TeacherPolicy,
+)
+from torchrl_upms.mix_policy import MixPolicyBase
+from torchrl_upms.mixing import RationalMixPolicy
+
+# Overrides that change the label rule rather than the policy's parameters.
+LABEL_OVERRIDES = ("self_label", "label_every_step")
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """A named interactive-learning algorithm.
+
+    Attributes:
+        name: the registry name.
+        policy_cls: the mixing rule.
+        params: keyword arguments of ``policy_cls``.
+        labels: what is aggregated.
+        explorer: whether the rule uses an explorer.
+        description: one line for tables and ``--help``.
+    """
+
+    name: str
+    policy_cls: type[MixPolicyBase]
+    params: Mapping[str, Any] = field(default_factory=dict)
+    labels: LabelRule = LabelRule()
+    explorer: bool = False
+    description: str = ""
+
+    def make_policy(
+        self,
+        teacher: TensorDictModuleBase,
+        learner: TensorDictModuleBase,
+        explorer: TensorDictModuleBase | None = None,
+        **kwargs,
+    ) -> MixPolicyBase:
+        """Builds the rule's policy; ``explorer`` is required when :attr:`explorer` is set."""
+        if self.explorer and explorer is None:
+            raise ValueError(f"Algorithm {self.name!r} needs an explorer.")
+        params = {"teacher_first_episode": True, **self.params, **kwargs}
+        if self.explorer:
+            params["explorer"] = explorer
+        return self.policy_cls(teacher, learner, **params)
+
+
+REGISTRY: dict[str, Algorithm] = {}
+
+
+def register(algorithm: Algorithm) -> Algorithm:
+    """Adds ``algorithm`` to the registry (its name must be new)."""
+    if algorithm.name in REGISTRY:
+        raise ValueError(f"Algorithm {algorithm.name!r} is already registered.")
+    REGISTRY[algorithm.name] = algorithm
+    return algorithm
+
+
+def algorithm_names() -> list[str]:
+    """The registered names, sorted."""
+    return sorted(REGISTRY)
+
+
+def make_algorithm(name: str, **overrides) -> Algorithm:
+    """The registered algorithm ``name`` with parameters overridden.
+
+    ``self_label=True`` adds self-labels; ``label_every_step=True`` makes the teacher label
+    (and so be queried on) every visited state. Other overrides are the rule's parameters.
+
+    Raises:
+        ValueError: an unknown name (the known ones are listed) or an unknown override.
+    """
+    if name not in REGISTRY:
+        raise ValueError(f"Unknown algorithm {name!r}; known: {', '.join(algorithm_names())}.")
+    algo = REGISTRY[name]
+    labels = algo.labels
+    if "self_label" in overrides:
+        labels = replace(labels, self_label=bool(overrides.pop("self_label")))
+    params = dict(algo.params)
+    if overrides.pop("label_every_step", False):
+        params["query"] = "every"
+        labels = replace(labels, teacher="queried")
+    allowed = set()
+    for cls in algo.policy_cls.__mro__:
+        if "__init__" in vars(cls):
+            allowed |= set(inspect.signature(cls.__init__).parameters)
+    allowed -= {"self", "teacher", "learner", "explorer", "kwargs"}
+    unknown = sorted(set(overrides) - allowed)
+    if unknown:
+        raise ValueError(
+            f"Unknown parameters {unknown} for algorithm {name!r}; it takes "
+            f"{sorted(allowed | set(LABEL_OVERRIDES))}."
+        )
+    params.update(overrides)
+    return replace(algo, params=params, labels=labels)
+
+
+# ---------------------------------------------------------------- the registry
+register(
+    Algorithm(
+        "supervised",
+        TeacherPolicy,
+        {"query": "every"},
+        description="the teacher acts and labels every step",
+    )
+)
+register(
+    Algorithm(
+        "dagger",
+        BetaMixPolicy,
+        {"p": 0.99},
+        description="teacher acts w.p. beta_i = p^(i-1); labels where queried",
+    )
+)
+register(
+    Algorithm(
+        "aggrevate",
+        AggreVaTePolicy,
+        {"p": 0.99},
+        LabelRule(teacher="acting"),
+        explorer=True,
+        description="DAgger mixing until t ~ U(0, T), the explorer at t, the teacher after",
+    )
+)
+register(
+    Algorithm(
+        "dropout-dagger",
+        DropoutDAggerPolicy,
+        {"threshold": 0.1},
+        description="teacher acts where any MC-dropout variance > threshold",
+    )
+)
+register(
+    Algorithm(
+        "ensemble-dagger",
+        EnsembleDAggerPolicy,
+        {"tau": 0.1, "chi": 0.01},
+        description="learner acts iff |mean - a*| <= tau and variance <= chi",
+    )
+)
+register(
+    Algorithm(
+        "hg-dagger",
+        TakeoverPolicy,
+        {},
+        LabelRule(teacher="acting"),
+        description="the gated teacher takes over; takeover steps are aggregated",
+    )
+)
+_UPMS = {"k": 30.0, "query": "attentive"}
+register(
+    Algorithm(
+        "upms",
+        RationalMixPolicy,
+        _UPMS,
+        explorer=True,
+        description="UA-RPM + UA-RS (k = 30)",
+    )
+)
+register(
+    Algorithm(
+        "upms-ne",
+        RationalMixPolicy,
+        _UPMS,
+        description="UA-RPM, no exploration",
+    )
+)
+register(
+    Algorithm(
+        "upms-sl",
+        RationalMixPolicy,
+        _UPMS,
+        LabelRule(self_label=True),
+        explorer=True,
+        description="UA-RPM + UA-RS + self-labels",
+    )
+)
+register(
+    Algorithm(
+        "upms-ne-sl",
+        RationalMixPolicy,
+        _UPMS,
+        LabelRule(self_label=True),
+        description="UA-RPM + self-labels",
+    )
+)

@@ -1,0 +1,176 @@
+"""The baselines' mixing rules (ALGORITHMS.md, Baselines), on :class:`MixPolicyBase`.
+
+Each class is one rule: who acts on each row. Everything else (lazy teacher queries, the
+explorer, the keys written) is the shared machinery of
+:class:`~torchrl_upms.mix_policy.MixPolicyBase`. The ``alpha`` keys hold ``f(U)`` of each side
+for information; ``p_teacher`` is the probability the teacher acts under the rule.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_upms import keys
+from torchrl_upms.mix_policy import Decision, MixPolicyBase, is_deterministic
+from torchrl_upms.mixing import confidence
+
+
+def _decision(source: torch.Tensor, p_teacher: torch.Tensor, u_t, u_l) -> Decision:
+    return Decision(
+        source=source,
+        p_teacher=p_teacher.to(torch.float32),
+        alpha_teacher=confidence(u_t),
+        alpha_learner=confidence(u_l),
+        impossible=torch.zeros_like(source, dtype=torch.bool),
+    )
+
+
+def _pick(teacher_acts: torch.Tensor) -> torch.Tensor:
+    return torch.where(teacher_acts, keys.SOURCE_TEACHER, keys.SOURCE_LEARNER)
+
+
+class TeacherPolicy(MixPolicyBase):
+    """Supervised learning: the teacher acts (and labels) on every row.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
+        >>> from torchrl_upms.models import make_state_learner
+        >>> policy = TeacherPolicy(make_pendulum_teacher(), make_state_learner(3, action_dim=1))
+        >>> td = policy(TensorDict({"observation": torch.randn(4, 3)}, [4]))
+        >>> td["mix", "source"].flatten().tolist(), td["teacher", "queried"].all().item()
+        ([0, 0, 0, 0], True)
+    """
+
+    def __init__(self, teacher, learner, **kwargs) -> None:
+        kwargs.setdefault("query", "every")
+        super().__init__(teacher, learner, **kwargs)
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        acts = torch.ones_like(u_t, dtype=torch.bool)
+        return _decision(_pick(acts), torch.ones_like(u_t), u_t, u_l)
+
+
+class BetaMixPolicy(MixPolicyBase):
+    """DAgger: the teacher acts with probability ``beta_i = p ** (i - 1)`` in episode ``i >= 1``.
+
+    Episode 0 is the teacher's alone (``teacher_first_episode``). Under a deterministic
+    exploration type the teacher acts where ``beta >= 0.5``.
+
+    Args:
+        teacher, learner: as in :class:`~torchrl_upms.mix_policy.MixPolicyBase`.
+        p: the decay of the schedule (0.99 in the paper's table).
+        **kwargs: passed to the base (``query="every"`` is classic DAgger's label rule).
+    """
+
+    def __init__(self, teacher, learner, *, p: float = 0.99, **kwargs) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p!r}.")
+        kwargs.setdefault("teacher_first_episode", True)
+        super().__init__(teacher, learner, **kwargs)
+        self.p = float(p)
+        self.beta = 1.0
+
+    def on_episode_start(self) -> None:
+        self.beta = self.p ** max(self.episode - 1, 0)
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        if is_deterministic():
+            acts = torch.full_like(u_t, self.beta >= 0.5, dtype=torch.bool)
+        else:
+            acts = torch.rand_like(u_t) < self.beta
+        return _decision(_pick(acts), torch.full_like(u_t, self.beta), u_t, u_l)
+
+
+class AggreVaTePolicy(BetaMixPolicy):
+    """AggreVaTe: DAgger mixing before a switch time ``t``, the explorer at ``t``, then the teacher.
+
+    ``t ~ U{0, ..., T - 1}`` is drawn per env at every episode start (``T`` the horizon given
+    to :meth:`set_episode`); only teacher-controlled steps should be aggregated (its label
+    rule). Needs an explorer.
+    """
+
+    def __init__(self, teacher, learner, *, explorer, **kwargs) -> None:
+        if explorer is None:
+            raise ValueError("AggreVaTePolicy needs an explorer (the action taken at t).")
+        super().__init__(teacher, learner, explorer=explorer, **kwargs)
+        self._t: torch.Tensor | None = None
+        self._step: torch.Tensor | None = None
+
+    def on_episode_start(self) -> None:
+        super().on_episode_start()
+        self._t = self._step = None
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        mixed = super().decide(tensordict, u_t, u_l)
+        if self._t is None or self._t.shape != u_t.shape:
+            if self.horizon is None:
+                raise RuntimeError("AggreVaTePolicy needs set_episode(episode, horizon) first.")
+            self._t = torch.randint(0, self.horizon, u_t.shape, device=u_t.device)
+            self._step = torch.zeros_like(self._t)
+        step, t = self._step, self._t
+        source = torch.where(step < t, mixed.source, keys.SOURCE_TEACHER)
+        source = torch.where(step == t, keys.SOURCE_EXPLORER, source)
+        p_teacher = torch.where(step < t, mixed.p_teacher, (step > t).float())
+        self._step = step + 1
+        return _decision(source, p_teacher, u_t, u_l)
+
+
+class DropoutDAggerPolicy(MixPolicyBase):
+    """DropoutDAgger as run for Table I: the teacher acts where the learner's MC-dropout
+    variance of any action dim exceeds ``threshold`` (0.1), else the learner.
+
+    Reads ``("learner", "variance")`` (per action dim), as written by
+    :class:`~torchrl_upms.uncertainty.MCDropoutUncertainty`.
+    """
+
+    def __init__(self, teacher, learner, *, threshold: float = 0.1, **kwargs) -> None:
+        kwargs.setdefault("teacher_first_episode", True)
+        super().__init__(teacher, learner, **kwargs)
+        self.threshold = float(threshold)
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        variance = tensordict.get(keys.LEARNER_VARIANCE, None)
+        if variance is None:
+            raise KeyError(
+                f"DropoutDAggerPolicy reads {keys.LEARNER_VARIANCE!r}, which is missing."
+            )
+        acts = (variance > self.threshold).any(-1, keepdim=True)
+        return _decision(_pick(acts), acts.float(), u_t, u_l)
+
+
+class EnsembleDAggerPolicy(MixPolicyBase):
+    """EnsembleDAgger (Menda et al. 2019): the learner acts iff its mean is within ``tau`` of
+    the teacher's action and its uncertainty (ensemble variance) is at most ``chi``.
+
+    The decision needs the teacher's action, so the teacher is queried on every row.
+    """
+
+    def __init__(self, teacher, learner, *, tau: float = 0.1, chi: float = 0.01, **kwargs):
+        kwargs.setdefault("teacher_first_episode", True)
+        kwargs.setdefault("query", "every")
+        super().__init__(teacher, learner, **kwargs)
+        self.tau, self.chi = float(tau), float(chi)
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        everywhere = torch.ones(tensordict.batch_size, dtype=torch.bool, device=u_t.device)
+        expert = self.teacher_action(tensordict, everywhere)
+        gap = (tensordict.get(keys.LEARNER_ACTION) - expert).norm(dim=-1, keepdim=True)
+        learner_ok = (gap <= self.tau) & (u_l <= self.chi)
+        return _decision(_pick(~learner_ok), (~learner_ok).float(), u_t, u_l)
+
+
+class TakeoverPolicy(MixPolicyBase):
+    """HG-DAgger (Kelly et al. 2019): the gated teacher takes over wherever it attends
+    (finite ``U_T``), else the learner drives. Aggregate only takeover steps (its label rule).
+    """
+
+    def __init__(self, teacher, learner, **kwargs) -> None:
+        kwargs.setdefault("teacher_first_episode", True)
+        super().__init__(teacher, learner, **kwargs)
+
+    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+        acts = torch.isfinite(u_t)
+        return _decision(_pick(acts), acts.float(), u_t, u_l)
