@@ -1,0 +1,147 @@
+"""Safe interactive imitation learning for lane following (the UPMS paper's experiment).
+
+A privileged pure-pursuit teacher (gated: it steps in when the robot drifts more than 4 cm
+from the lane centre) and a learner with MC dropout share control of the robot; the chosen
+algorithm decides who acts at every step, what is aggregated, and the learner trains on the
+aggregated data after every episode. Prints a per-episode table and a Table-I-style summary;
+writes OUT/metrics.csv and OUT/fig3.png.
+
+    python examples/lane_following.py                         # UPMS, camera, udem1, 10 x 512
+    python examples/lane_following.py --algorithm all --obs state --episodes 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import torch
+from torchrl.envs import TransformedEnv
+from tqdm.auto import tqdm
+
+from torchrl_upms import teacher_state_primer
+from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.metrics import per_episode_table, plot_fig3, summarize, summary_markdown
+from torchrl_upms.models import make_camera_learner, make_state_learner
+from torchrl_upms.training import InteractiveTrainer
+
+# ---------------------------------------------------------------------------- flags
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--algorithm", default="upms", help=f"one of {algorithm_names()} or 'all'")
+parser.add_argument("--env", default="lane", choices=["lane", "duckietown"])
+parser.add_argument("--map", default="udem1", help="loop_empty, udem1 or a map YAML path")
+parser.add_argument("--obs", default="camera", choices=["camera", "state"])
+parser.add_argument("--episodes", type=int, default=10)
+parser.add_argument("--horizon", type=int, default=512)
+parser.add_argument("--seed", type=int, default=0, help="first seed")
+parser.add_argument("--seeds", type=int, default=1, help="number of seeds (seed, seed+1, ...)")
+parser.add_argument("--num-envs", type=int, default=1, help="robots driven in parallel")
+parser.add_argument("--eval-envs", type=int, default=4, help="robots in each evaluation")
+parser.add_argument("--epochs", type=int, default=10)
+parser.add_argument("--batch-size", type=int, default=32)
+parser.add_argument(
+    "--mc",
+    default="head",
+    choices=["head", "full"],
+    help="CNN MC dropout in the dense head only (fast) or the whole net",
+)
+parser.add_argument("--explorer", default="uniform", choices=["uniform", "gaussian", "authors"])
+parser.add_argument("--start-pose-seed", type=int, default=1234)
+parser.add_argument("--out", default="runs/lane_following")
+parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
+args = parser.parse_args()
+
+algorithms = algorithm_names() if args.algorithm == "all" else [args.algorithm]
+for name in algorithms:
+    make_algorithm(name)  # fails early, listing the known names, on a typo
+out = Path(args.out)
+out.mkdir(parents=True, exist_ok=True)
+
+
+# ---------------------------------------------------------------------------- envs
+def make_env(num_envs: int, seed: int):
+    if args.env == "duckietown":
+        try:
+            from torchrl_upms.envs.duckietown import make_duckietown_env
+        except ImportError as err:
+            raise SystemExit(
+                f"--env duckietown is not available in this install ({err}); use --env lane."
+            ) from err
+        return make_duckietown_env(args.map, seed=seed, num_envs=num_envs)
+    return LaneFollowingEnv(args.map, num_envs=num_envs, obs=args.obs, seed=seed)
+
+
+def make_learner():
+    if args.obs == "camera":
+        return make_camera_learner(mc=args.mc)
+    return make_state_learner(STATE_DIM)
+
+
+# ---------------------------------------------------------------------------- runs
+rows: list[dict] = []
+started = time.time()
+for name in algorithms:
+    for seed in range(args.seed, args.seed + args.seeds):
+        print(f"\n== {name}, seed {seed}: {make_algorithm(name).description}")
+        print(per_episode_table({}, 0, header=True))
+        torch.manual_seed(seed)
+        env = TransformedEnv(make_env(args.num_envs, seed), teacher_state_primer())
+        eval_env = make_env(args.eval_envs, seed + 10_000)
+        trainer = InteractiveTrainer(
+            env,
+            PurePursuitTeacher(env.base_env.map),
+            make_learner(),
+            name,
+            episodes=args.episodes,
+            horizon=args.horizon,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            explorer=args.explorer,
+            seed=seed,
+            start_pose_seed=args.start_pose_seed,
+            eval_env=eval_env,
+            checkpoint_dir=out / "checkpoints" / f"{name}-seed{seed}",
+            log_dir=out / "logs",
+            on_episode=lambda row: tqdm.write(per_episode_table(row, row["episode"])),
+        )
+        try:
+            rows += trainer.train(resume=args.resume)
+        finally:
+            trainer.close()
+
+# ---------------------------------------------------------------------------- outputs
+columns = [
+    "algorithm",
+    "seed",
+    "episode",
+    "num_envs",
+    "interventions",
+    "safety_violations",
+    "penalties",
+    "teacher_steps",
+    "learner_steps",
+    "explorer_steps",
+    "reward",
+    "dataset_size",
+    "loss",
+    "eval_out_of_bounds",
+    "eval_penalties",
+    "eval_laps",
+    "eval_mean_abs_dist",
+    "eval_return",
+]
+with open(out / "metrics.csv", "w", newline="") as f:
+    writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+plot_fig3(rows, out / "fig3.png")
+print(
+    f"\nTable I style ({args.env}, {args.map}, {args.obs}, {args.episodes} x {args.horizon}; "
+    f"{time.time() - started:.0f} s):\n"
+)
+print(summary_markdown(summarize(rows, algorithms), seeds=args.seeds))
+print(f"\nwrote {out / 'metrics.csv'} and {out / 'fig3.png'}")
