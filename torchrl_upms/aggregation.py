@@ -179,14 +179,29 @@ class AggregatedDataset:
         path.mkdir(parents=True, exist_ok=True)
         if len(self):
             self.buffer.dumps(path / "buffer")
-        torch.save({"len": len(self), "generator": self.generator.get_state()}, path / "meta.pt")
+        meta = {
+            "len": len(self),
+            "max_size": self.max_size,
+            "generator": self.generator.get_state(),
+        }
+        torch.save(meta, path / "meta.pt")
 
     def load(self, path: str | Path) -> None:
         """Restores what :meth:`dump` wrote."""
         path = Path(path)
         meta = torch.load(path / "meta.pt", weights_only=False)
-        if meta["len"]:
+        if meta["len"] > self.max_size:
+            raise RuntimeError(
+                f"Checkpoint at {path} holds {meta['len']} rows, more than max_size="
+                f"{self.max_size}."
+            )
+        if meta["len"] and meta["max_size"] == self.max_size:
             self.buffer.loads(path / "buffer")
+        elif meta["len"]:  # saved with another capacity (e.g. a run resumed for more episodes)
+            saved = TensorDictReplayBuffer(storage=LazyTensorStorage(meta["max_size"]))
+            saved.loads(path / "buffer")
+            self.buffer.empty()
+            self.buffer.extend(saved.storage[torch.arange(meta["len"])])
         self.generator.set_state(meta["generator"])
         if len(self) != meta["len"]:
             raise RuntimeError(

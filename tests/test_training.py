@@ -1,0 +1,228 @@
+"""The interactive learning loop end to end: collector, trainer, resume, learning."""
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+
+from torchrl_upms import keys, teacher_state_primer
+from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.collectors import RationalSamplingCollector
+from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.explorers import UniformExplorer
+from torchrl_upms.models import make_camera_learner, make_state_learner
+from torchrl_upms.training import InteractiveTrainer, evaluate
+
+
+def lane_env(num_envs=1, obs="state", seed=0):
+    return TransformedEnv(
+        LaneFollowingEnv("udem1", num_envs=num_envs, obs=obs, seed=seed), teacher_state_primer()
+    )
+
+
+def trainer(
+    tmp_path,
+    algorithm,
+    *,
+    episodes=3,
+    horizon=64,
+    num_envs=1,
+    obs="state",
+    checkpoint=False,
+    **kwargs,
+):
+    torch.manual_seed(0)
+    env = lane_env(num_envs, obs)
+    learner = (
+        make_state_learner(STATE_DIM) if obs == "state" else make_camera_learner(num_samples=5)
+    )
+    return InteractiveTrainer(
+        env,
+        PurePursuitTeacher(env.base_env.map),
+        learner,
+        algorithm,
+        episodes=episodes,
+        horizon=horizon,
+        epochs=2,
+        log_dir=tmp_path / "logs",
+        progress=False,
+        checkpoint_dir=tmp_path / "ckpt" if checkpoint else None,
+        **kwargs,
+    )
+
+
+class CountingExplorer(UniformExplorer):
+    calls = 0
+
+    def forward(self, td):
+        CountingExplorer.calls += 1
+        return super().forward(td)
+
+
+class TestProtocol:
+    @pytest.mark.parametrize("num_envs", [1, 3])
+    def test_supervised_interventions(self, tmp_path, num_envs):
+        t = trainer(tmp_path, "supervised", episodes=3, horizon=40, num_envs=num_envs)
+        rows = t.train()
+        t.close()
+        assert [r["interventions"] for r in rows] == [40 * num_envs] * 3
+        assert sum(r["interventions"] for r in rows) == 3 * 40 * num_envs  # episodes x horizon
+        assert len(t.dataset) == 3 * 40 * num_envs
+
+    def test_upms_ne_never_runs_the_explorer(self, tmp_path):
+        CountingExplorer.calls = 0
+        env = lane_env()
+        t = trainer(tmp_path, "upms-ne", episodes=3, explorer=CountingExplorer(env.action_spec))
+        rows = t.train()
+        t.close()
+        assert t.policy.explorer is None
+        assert CountingExplorer.calls == 0
+        assert all(r["explorer_steps"] == 0 for r in rows)
+
+    def test_upms_explores_with_the_confidence_weight(self, tmp_path):
+        CountingExplorer.calls = 0
+        env = lane_env()
+        algo = make_algorithm("upms", explore_weight="confidence")
+        t = trainer(tmp_path, algo, episodes=3, explorer=CountingExplorer(env.action_spec))
+        rows = t.train()
+        t.close()
+        assert CountingExplorer.calls > 0 and sum(r["explorer_steps"] for r in rows) > 0
+
+    def test_self_labels_only_without_teacher_label(self, tmp_path):
+        t = trainer(tmp_path, "upms-ne-sl", episodes=3, horizon=128)
+        t.train()
+        t.close()
+        rows = t.dataset.all()
+        self_rows = rows[keys.LABEL_SOURCE].flatten() == 1
+        assert self_rows.any() and (~self_rows).any()
+        assert (rows[keys.EPISODE][self_rows] > 0).all()  # episode 0 is the teacher's
+        plain = trainer(tmp_path / "b", "upms-ne", episodes=3, horizon=128)
+        plain.train()
+        plain.close()
+        assert (plain.dataset.all()[keys.LABEL_SOURCE] == 0).all()
+
+    def test_aggrevate_aggregates_only_teacher_steps(self, tmp_path):
+        t = trainer(tmp_path, "aggrevate", episodes=3, horizon=64)
+        collected = []
+        t._collector = RationalSamplingCollector(t.env, t.policy, horizon=64)
+        for episode in range(3):
+            t._collector.run_episode(episode, t.dataset, on_batch=collected.append)
+        t.close()
+        teacher_steps = sum(int((b[keys.MIX_SOURCE] == 0).sum()) for b in collected)
+        assert len(t.dataset) == teacher_steps
+        assert sum(int((b[keys.MIX_SOURCE] == 2).sum()) for b in collected) == 2  # t, per ep>0
+
+    def test_same_start_poses_for_every_algorithm(self, tmp_path):
+        a = trainer(tmp_path / "a", "dagger", num_envs=2)
+        b = trainer(tmp_path / "b", "upms", num_envs=2)
+        for episode in range(3):
+            assert torch.equal(a.start_poses(episode), b.start_poses(episode))
+        assert not torch.equal(a.start_poses(0), a.start_poses(1))
+
+
+class TestEndToEnd:
+    @pytest.mark.parametrize("name", algorithm_names())
+    def test_three_short_episodes(self, tmp_path, name):
+        t = trainer(
+            tmp_path,
+            name,
+            episodes=3,
+            horizon=48,
+            num_envs=2,
+            eval_env=LaneFollowingEnv(num_envs=2, obs="state", seed=5),
+            eval_horizon=32,
+        )
+        rows = t.train()
+        t.close()
+        assert [r["episode"] for r in rows] == [0, 1, 2]
+        for r in rows:
+            assert r["frames"] == 96 and r["safety_violations"] is not None
+            assert r["eval_out_of_bounds"] is not None and r["eval_laps"] is not None
+        assert len(t.dataset) == sum(r["rows"] for r in rows)
+        assert (tmp_path / "logs").exists()
+
+    def test_camera(self, tmp_path):
+        t = trainer(tmp_path, "upms", episodes=2, horizon=32, obs="camera")
+        rows = t.train()
+        t.close()
+        assert rows[0]["interventions"] == 32
+        assert t.dataset.all()["pixels"].dtype == torch.uint8
+
+
+class TestResume:
+    def test_resume_equals_uninterrupted(self, tmp_path):
+        full = trainer(tmp_path / "full", "upms-ne-sl", episodes=4, horizon=64, num_envs=2)
+        expected = full.train()
+        full.close()
+
+        first = trainer(
+            tmp_path / "cut", "upms-ne-sl", episodes=2, horizon=64, num_envs=2, checkpoint=True
+        )
+        first.train()
+        first.close()
+        resumed = trainer(
+            tmp_path / "cut", "upms-ne-sl", episodes=4, horizon=64, num_envs=2, checkpoint=True
+        )
+        got = resumed.train(resume=True)
+        resumed.close()
+
+        assert len(got) == 4
+        for a, b in zip(expected, got, strict=True):
+            for key in ("interventions", "safety_violations", "penalties", "dataset_size", "loss"):
+                assert a[key] == b[key], (a["episode"], key)
+        assert len(resumed.dataset) == len(full.dataset)  # no aggregated row lost
+        torch.testing.assert_close(
+            resumed.dataset.all()[keys.LABEL], full.dataset.all()[keys.LABEL], rtol=0, atol=0
+        )
+        for p, q in zip(full.learner.parameters(), resumed.learner.parameters(), strict=True):
+            assert torch.equal(p, q)
+
+    def test_checkpoint_of_another_algorithm_is_refused(self, tmp_path):
+        first = trainer(tmp_path, "upms", episodes=1, horizon=32, checkpoint=True)
+        first.train()
+        first.close()
+        other = trainer(tmp_path, "dagger", episodes=2, horizon=32, checkpoint=True)
+        with pytest.raises(ValueError, match="'upms', not 'dagger'"):
+            other.train(resume=True)
+        other.close()
+
+
+class TestLearning:
+    def test_upms_ne_sl_learner_leaves_the_road_less(self, tmp_path):
+        eval_env = LaneFollowingEnv("udem1", num_envs=8, obs="state", seed=3)
+        t = trainer(tmp_path, "upms-ne-sl", episodes=4, horizon=256, num_envs=2)
+        # An untrained learner barely moves (and so never leaves the road): give its speed
+        # output the teacher's speed, so that before training it drives but steers blindly.
+        with torch.no_grad():
+            t.learner.module[-1].bias[0] = 0.52
+        poses = t.start_poses(100_000, eval_env)
+        before = evaluate(t.learner, eval_env, horizon=256, start_poses=poses)
+        assert before["eval_out_of_bounds"] >= 1
+        t.train()
+        t.close()
+        after = evaluate(t.learner, eval_env, horizon=256, start_poses=poses)
+        assert after["eval_out_of_bounds"] < before["eval_out_of_bounds"]
+        assert after["eval_laps"] > 0.3
+
+
+class TestOtherEnvs:
+    def test_env_without_safety_keys_reports_them_unavailable(self, tmp_path):
+        torch.manual_seed(0)
+        env = make_pendulum_env()
+        t = InteractiveTrainer(
+            env,
+            make_pendulum_teacher(sticky=True),
+            make_state_learner(3, action_dim=1),
+            "upms-ne",
+            episodes=2,
+            horizon=50,
+            epochs=1,
+            log_dir=tmp_path,
+            progress=False,
+        )
+        rows = t.train()
+        t.close()
+        assert rows[0]["interventions"] == 50
+        assert all(r["penalties"] is None and r["safety_violations"] is None for r in rows)
+        assert t.start_poses(0) is None
