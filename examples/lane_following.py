@@ -31,7 +31,11 @@ from torchrl_upms.training import InteractiveTrainer
 
 # ---------------------------------------------------------------------------- flags
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--algorithm", default="upms", help=f"one of {algorithm_names()} or 'all'")
+parser.add_argument(
+    "--algorithm",
+    default="upms",
+    help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
+)
 parser.add_argument("--env", default="lane", choices=["lane", "duckietown"])
 parser.add_argument("--map", default="udem1", help="loop_empty, udem1 or a map YAML path")
 parser.add_argument("--obs", default="camera", choices=["camera", "state"])
@@ -41,6 +45,8 @@ parser.add_argument("--seed", type=int, default=0, help="first seed")
 parser.add_argument("--seeds", type=int, default=1, help="number of seeds (seed, seed+1, ...)")
 parser.add_argument("--num-envs", type=int, default=1, help="robots driven in parallel")
 parser.add_argument("--eval-envs", type=int, default=4, help="robots in each evaluation")
+parser.add_argument("--eval-every", type=int, default=1, help="evaluate every N episodes")
+parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
 parser.add_argument("--epochs", type=int, default=10)
 parser.add_argument("--batch-size", type=int, default=32)
 parser.add_argument(
@@ -55,9 +61,11 @@ parser.add_argument("--out", default="runs/lane_following")
 parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
 args = parser.parse_args()
 
-algorithms = algorithm_names() if args.algorithm == "all" else [args.algorithm]
+algorithms = algorithm_names() if args.algorithm == "all" else args.algorithm.split(",")
 for name in algorithms:
     make_algorithm(name)  # fails early, listing the known names, on a typo
+if args.threads:
+    torch.set_num_threads(args.threads)
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 
@@ -104,6 +112,7 @@ for name in algorithms:
             seed=seed,
             start_pose_seed=args.start_pose_seed,
             eval_env=eval_env,
+            eval_every=args.eval_every,
             checkpoint_dir=out / "checkpoints" / f"{name}-seed{seed}",
             log_dir=out / "logs",
             on_episode=lambda row: tqdm.write(per_episode_table(row, row["episode"])),

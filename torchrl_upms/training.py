@@ -166,6 +166,7 @@ class InteractiveTrainer:
         eval_env: if given, the learner alone is evaluated on it after every episode, from
             held-out start poses (seed ``start_pose_seed + 100000``).
         eval_horizon: steps of each evaluation (defaults to ``horizon``).
+        eval_every: evaluate after every ``eval_every``-th episode and after the last one.
         storage: ``"memory"`` or ``"memmap"`` for the aggregated rows.
         log_dir: where the default CSV logger writes.
         progress: show a progress bar (tqdm).
@@ -207,6 +208,7 @@ class InteractiveTrainer:
         start_pose_seed: int = 1234,
         eval_env: EnvBase | None = None,
         eval_horizon: int | None = None,
+        eval_every: int = 1,
         storage: str = "memory",
         log_dir: str | Path = "runs",
         progress: bool = True,
@@ -225,6 +227,7 @@ class InteractiveTrainer:
         self.start_pose_seed = int(start_pose_seed)
         self.eval_env = eval_env
         self.eval_horizon = int(eval_horizon or horizon)
+        self.eval_every = max(1, int(eval_every))
         self.progress = progress
         self.on_episode = on_episode
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir is not None else None
@@ -331,7 +334,8 @@ class InteractiveTrainer:
             "rows": metrics["rows_added"],
             "loss": loss,
         }
-        if self.eval_env is not None:
+        last = episode == self.episodes - 1
+        if self.eval_env is not None and (last or (episode + 1) % self.eval_every == 0):
             poses = self.start_poses(EVAL_SEED_OFFSET, self.eval_env)
             row.update(
                 evaluate(self.learner, self.eval_env, horizon=self.eval_horizon, start_poses=poses)
