@@ -242,3 +242,15 @@ def per_episode_table(metrics: dict, episode: int, header: bool = False) -> str:
             text = str(v)
         cells.append(text.rjust(w))
     return "  ".join(cells)
+
+
+def read_metrics_csv(*paths: str | Path) -> list[dict]:
+    """Rows of one or more ``metrics.csv`` files (as written by the examples), merged."""
+    import csv
+
+    rows: list[dict] = []
+    for path in paths:
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                rows.append({k: (None if v == "" else v) for k, v in row.items()})
+    return rows

@@ -209,22 +209,32 @@ def bezier_tangent(cps: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     return d / d.norm(dim=-1, keepdim=True)
 
 
-def bezier_closest_t(cps: torch.Tensor, p: torch.Tensor, levels: int = 8) -> torch.Tensor:
+LUT_LEVELS = 8  # the simulator's bisection depth
+LUT_SIZE = 2**LUT_LEVELS + 1  # every t the bisection can visit: k / 256
+
+
+def bezier_closest_t_lut(lut: torch.Tensor, curve: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     """The simulator's closest-point search: bisection on ``t`` towards the nearer end.
 
-    Both ends of every interval are evaluated in one call per level.
+    Eight levels, each comparing the distances from ``p`` to the interval's two ends; the
+    ends are read from precomputed curve points instead of evaluating the Bezier curve.
+
+    Args:
+        lut: ``[K * LUT_SIZE, 2]``: each curve's points at ``t = k / 256``.
+        curve: ``[N]`` long: which curve of ``lut`` each query uses.
+        p: ``[N, 2]`` query points.
     """
-    lo = torch.zeros(cps.shape[:-2], dtype=cps.dtype, device=cps.device)
-    hi = torch.ones_like(lo)
-    cps2 = cps.unsqueeze(0)
-    for _ in range(levels):
-        ends = bezier_point(cps2, torch.stack([lo, hi]))  # [2, ..., 2]
+    base = curve * LUT_SIZE
+    lo = torch.zeros_like(curve)
+    hi = torch.full_like(curve, LUT_SIZE - 1)
+    for _ in range(LUT_LEVELS):
+        ends = lut[base + torch.stack([lo, hi])]  # [2, N, 2]
         d2 = (ends - p).pow(2).sum(-1)
-        mid = (lo + hi) / 2
+        mid = (lo + hi) // 2
         nearer_lo = d2[0] < d2[1]
         hi = torch.where(nearer_lo, mid, hi)
         lo = torch.where(nearer_lo, lo, mid)
-    return (lo + hi) / 2
+    return (lo + hi).to(p.dtype) / (2 * (LUT_SIZE - 1))
 
 
 def heading_vector(angle: torch.Tensor) -> torch.Tensor:
@@ -308,6 +318,8 @@ class TileMap:
                     valid[j, i, : len(c)] = True
         self.curves = curves  # [H, W, C, 4, 2] metres
         self.curve_valid = valid  # [H, W, C]
+        t = torch.linspace(0, 1, LUT_SIZE, dtype=torch.float64)
+        self.curve_lut = bezier_point(curves.unsqueeze(-3), t)  # [H, W, C, LUT_SIZE, 2]
         self.route = self._build_route(route_start)
 
     # ------------------------------------------------------------------ geometry
@@ -376,7 +388,8 @@ class TileMap:
         dots = (chords * direction.unsqueeze(-2)).sum(-1).masked_fill(~valid, -math.inf)
         best = dots.argmax(-1)
         cps = cps[torch.arange(len(best), device=xz.device), best]  # [N, 4, 2]
-        t = bezier_closest_t(cps, xz)
+        curve = (j * self.width + i) * MAX_CURVES + best
+        t = bezier_closest_t_lut(self._lut_as(xz), curve, xz)
         point, tangent = bezier_point(cps, t), bezier_tangent(cps, t)
         dot_dir = (direction * tangent).sum(-1).clamp(-1.0, 1.0)
         right = torch.stack([-tangent[..., 1], tangent[..., 0]], -1)
@@ -395,10 +408,17 @@ class TileMap:
 
     def _curves_as(self, like: torch.Tensor) -> torch.Tensor:
         """The control points in ``like``'s dtype and device (cached)."""
-        key = (like.dtype, like.device)
-        cache = self.__dict__.setdefault("_curve_cache", {})
+        return self._cached("curves", like)
+
+    def _lut_as(self, like: torch.Tensor) -> torch.Tensor:
+        """The curves' bisection points ``[H * W * C * LUT_SIZE, 2]``, like ``like`` (cached)."""
+        return self._cached("curve_lut", like).reshape(-1, 2)
+
+    def _cached(self, name: str, like: torch.Tensor) -> torch.Tensor:
+        key = (name, like.dtype, like.device)
+        cache = self.__dict__.setdefault("_cache", {})
         if key not in cache:
-            cache[key] = self.curves.to(device=like.device, dtype=like.dtype)
+            cache[key] = getattr(self, name).to(device=like.device, dtype=like.dtype)
         return cache[key]
 
     # --------------------------------------------------------------------- route

@@ -1,0 +1,44 @@
+"""Merges metrics.csv files into one Table-I-style markdown table and Fig. 3.
+
+    python benchmarks/summarize.py runs/table1_lane/A/metrics.csv runs/table1_lane/B/metrics.csv \
+        --out runs/table1_lane
+"""
+
+import argparse
+from pathlib import Path
+
+from torchrl_upms.algorithms import algorithm_names
+from torchrl_upms.metrics import plot_fig3, read_metrics_csv, summarize, summary_markdown
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("csv", nargs="+")
+parser.add_argument("--out", default=None, help="write table.md and fig3.png there")
+args = parser.parse_args()
+
+rows = read_metrics_csv(*args.csv)
+order = [
+    a
+    for a in [
+        "supervised",
+        "dagger",
+        "aggrevate",
+        "dropout-dagger",
+        "ensemble-dagger",
+        "hg-dagger",
+        "upms",
+        "upms-ne",
+        "upms-sl",
+        "upms-ne-sl",
+    ]
+    if a in {r["algorithm"] for r in rows}
+]
+order += [a for a in algorithm_names() if a not in order and a in {r["algorithm"] for r in rows}]
+seeds = len({r["seed"] for r in rows})
+table = summary_markdown(summarize(rows, order), seeds=seeds)
+print(table)
+if args.out:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table + "\n")
+    plot_fig3(rows, out / "fig3.png")
+    print(f"\nwrote {out / 'table.md'} and {out / 'fig3.png'}")

@@ -1,0 +1,30 @@
+"""The README's code examples run as written."""
+
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_has_examples():
+    assert len(BLOCKS) >= 2
+
+
+@pytest.mark.parametrize("index", range(len(BLOCKS)))
+def test_readme_block_runs(index, tmp_path):
+    cwd = os.getcwd()
+    os.chdir(tmp_path)  # the examples may write under runs/
+    try:
+        exec(compile(BLOCKS[index], f"README.md block {index}", "exec"), {})
+    finally:
+        os.chdir(cwd)
+
+
+def test_quickstart_test_command_is_the_ci_command():
+    ci = (README.parent / ".ci" / "run").read_text()
+    command = 'python -m pytest -m "not slow" --doctest-modules tests torchrl_upms'
+    assert command in README.read_text() and command in ci
