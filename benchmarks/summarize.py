@@ -7,7 +7,7 @@
 import argparse
 from pathlib import Path
 
-from torchrl_upms.algorithms import algorithm_names
+from torchrl_upms.algorithms import TABLE_ORDER
 from torchrl_upms.metrics import plot_fig3, read_metrics_csv, summarize, summary_markdown
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -16,23 +16,8 @@ parser.add_argument("--out", default=None, help="write table.md and fig3.png the
 args = parser.parse_args()
 
 rows = read_metrics_csv(*args.csv)
-order = [
-    a
-    for a in [
-        "supervised",
-        "dagger",
-        "aggrevate",
-        "dropout-dagger",
-        "ensemble-dagger",
-        "hg-dagger",
-        "upms",
-        "upms-ne",
-        "upms-sl",
-        "upms-ne-sl",
-    ]
-    if a in {r["algorithm"] for r in rows}
-]
-order += [a for a in algorithm_names() if a not in order and a in {r["algorithm"] for r in rows}]
+present = {r["algorithm"] for r in rows}
+order = [a for a in TABLE_ORDER if a in present] + sorted(present - set(TABLE_ORDER))
 seeds = len({r["seed"] for r in rows})
 table = summary_markdown(summarize(rows, order), seeds=seeds)
 print(table)

@@ -13,7 +13,6 @@ writes OUT/metrics.csv and OUT/fig3.png.
 from __future__ import annotations
 
 import argparse
-import csv
 import time
 from pathlib import Path
 
@@ -25,7 +24,13 @@ from torchrl_upms import teacher_state_primer
 from torchrl_upms.algorithms import algorithm_names, make_algorithm
 from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
 from torchrl_upms.envs.teachers import PurePursuitTeacher
-from torchrl_upms.metrics import per_episode_table, plot_fig3, summarize, summary_markdown
+from torchrl_upms.metrics import (
+    per_episode_table,
+    plot_fig3,
+    summarize,
+    summary_markdown,
+    write_metrics_csv,
+)
 from torchrl_upms.models import make_camera_learner, make_state_learner
 from torchrl_upms.training import InteractiveTrainer
 
@@ -123,30 +128,7 @@ for name in algorithms:
             trainer.close()
 
 # ---------------------------------------------------------------------------- outputs
-columns = [
-    "algorithm",
-    "seed",
-    "episode",
-    "num_envs",
-    "interventions",
-    "safety_violations",
-    "penalties",
-    "teacher_steps",
-    "learner_steps",
-    "explorer_steps",
-    "reward",
-    "dataset_size",
-    "loss",
-    "eval_out_of_bounds",
-    "eval_penalties",
-    "eval_laps",
-    "eval_mean_abs_dist",
-    "eval_return",
-]
-with open(out / "metrics.csv", "w", newline="") as f:
-    writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
+write_metrics_csv(rows, out / "metrics.csv")
 plot_fig3(rows, out / "fig3.png")
 print(
     f"\nTable I style ({args.env}, {args.map}, {args.obs}, {args.episodes} x {args.horizon}; "

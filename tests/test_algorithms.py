@@ -10,7 +10,7 @@ from torchrl.data import Bounded
 
 from torchrl_upms import UniformExplorer, keys
 from torchrl_upms.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.algorithms import REGISTRY, algorithm_names, make_algorithm
+from torchrl_upms.algorithms import REGISTRY, TABLE_ORDER, algorithm_names, make_algorithm
 from torchrl_upms.baselines import (
     AggreVaTePolicy,
     BetaMixPolicy,
@@ -21,18 +21,7 @@ from torchrl_upms.baselines import (
 from torchrl_upms.mixing import RationalMixPolicy
 from torchrl_upms.teachers import TeacherBase
 
-PAPER = [
-    "supervised",
-    "dagger",
-    "aggrevate",
-    "dropout-dagger",
-    "ensemble-dagger",
-    "hg-dagger",
-    "upms",
-    "upms-ne",
-    "upms-sl",
-    "upms-ne-sl",
-]
+PAPER = list(TABLE_ORDER)
 
 
 class Teacher(TeacherBase):
@@ -84,6 +73,8 @@ EXPLORER = UniformExplorer(Bounded(-0.5, 0.5, shape=(2,)))
 
 class TestRegistry:
     def test_every_paper_algorithm_is_registered(self):
+        paper = "supervised dagger aggrevate dropout-dagger ensemble-dagger hg-dagger upms"
+        assert set(PAPER) == set(paper.split()) | {"upms-ne", "upms-sl", "upms-ne-sl"}
         assert set(PAPER) <= set(algorithm_names())
 
     def test_unknown_name_lists_the_known_ones(self):

@@ -65,39 +65,39 @@ def check_batch(batch, explore: bool) -> None:
         assert not (source == keys.SOURCE_EXPLORER).any()
 
 
+def collect(collector) -> list:
+    try:
+        return list(collector)
+    finally:
+        collector.shutdown()
+
+
 class TestCollectors:
     @pytest.mark.parametrize("explore", [False, True])
     def test_collector(self, explore):
-        policy = make_policy(explore)
         collector = Collector(
             make_pendulum_env,
-            policy,
+            make_policy(explore),
             frames_per_batch=400,
             total_frames=800,
             auto_register_policy_transforms=False,
         )
-        try:
-            batches = list(collector)
-        finally:
-            collector.shutdown()
+        batches = collect(collector)
         assert len(batches) == 2
         for batch in batches:
             check_batch(batch, explore)
 
     @pytest.mark.timeout(240)
     def test_multisync_two_workers(self):
-        policy = make_policy(explore=True)
+        envs = [make_pendulum_env, make_pendulum_env]
         collector = MultiSyncCollector(
-            [make_pendulum_env, make_pendulum_env],
-            policy,
+            envs,
+            make_policy(explore=True),
             frames_per_batch=400,
             total_frames=800,
             auto_register_policy_transforms=False,
         )
-        try:
-            batches = list(collector)
-        finally:
-            collector.shutdown()
+        batches = collect(collector)
         assert len(batches) == 2
         for batch in batches:
             assert batch.batch_size == (2, 200)

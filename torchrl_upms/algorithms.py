@@ -87,6 +87,21 @@ def register(algorithm: Algorithm) -> Algorithm:
     return algorithm
 
 
+# The order of the paper's Table I (and of our tables).
+TABLE_ORDER = (
+    "supervised",
+    "dagger",
+    "aggrevate",
+    "dropout-dagger",
+    "ensemble-dagger",
+    "hg-dagger",
+    "upms",
+    "upms-ne",
+    "upms-sl",
+    "upms-ne-sl",
+)
+
+
 def algorithm_names() -> list[str]:
     """The registered names, sorted."""
     return sorted(REGISTRY)

@@ -244,6 +244,34 @@ def per_episode_table(metrics: dict, episode: int, header: bool = False) -> str:
     return "  ".join(cells)
 
 
+CSV_COLUMNS = (
+    "algorithm",
+    "seed",
+    "episode",
+    "num_envs",
+    *EPISODE_METRICS[:-1],
+    "dataset_size",
+    "loss",
+    "eval_out_of_bounds",
+    "eval_penalties",
+    "eval_laps",
+    "eval_mean_abs_dist",
+    "eval_return",
+)
+
+
+def write_metrics_csv(rows: Iterable[dict], path: str | Path) -> Path:
+    """Writes one row per (algorithm, seed, episode) with :data:`CSV_COLUMNS`."""
+    import csv
+
+    path = Path(path)
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
 def read_metrics_csv(*paths: str | Path) -> list[dict]:
     """Rows of one or more ``metrics.csv`` files (as written by the examples), merged."""
     import csv

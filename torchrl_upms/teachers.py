@@ -144,8 +144,8 @@ class GatedTeacher(TeacherBase):
             in_control = tensordict.get(keys.TEACHER_IN_CONTROL, None)
             if in_control is None:
                 raise KeyError(
-                    f"GatedTeacher(sticky=True) reads {keys.TEACHER_IN_CONTROL!r}, which is "
-                    "missing: append `teacher_state_primer()` to the env "
+                    f"{type(self).__name__}(sticky=True) reads {keys.TEACHER_IN_CONTROL!r}, "
+                    "which is missing: append `teacher_state_primer()` to the env "
                     "(env.append_transform(teacher_state_primer())) or pass sticky=False."
                 )
             attend = attend | in_control.reshape(*batch, 1).bool()

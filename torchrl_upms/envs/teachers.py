@@ -9,13 +9,13 @@ from tensordict import TensorDictBase
 from torchrl_upms import keys
 from torchrl_upms.envs.lane_following import MAX_SPEED, MAX_YAW_RATE
 from torchrl_upms.envs.maps import TileMap, heading_vector, load_map, right_vector
-from torchrl_upms.teachers import TeacherBase
+from torchrl_upms.teachers import GatedTeacher
 
 TEACHER_SPEED = 0.52  # v: 0.63 m/s, one lap of udem1 in 512 steps at 30 frames/s
 GATE_THRESHOLD = 0.04  # m: L1 deviation from the lane centre curve beyond which it steps in
 
 
-class PurePursuitTeacher(TeacherBase):
+class PurePursuitTeacher(GatedTeacher):
     """Pure pursuit on the right-lane centre curve, with the authors' intervention gate.
 
     Action: the route point ``lookahead`` metres ahead of the robot's projection, expressed in
@@ -61,19 +61,19 @@ class PurePursuitTeacher(TeacherBase):
         max_speed: float = MAX_SPEED,
         max_yaw_rate: float = MAX_YAW_RATE,
     ) -> None:
-        super().__init__()
         self.map = load_map(tile_map) if isinstance(tile_map, str) else tile_map
         self.speed = float(speed)
         self.lookahead = float(lookahead)
         self.threshold = float(threshold)
-        self.sticky = sticky
         self.always = always
         self.max_speed = float(max_speed)
         self.max_yaw_rate = float(max_yaw_rate)
-        self.in_keys = [keys.ROBOT_POSE, keys.LANE_ROUTE]
-        if sticky and not always:
-            self.in_keys.append(keys.TEACHER_IN_CONTROL)
-        self.action_in_keys = [keys.ROBOT_POSE, keys.LANE_ROUTE]
+        super().__init__(
+            self.pursue,
+            self.should_intervene,
+            sticky=sticky and not always,
+            in_keys=[keys.ROBOT_POSE, keys.LANE_ROUTE],
+        )
 
     @staticmethod
     def _read(tensordict: TensorDictBase, key) -> torch.Tensor:
@@ -90,25 +90,14 @@ class PurePursuitTeacher(TeacherBase):
         xz = pose[..., :2].reshape(-1, 2)
         return (xz - point.to(xz)).abs().sum(-1).reshape(*pose.shape[:-1], 1)
 
-    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        batch = tensordict.batch_size
+    def should_intervene(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B, 1]``: always, or the deviation exceeds the threshold."""
         if self.always:
-            attend = torch.ones(*batch, 1, dtype=torch.bool, device=tensordict.device)
-        else:
-            attend = self.deviation(tensordict) > self.threshold
-            if self.sticky:
-                in_control = tensordict.get(keys.TEACHER_IN_CONTROL, None)
-                if in_control is None:
-                    raise KeyError(
-                        f"PurePursuitTeacher(sticky=True) reads {keys.TEACHER_IN_CONTROL!r}: "
-                        "append teacher_state_primer() to the env or pass sticky=False."
-                    )
-                attend = attend | in_control.reshape(*batch, 1).bool()
-        u = torch.where(attend, 0.0, torch.inf).to(torch.float32)
-        tensordict.set(keys.TEACHER_UNCERTAINTY, u)
-        return tensordict
+            return torch.ones(*tensordict.batch_size, 1, dtype=torch.bool)
+        return self.deviation(tensordict) > self.threshold
 
-    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def pursue(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The pure-pursuit action ``[*B, 2]``."""
         pose = self._read(tensordict, keys.ROBOT_POSE)
         s = self._read(tensordict, keys.LANE_ROUTE)[..., 0]
         flat = pose.reshape(-1, 3)
@@ -119,6 +108,4 @@ class PurePursuitTeacher(TeacherBase):
         kappa = 2 * lat / (f**2 + lat**2).clamp_min(1e-6)
         v = torch.full_like(kappa, self.speed)
         omega = (v * self.max_speed * kappa / self.max_yaw_rate).clamp(-1.0, 1.0)
-        action = torch.stack([v, omega], -1).reshape(*pose.shape[:-1], 2)
-        tensordict.set(keys.TEACHER_ACTION, action)
-        return tensordict
+        return torch.stack([v, omega], -1).reshape(*pose.shape[:-1], 2)
