@@ -19,7 +19,7 @@ from torchrl_upms.baselines import (
     TakeoverPolicy,
 )
 from torchrl_upms.mixing import RationalMixPolicy
-from torchrl_upms.teachers import TeacherBase
+from torchrl_upms.teachers import GatedTeacher, TeacherBase
 
 PAPER = list(TABLE_ORDER)
 
@@ -184,6 +184,24 @@ class TestRules:
         out = policy(td)
         assert out[keys.MIX_SOURCE].flatten().tolist() == [0, 1]
         assert out[keys.TEACHER_QUERIED].flatten().tolist() == [True, False]
+
+    def test_hg_dagger_hands_control_back(self):
+        # A sticky gated teacher attends while in control; the takeover follows its gate, so
+        # the teacher releases control where the gate no longer fires.
+        teacher = GatedTeacher(
+            lambda td: torch.ones(*td.batch_size, 2),
+            lambda td: td["x"] > 0.5,
+            sticky=True,
+            in_keys=["x"],
+        )
+        policy = TakeoverPolicy(teacher, Learner())
+        policy.set_episode(1)
+        td = make_td(3)
+        td["x"] = torch.tensor([[1.0], [0.0], [0.0]])
+        td[keys.TEACHER_IN_CONTROL] = torch.tensor([[True], [True], [False]])
+        out = policy(td)
+        assert out[keys.TEACHER_UNCERTAINTY].flatten().tolist() == [0.0, 0.0, math.inf]
+        assert out[keys.MIX_SOURCE].flatten().tolist() == [0, 1, 1]
 
 
 def labelled_batch():

@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 from torchrl_upms import keys
 from torchrl_upms.mix_policy import Decision, MixPolicyBase, is_deterministic
 from torchrl_upms.mixing import confidence
+from torchrl_upms.teachers import GatedTeacher
 
 
 def _decision(source: torch.Tensor, p_teacher: torch.Tensor, u_t, u_l) -> Decision:
@@ -163,8 +164,15 @@ class EnsembleDAggerPolicy(MixPolicyBase):
 
 
 class TakeoverPolicy(MixPolicyBase):
-    """HG-DAgger (Kelly et al. 2019): the gated teacher takes over wherever it attends
-    (finite ``U_T``), else the learner drives. Aggregate only takeover steps (its label rule).
+    """HG-DAgger (Kelly et al. 2019): the gated teacher takes over where it decides to, else the
+    learner drives; aggregate only takeover steps (its label rule).
+
+    With a :class:`~torchrl_upms.teachers.GatedTeacher` the takeover follows its gate
+    (``should_intervene``) without the sticky hold: the hold keeps the teacher attending while
+    it is in control, so under this rule, where nobody else hands control back, the teacher
+    would keep it until the episode ends. The teacher releases control when its gate does
+    (for the lane teacher: back within 4 cm of the lane centre). Other teachers take over
+    wherever their uncertainty is finite.
     """
 
     def __init__(self, teacher, learner, **kwargs) -> None:
@@ -173,4 +181,7 @@ class TakeoverPolicy(MixPolicyBase):
 
     def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
         acts = torch.isfinite(u_t)
+        if isinstance(self.teacher, GatedTeacher):
+            gate = torch.as_tensor(self.teacher.should_intervene(tensordict), dtype=torch.bool)
+            acts = acts & gate.reshape(u_t.shape).to(acts.device)
         return _decision(_pick(acts), acts.float(), u_t, u_l)
