@@ -139,7 +139,7 @@ class TestEndToEnd:
         for r in rows:
             assert r["frames"] == 96 and r["safety_violations"] is not None
             assert r["eval_out_of_bounds"] is not None and r["eval_laps"] is not None
-        assert len(t.dataset) == sum(r["rows"] for r in rows)
+        assert len(t.dataset) == sum(r["rows_added"] for r in rows)
         assert (tmp_path / "logs").exists()
 
     def test_camera(self, tmp_path):

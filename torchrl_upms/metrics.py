@@ -220,12 +220,12 @@ def per_episode_table(metrics: dict, episode: int, header: bool = False) -> str:
         "safety_violations",
         "penalties",
         "explorer_steps",
-        "rows",
+        "rows_added",
         "loss",
         "eval_out_of_bounds",
         "eval_laps",
     ]
-    widths = [7, 13, 17, 9, 14, 7, 9, 18, 9]
+    widths = [7, 13, 17, 9, 14, 10, 9, 18, 9]
     if header:
         return "  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))
     values = {"episode": episode, **metrics}

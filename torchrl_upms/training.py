@@ -26,7 +26,11 @@ from torchrl.record.loggers import CSVLogger, Logger
 from torchrl_upms import keys
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.algorithms import Algorithm, make_algorithm
-from torchrl_upms.collectors import RationalSamplingCollector, find_start_pose_env
+from torchrl_upms.collectors import (
+    MAX_FRAMES_PER_BATCH,
+    RationalSamplingCollector,
+    find_start_pose_env,
+)
 from torchrl_upms.explorers import AuthorsLaneExplorer, GaussianExplorer, UniformExplorer
 
 EXPLORERS = ("uniform", "gaussian", "authors")
@@ -213,7 +217,7 @@ class InteractiveTrainer:
         log_dir: str | Path = "runs",
         progress: bool = True,
         on_episode: Callable[[dict], None] | None = None,
-        max_frames_per_batch: int = 16384,
+        max_frames_per_batch: int = MAX_FRAMES_PER_BATCH,
     ) -> None:
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
         self.env = env() if not isinstance(env, EnvBase) else env
@@ -331,7 +335,6 @@ class InteractiveTrainer:
             "episode": episode,
             **metrics,
             "dataset_size": len(self.dataset),
-            "rows": metrics["rows_added"],
             "loss": loss,
         }
         last = episode == self.episodes - 1
