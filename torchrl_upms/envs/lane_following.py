@@ -325,8 +325,11 @@ class LaneFollowingEnv(EnvBase):
         return out
 
     # ------------------------------------------------------------------- step
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION).to(self.device).clamp(-1.0, 1.0)
+    def _advance(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Moves every robot one step; returns ``(speed, out_of_bounds)``, ``[N]`` each.
+
+        Differential-drive kinematics here; a subclass may step a simulator instead.
+        """
         v_cmd = action[:, 0] * self.max_speed
         w_cmd = action[:, 1] * self.max_yaw_rate
         half = w_cmd * WHEEL_DIST / 2
@@ -336,15 +339,28 @@ class LaneFollowingEnv(EnvBase):
         mid = self._angle + w * self.dt / 2
         self._pos = self._pos + (v * self.dt).unsqueeze(-1) * heading_vector(mid)
         self._angle = torch.remainder(self._angle + w * self.dt + math.pi, 2 * math.pi) - math.pi
+        return v, ~self.map.valid_pose(self._pos, self._angle)
+
+    def _reward(self, speed: torch.Tensor, lane: dict, out_of_bounds: torch.Tensor):
+        """Duckietown's ``speed * dot_dir - 10 |dist|``; -1000 out of bounds."""
+        reward = speed.abs() * lane["dot_dir"] - 10 * lane["dist"].abs()
+        return torch.where(out_of_bounds, REWARD_OUT_OF_BOUNDS, reward)
+
+    def _respawn(self, back: torch.Tensor) -> None:
+        """Puts the ``back`` robots at their episode's start pose."""
+        self._pos = torch.where(back.unsqueeze(-1), self._start[:, :2], self._pos)
+        self._angle = torch.where(back, self._start[:, 2], self._angle)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(keys.ACTION).to(self.device).clamp(-1.0, 1.0)
+        speed, out_of_bounds = self._advance(action)
         self._steps += 1
 
         route, heading_err, lane = self._measure()
+        reward = self._reward(speed, lane, out_of_bounds)
         penalty = (route["offset"] < -LANE_OFFSET * self.map.tile_size) | (
             torch.cos(heading_err) < 0
         )
-        out_of_bounds = ~self.map.valid_pose(self._pos, self._angle)
-        reward = v.abs() * lane["dot_dir"] - 10 * lane["dist"].abs()
-        reward = torch.where(out_of_bounds, REWARD_OUT_OF_BOUNDS, reward)
         ds = (
             torch.remainder(route["s"] - self._s + self.map.route_length / 2, self.map.route_length)
             - self.map.route_length / 2
@@ -354,9 +370,7 @@ class LaneFollowingEnv(EnvBase):
 
         measured = (route, heading_err, lane)
         if self.respawn == "start" and bool(out_of_bounds.any()):
-            back = out_of_bounds
-            self._pos = torch.where(back.unsqueeze(-1), self._start[:, :2], self._pos)
-            self._angle = torch.where(back, self._start[:, 2], self._angle)
+            self._respawn(out_of_bounds)
             measured = self._measure()  # the observation is taken at the restored poses
             self._s = measured[0]["s"]
             terminated = torch.zeros_like(out_of_bounds)
