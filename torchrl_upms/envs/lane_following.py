@@ -306,6 +306,7 @@ class LaneFollowingEnv(EnvBase):
             self._angle[idx] = poses[:, 2]
             self._steps[idx] = 0
             self._progress[idx] = 0.0
+            self._place(idx, poses)
             self._s[idx] = self.map.route_projection(poses[:, :2])["s"]
             if self.domain_rand:
                 u = torch.rand(len(idx), 2, 3, 1, generator=self.rng, device=self.device)
@@ -345,6 +346,9 @@ class LaneFollowingEnv(EnvBase):
         """Duckietown's ``speed * dot_dir - 10 |dist|``; -1000 out of bounds."""
         reward = speed.abs() * lane["dot_dir"] - 10 * lane["dist"].abs()
         return torch.where(out_of_bounds, REWARD_OUT_OF_BOUNDS, reward)
+
+    def _place(self, idx: torch.Tensor, poses: torch.Tensor) -> None:
+        """Hook: robots ``idx`` start at ``poses`` (a simulator-backed subclass moves them)."""
 
     def _respawn(self, back: torch.Tensor) -> None:
         """Puts the ``back`` robots at their episode's start pose."""

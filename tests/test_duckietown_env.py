@@ -1,0 +1,75 @@
+"""DuckietownSimEnv: the real simulator behind LaneFollowingEnv's keys.
+
+Runs only where the simulator is installed (the ``duckietown`` extra, in its own venv).
+"""
+
+import math
+import os
+
+import pytest
+import torch
+
+pytest.importorskip(
+    "gym_duckietown",
+    reason="the Duckietown simulator (duckietown extra) is not installed in this venv",
+)
+pytestmark = [pytest.mark.duckietown, pytest.mark.timeout(600)]
+os.environ.pop("DISPLAY", None)  # headless (EGL)
+
+from tensordict import TensorDict  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from torchrl_upms import keys  # noqa: E402
+from torchrl_upms.envs.duckietown import make_duckietown_env  # noqa: E402
+from torchrl_upms.envs.lane_following import LaneFollowingEnv  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = make_duckietown_env("udem1", seed=0)
+    yield env
+    env.close()
+
+
+def test_check_env_specs(env):
+    check_env_specs(env)
+
+
+def test_same_keys_as_lane_following(env):
+    ours = LaneFollowingEnv("udem1", num_envs=1, seed=0)
+    assert set(env.observation_spec.keys(True, True)) == set(ours.observation_spec.keys(True, True))
+    assert env.action_spec.shape == ours.action_spec.shape
+    td = env.reset()
+    assert td["pixels"].shape == (1, 3, 60, 80) and td["pixels"].dtype == torch.uint8
+
+
+def test_explicit_start_pose_and_lane_pose_match_the_simulator(env):
+    poses = LaneFollowingEnv("udem1", seed=0).sample_start_poses(
+        1, torch.Generator().manual_seed(3)
+    )
+    td = env.reset(TensorDict({keys.START_POSE: poses}, [1]))
+    torch.testing.assert_close(td[keys.ROBOT_POSE], poses, atol=1e-5, rtol=0)
+    sim = env.sim
+    lane = sim.get_lane_pos2(sim.cur_pos, sim.cur_angle)
+    dist, angle, dot_dir = td[keys.LANE_POSE][0].tolist()
+    assert dist == pytest.approx(lane.dist, abs=1e-5)
+    assert angle == pytest.approx(lane.angle_rad, abs=1e-4)
+    assert dot_dir == pytest.approx(lane.dot_dir, abs=1e-5)
+
+
+def test_leaving_the_road_respawns_at_start(env):
+    poses = LaneFollowingEnv("udem1", seed=0).sample_start_poses(
+        1, torch.Generator().manual_seed(4)
+    )
+    poses[0, 2] -= math.pi / 2  # face the right edge of the road
+    td = env.reset(TensorDict({keys.START_POSE: poses}, [1]))
+    for _ in range(200):
+        td["action"] = torch.tensor([[1.0, 0.0]])
+        td = env.step(td)
+        nxt = td["next"]
+        assert not nxt["terminated"].any()
+        if nxt[keys.OUT_OF_BOUNDS].any():
+            torch.testing.assert_close(nxt[keys.ROBOT_POSE], poses, atol=1e-5, rtol=0)
+            return
+        td = nxt
+    pytest.fail("never left the road")
