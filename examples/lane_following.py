@@ -88,6 +88,14 @@ def make_env(num_envs: int, seed: int):
     return LaneFollowingEnv(args.map, num_envs=num_envs, obs=args.obs, seed=seed)
 
 
+def make_teacher():
+    if args.env == "duckietown":
+        from torchrl_upms.envs.duckietown import make_duckietown_teacher
+
+        return make_duckietown_teacher(args.map)
+    return PurePursuitTeacher(args.map)
+
+
 def make_learner():
     if args.obs == "camera":
         return make_camera_learner(mc=args.mc)
@@ -106,7 +114,7 @@ for name in algorithms:
         eval_env = make_env(args.eval_envs, seed + 10_000)
         trainer = InteractiveTrainer(
             env,
-            PurePursuitTeacher(env.base_env.map),
+            make_teacher(),
             make_learner(),
             name,
             episodes=args.episodes,

@@ -20,7 +20,7 @@ from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_upms import keys  # noqa: E402
-from torchrl_upms.envs.duckietown import make_duckietown_env  # noqa: E402
+from torchrl_upms.envs.duckietown import make_duckietown_env, make_duckietown_teacher  # noqa: E402
 from torchrl_upms.envs.lane_following import LaneFollowingEnv  # noqa: E402
 
 
@@ -73,3 +73,18 @@ def test_leaving_the_road_respawns_at_start(env):
             return
         td = nxt
     pytest.fail("never left the road")
+
+
+def test_teacher_drives_without_leaving_the_road(env):
+    teacher = make_duckietown_teacher(always=True, sticky=False)
+    poses = LaneFollowingEnv("udem1", seed=0).sample_start_poses(
+        1, torch.Generator().manual_seed(11)
+    )
+    td = env.reset(TensorDict({keys.START_POSE: poses}, [1]))
+    out_of_bounds = 0
+    for _ in range(512):
+        td["action"] = teacher(td)[keys.TEACHER_ACTION]
+        td = env.step(td)["next"]
+        out_of_bounds += int(td[keys.OUT_OF_BOUNDS].sum())
+    assert out_of_bounds == 0
+    assert td[keys.LANE_PROGRESS].item() > 0.3 * env.map.route_length

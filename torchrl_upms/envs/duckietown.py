@@ -25,8 +25,14 @@ import torch.nn.functional as F
 
 from torchrl_upms.envs.duckietown_compat import apply_numpy_shim
 from torchrl_upms.envs.lane_following import LaneFollowingEnv
+from torchrl_upms.envs.teachers import PurePursuitTeacher
 
 SIM_CAMERA = (120, 160)  # the simulator renders at this size; the learner sees camera_size
+YAW_GAIN = 4.0  # omega = 1 asks the simulator for angle 4 (its dynamics turn ~0.42 rad/s per unit)
+# Measured on the simulator (udem1, straight drive, steady state after 20 steps at 30 frames/s):
+SIM_SPEED_PER_V = 0.683  # m/s per unit of v (v = 0.3 -> 0.205 m/s; v = 0.5 -> 0.341 m/s)
+SIM_YAW_PER_ANGLE = 0.42  # rad/s per unit of the simulator's angle command at v = 0.3
+SIM_TEACHER_SPEED = 0.3  # v of the pure-pursuit teacher: 0 out-of-bounds from 5 starts (v = 0.5: 3)
 
 
 class DuckietownSimEnv(LaneFollowingEnv):
@@ -38,6 +44,9 @@ class DuckietownSimEnv(LaneFollowingEnv):
         camera_size: ``(H, W)`` of ``"pixels"``, resized from the simulator's 120x160 with
             ``torch.nn.functional.interpolate`` (area).
         frame_skip: simulator steps per env step.
+        yaw_gain: the simulator's ``angle`` command is ``omega * yaw_gain``: its dynamics turn
+            only about 0.42 rad/s per unit of ``angle`` (measured), too little for udem1's
+            tightest curve (radius 0.18 m) at a useful speed within ``[-1, 1]``.
         seed: the seed of the simulator and of the start-pose generator.
         respawn: ``"start"`` (the paper's protocol) or ``"none"``.
         max_steps: truncate after that many steps.
@@ -53,9 +62,11 @@ class DuckietownSimEnv(LaneFollowingEnv):
         seed: int | None = None,
         respawn: str = "start",
         max_steps: int | None = None,
+        yaw_gain: float = YAW_GAIN,
         **sim_kwargs,
     ) -> None:
         apply_numpy_shim()
+        self.yaw_gain = float(yaw_gain)
         from gym_duckietown.envs import DuckietownEnv
 
         sim_kwargs.setdefault("domain_rand", False)
@@ -97,7 +108,8 @@ class DuckietownSimEnv(LaneFollowingEnv):
         self._angle = torch.tensor([self.sim.cur_angle], dtype=torch.float32, device=self.device)
 
     def _advance(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        frame, reward, done, info = self.sim.step(action[0].cpu().numpy().astype(np.float64))
+        command = action[0].cpu().double().numpy() * np.array([1.0, self.yaw_gain])
+        frame, reward, done, info = self.sim.step(command)
         self._frame = frame
         self._sim_reward = float(reward)
         self._read_pose()
@@ -123,6 +135,28 @@ class DuckietownSimEnv(LaneFollowingEnv):
     def close(self, *args, **kwargs) -> None:
         self.sim.close()
         super().close(*args, **kwargs)
+
+
+def make_duckietown_teacher(
+    map_name: str = "udem1",
+    *,
+    speed: float = SIM_TEACHER_SPEED,
+    yaw_gain: float = YAW_GAIN,
+    **kwargs,
+) -> PurePursuitTeacher:
+    """The pure-pursuit teacher with the simulator's measured speed and yaw scales.
+
+    At ``v = 0.3`` (0.2 m/s) it drove udem1 for 512 steps from 5 random start poses with no
+    out-of-bounds (a third of a lap: the simulator's robot is slower than the paper's 512-step
+    lap implies); at ``v = 0.5`` it left the road from 3 of them.
+    """
+    return PurePursuitTeacher(
+        map_name,
+        speed=speed,
+        max_speed=SIM_SPEED_PER_V,
+        max_yaw_rate=SIM_YAW_PER_ANGLE * yaw_gain,
+        **kwargs,
+    )
 
 
 def make_duckietown_env(
