@@ -88,3 +88,16 @@ def test_teacher_drives_without_leaving_the_road(env):
         out_of_bounds += int(td[keys.OUT_OF_BOUNDS].sum())
     assert out_of_bounds == 0
     assert td[keys.LANE_PROGRESS].item() > 0.3 * env.map.route_length
+
+
+def test_several_simulators_in_a_serial_env():
+    envs = make_duckietown_env("loop_empty", seed=0, num_envs=2)
+    try:
+        check_env_specs(envs)
+        rollout = envs.rollout(5, break_when_any_done=False)
+        assert rollout.batch_size == (2, 1, 5)  # 2 simulators of batch [1], 5 steps
+        assert rollout["next", "pixels"].shape == (2, 1, 5, 3, 60, 80)
+        first = rollout[..., 0][keys.ROBOT_POSE]
+        assert not torch.equal(first[0], first[1])  # different seeds, different starts
+    finally:
+        envs.close()
