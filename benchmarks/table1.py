@@ -1,0 +1,117 @@
+"""The paper's Table I: every algorithm x seeds, on the built-in env or the real simulator.
+
+The paper's protocol by default: udem1, 10 episodes x 512 steps, one robot, camera 60x80,
+episode 0 the teacher's alone, the same start poses for every algorithm. Resumable: each
+(algorithm, seed) writes OUT/runs/NAME-seedS/metrics.csv when it finishes (a finished pair is
+skipped on the next call) and checkpoints after every episode (an unfinished pair resumes).
+Writes OUT/metrics.csv, OUT/table.md (mean +- std across seeds) and OUT/fig3.png.
+
+    python benchmarks/table1.py --env lane --seeds 3
+    python benchmarks/table1.py --env duckietown --seeds 3      # the duckietown extra
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+from torchrl.envs import TransformedEnv
+from tqdm.auto import tqdm
+
+from torchrl_upms import teacher_state_primer
+from torchrl_upms.algorithms import TABLE_ORDER, algorithm_names, make_algorithm
+from torchrl_upms.envs.lane_following import LaneFollowingEnv
+from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.metrics import (
+    plot_fig3,
+    read_metrics_csv,
+    summarize,
+    summary_markdown,
+    write_metrics_csv,
+)
+from torchrl_upms.models import make_camera_learner
+from torchrl_upms.training import InteractiveTrainer
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--env", default="lane", choices=["lane", "duckietown"])
+parser.add_argument("--map", default="udem1")
+parser.add_argument("--algorithms", default="all", help="comma-separated names, or 'all'")
+parser.add_argument("--seeds", type=int, default=3)
+parser.add_argument("--episodes", type=int, default=10)
+parser.add_argument("--horizon", type=int, default=512)
+parser.add_argument("--epochs", type=int, default=10)
+parser.add_argument("--eval-envs", type=int, default=4)
+parser.add_argument("--threads", type=int, default=None)
+parser.add_argument("--out", default=None, help="default: runs/table1_ENV")
+args = parser.parse_args()
+
+if args.threads:
+    torch.set_num_threads(args.threads)
+names = (
+    [a for a in TABLE_ORDER if a in algorithm_names()]
+    if args.algorithms == "all"
+    else (args.algorithms.split(","))
+)
+for name in names:
+    make_algorithm(name)  # fails early on a typo, listing the known names
+out = Path(args.out or f"runs/table1_{args.env}")
+
+
+def make_env(num_envs: int, seed: int):
+    if args.env == "duckietown":
+        from torchrl_upms.envs.duckietown import make_duckietown_env
+
+        return make_duckietown_env(args.map, seed=seed, num_envs=num_envs)
+    return LaneFollowingEnv(args.map, num_envs=num_envs, seed=seed)
+
+
+def make_teacher():
+    if args.env == "duckietown":
+        from torchrl_upms.envs.duckietown import make_duckietown_teacher
+
+        return make_duckietown_teacher(args.map)
+    return PurePursuitTeacher(args.map)
+
+
+pairs = [(name, seed) for name in names for seed in range(args.seeds)]
+wall: dict[tuple[str, int], float] = {}
+for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
+    run_dir = out / "runs" / f"{name}-seed{seed}"
+    if (run_dir / "metrics.csv").exists():
+        continue
+    started = time.time()
+    torch.manual_seed(seed)
+    env = TransformedEnv(make_env(1, seed), teacher_state_primer())
+    trainer = InteractiveTrainer(
+        env,
+        make_teacher(),
+        make_camera_learner(),
+        name,
+        episodes=args.episodes,
+        horizon=args.horizon,
+        epochs=args.epochs,
+        seed=seed,
+        eval_env=make_env(args.eval_envs, seed + 10_000),
+        eval_every=args.episodes,
+        checkpoint_dir=run_dir / "checkpoint",
+        log_dir=run_dir / "logs",
+        progress=False,
+    )
+    try:
+        rows = trainer.train(resume=True)
+    finally:
+        trainer.close()
+    write_metrics_csv(rows, run_dir / "metrics.csv")
+    wall[(name, seed)] = time.time() - started
+    tqdm.write(f"{name} seed {seed}: {wall[(name, seed)]:.0f} s")
+
+rows = read_metrics_csv(*sorted((out / "runs").glob("*/metrics.csv")))
+rows = [r for r in rows if r["algorithm"] in names and int(r["seed"]) < args.seeds]
+write_metrics_csv(rows, out / "metrics.csv")
+table = summary_markdown(summarize(rows, names), seeds=args.seeds)
+(out / "table.md").write_text(table + "\n")
+plot_fig3(rows, out / "fig3.png")
+print(table)
+print(f"\nwrote {out / 'metrics.csv'}, {out / 'table.md'} and {out / 'fig3.png'}")
