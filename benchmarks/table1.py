@@ -42,7 +42,12 @@ parser.add_argument("--seeds", type=int, default=3)
 parser.add_argument("--episodes", type=int, default=10)
 parser.add_argument("--horizon", type=int, default=512)
 parser.add_argument("--epochs", type=int, default=10)
-parser.add_argument("--eval-envs", type=int, default=4)
+parser.add_argument(
+    "--eval-envs",
+    type=int,
+    default=None,
+    help="robots in the final evaluation (default: 4 on lane, 1 simulator)",
+)
 parser.add_argument("--threads", type=int, default=None)
 parser.add_argument("--out", default=None, help="default: runs/table1_ENV")
 args = parser.parse_args()
@@ -57,6 +62,7 @@ names = (
 for name in names:
     make_algorithm(name)  # fails early on a typo, listing the known names
 out = Path(args.out or f"runs/table1_{args.env}")
+eval_envs = args.eval_envs or (4 if args.env == "lane" else 1)
 
 
 def make_env(num_envs: int, seed: int):
@@ -93,7 +99,7 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         horizon=args.horizon,
         epochs=args.epochs,
         seed=seed,
-        eval_env=make_env(args.eval_envs, seed + 10_000),
+        eval_env=make_env(eval_envs, seed + 10_000),
         eval_every=args.episodes,
         checkpoint_dir=run_dir / "checkpoint",
         log_dir=run_dir / "logs",

@@ -226,3 +226,18 @@ class TestOtherEnvs:
         assert rows[0]["interventions"] == 50
         assert all(r["penalties"] is None and r["safety_violations"] is None for r in rows)
         assert t.start_poses(0) is None
+
+
+class TestBatchedEnvs:
+    def test_serial_env_of_lane_envs(self, tmp_path):
+        from torchrl.envs import SerialEnv
+
+        from torchrl_upms.collectors import find_start_pose_env
+
+        envs = SerialEnv(2, lambda: LaneFollowingEnv(num_envs=1, obs="state", seed=1))
+        assert find_start_pose_env(envs) is None  # no recursion into the workers
+        assert find_start_pose_env(lane_env()) is not None
+        learner = make_state_learner(STATE_DIM)
+        result = evaluate(learner, envs, horizon=8)
+        assert result["eval_out_of_bounds"] is not None and result["eval_laps"] is None
+        envs.close()

@@ -17,7 +17,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.metrics import EpisodeTally
@@ -36,11 +36,14 @@ def _chunk_steps(horizon: int, num_envs: int, max_frames: int) -> int:
 
 
 def find_start_pose_env(env: EnvBase):
-    """The env (or base env under transforms) that has ``set_start_poses``, or None."""
+    """The env (or base env under transforms) that has ``set_start_poses``, or None.
+
+    Looks at classes, not instances: batched envs forward unknown attributes to their workers.
+    """
     while env is not None:
-        if hasattr(env, "set_start_poses"):
+        if callable(getattr(type(env), "set_start_poses", None)):
             return env
-        env = getattr(env, "base_env", None)
+        env = env.base_env if isinstance(env, TransformedEnv) else None
     return None
 
 

@@ -134,8 +134,7 @@ def evaluate(
                 last = step
                 td = next_td
         laps = None
-        base = getattr(env, "base_env", env)
-        tile_map = getattr(base, "map", None)
+        tile_map = getattr(pose_env, "map", None)
         if keys.LANE_PROGRESS in set(last.keys(True, True)) and tile_map is not None:
             laps = float(last.get(keys.LANE_PROGRESS).mean()) / tile_map.route_length
         return {
