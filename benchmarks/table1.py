@@ -22,8 +22,7 @@ from tqdm.auto import tqdm
 
 from torchrl_upms import teacher_state_primer
 from torchrl_upms.algorithms import TABLE_ORDER, algorithm_names, make_algorithm
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.metrics import (
     plot_fig3,
     read_metrics_csv,
@@ -65,22 +64,6 @@ out = Path(args.out or f"runs/table1_{args.env}")
 eval_envs = args.eval_envs or (4 if args.env == "lane" else 1)
 
 
-def make_env(num_envs: int, seed: int):
-    if args.env == "duckietown":
-        from torchrl_upms.envs.duckietown import make_duckietown_env
-
-        return make_duckietown_env(args.map, seed=seed, num_envs=num_envs)
-    return LaneFollowingEnv(args.map, num_envs=num_envs, seed=seed)
-
-
-def make_teacher():
-    if args.env == "duckietown":
-        from torchrl_upms.envs.duckietown import make_duckietown_teacher
-
-        return make_duckietown_teacher(args.map)
-    return PurePursuitTeacher(args.map)
-
-
 pairs = [(name, seed) for name in names for seed in range(args.seeds)]
 wall: dict[tuple[str, int], float] = {}
 for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
@@ -89,17 +72,17 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         continue
     started = time.time()
     torch.manual_seed(seed)
-    env = TransformedEnv(make_env(1, seed), teacher_state_primer())
+    env = TransformedEnv(make_env(args.env, args.map, seed=seed), teacher_state_primer())
     trainer = InteractiveTrainer(
         env,
-        make_teacher(),
+        make_teacher(args.env, args.map),
         make_camera_learner(),
         name,
         episodes=args.episodes,
         horizon=args.horizon,
         epochs=args.epochs,
         seed=seed,
-        eval_env=make_env(eval_envs, seed + 10_000),
+        eval_env=make_env(args.env, args.map, num_envs=eval_envs, seed=seed + 10_000),
         eval_every=args.episodes,
         checkpoint_dir=run_dir / "checkpoint",
         log_dir=run_dir / "logs",

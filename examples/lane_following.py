@@ -22,8 +22,8 @@ from tqdm.auto import tqdm
 
 from torchrl_upms import teacher_state_primer
 from torchrl_upms.algorithms import algorithm_names, make_algorithm
-from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.envs.lane_following import STATE_DIM
+from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.metrics import (
     per_episode_table,
     plot_fig3,
@@ -76,26 +76,6 @@ out.mkdir(parents=True, exist_ok=True)
 
 
 # ---------------------------------------------------------------------------- envs
-def make_env(num_envs: int, seed: int):
-    if args.env == "duckietown":
-        try:
-            from torchrl_upms.envs.duckietown import make_duckietown_env
-        except ImportError as err:
-            raise SystemExit(
-                f"--env duckietown is not available in this install ({err}); use --env lane."
-            ) from err
-        return make_duckietown_env(args.map, seed=seed, num_envs=num_envs)
-    return LaneFollowingEnv(args.map, num_envs=num_envs, obs=args.obs, seed=seed)
-
-
-def make_teacher():
-    if args.env == "duckietown":
-        from torchrl_upms.envs.duckietown import make_duckietown_teacher
-
-        return make_duckietown_teacher(args.map)
-    return PurePursuitTeacher(args.map)
-
-
 def make_learner():
     if args.obs == "camera":
         return make_camera_learner(mc=args.mc)
@@ -110,11 +90,16 @@ for name in algorithms:
         print(f"\n== {name}, seed {seed}: {make_algorithm(name).description}")
         print(per_episode_table({}, 0, header=True))
         torch.manual_seed(seed)
-        env = TransformedEnv(make_env(args.num_envs, seed), teacher_state_primer())
-        eval_env = make_env(args.eval_envs, seed + 10_000)
+        env = TransformedEnv(
+            make_env(args.env, args.map, num_envs=args.num_envs, obs=args.obs, seed=seed),
+            teacher_state_primer(),
+        )
+        eval_env = make_env(
+            args.env, args.map, num_envs=args.eval_envs, obs=args.obs, seed=seed + 10_000
+        )
         trainer = InteractiveTrainer(
             env,
-            make_teacher(),
+            make_teacher(args.env, args.map),
             make_learner(),
             name,
             episodes=args.episodes,

@@ -302,3 +302,15 @@ class TestIntegration:
             assert torch.equal(queried, torch.isfinite(batch[keys.TEACHER_UNCERTAINTY]))
             acts = (batch[keys.MIX_SOURCE] == keys.SOURCE_TEACHER).squeeze(-1)
             assert torch.equal(batch["action"][acts], batch[keys.TEACHER_ACTION][acts])
+
+
+class TestMake:
+    def test_kinds(self):
+        from torchrl_upms.envs.make import make_env, make_teacher
+
+        assert make_env("lane", "udem1", num_envs=3, obs="state").batch_size == (3,)
+        assert isinstance(make_teacher("lane", "udem1"), PurePursuitTeacher)
+        with pytest.raises(ValueError, match="'carla'.*lane.*duckietown"):
+            make_env("carla", "udem1")
+        with pytest.raises(ValueError, match="only has a camera"):
+            make_env("duckietown", "udem1", obs="state")
