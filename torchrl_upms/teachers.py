@@ -130,11 +130,6 @@ class GatedTeacher(TeacherBase):
             in_keys.append(keys.TEACHER_IN_CONTROL)
         self.in_keys = in_keys
 
-    @staticmethod
-    def make_primer() -> TensorDictPrimer:
-        """The transform a sticky teacher needs on its env (see :func:`teacher_state_primer`)."""
-        return teacher_state_primer()
-
     def attending(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Bool ``[*B, 1]``: where the teacher attends (``U_T = 0``)."""
         batch = tensordict.batch_size
