@@ -7,10 +7,19 @@ steps, hands every batch to the aggregated dataset and tallies the episode's met
 
 It works with any TorchRL env whose batches carry what the policy and the label rule read;
 ``"penalty"`` and ``"out_of_bounds"`` are optional (their metrics are then ``None``).
+
+Collection scales through TorchRL's own backends: ``backend="process"`` (a
+``MultiSyncCollector`` of ``num_collectors`` worker processes) or ``backend="ray"`` (a
+``RayCollector`` of ``num_collectors`` actors), always synchronous, so an episode is the same
+``horizon`` steps on every worker. The batches, the aggregation and the metrics stay in the
+calling process. Before every episode the collector calls ``update_policy_weights_()``: the
+learner's weights and the policy's ``schedule`` buffer (episode index, horizon) reach every
+worker, which is how a worker's DAgger beta or teacher-only first episode follow the trainer.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -24,6 +33,7 @@ from torchrl_upms.metrics import EpisodeTally
 from torchrl_upms.mix_policy import MixPolicyBase
 
 MAX_FRAMES_PER_BATCH = 16384
+BACKENDS = ("direct", "process", "ray")
 
 
 def _chunk_steps(horizon: int, num_envs: int, max_frames: int) -> int:
@@ -51,13 +61,27 @@ class RationalSamplingCollector:
     """Runs the interactive-learning episode protocol with a mixing policy.
 
     Args:
-        env: a TorchRL env (batched or not), or a callable making one.
+        env: a TorchRL env (batched or not), or a callable making one. The ``"process"`` and
+            ``"ray"`` backends need the callable, defined in an importable module (workers
+            unpickle it); every worker makes its own env with it.
         policy: a :class:`~torchrl_upms.mix_policy.MixPolicyBase` (told the episode index and
             horizon before each episode) or any policy module.
         horizon: steps per episode.
         max_frames_per_batch: batches hold at most this many frames (an episode of
             ``horizon`` steps is split into equal chunks that divide it).
+        backend: ``"direct"`` (one ``Collector`` in this process), ``"process"`` or ``"ray"``
+            (TorchRL's multi-process and Ray collectors, synchronous).
+        num_collectors: workers of the ``"process"``/``"ray"`` backends (default 2).
+        backend_options: passed to TorchRL's collector as ``backend_options`` (e.g. Ray's
+            ``remote_configs`` or ``ray_init_config``).
+        seed: seeds the collector's envs (TorchRL's ``set_seed``: each worker gets its own
+            seed derived from it); None leaves them as made.
+        local_env: with ``"process"``/``"ray"``, an env made by the same factory, read for the
+            batch size and specs (saves making one here); never stepped.
         collector_kwargs: extra arguments of ``torchrl.collectors.Collector``.
+
+    Explicit start poses (``start_poses`` of :meth:`episode`) need the direct backend: with
+    workers, every env draws its start poses from its own seeded generator.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -83,26 +107,66 @@ class RationalSamplingCollector:
         *,
         horizon: int,
         max_frames_per_batch: int = MAX_FRAMES_PER_BATCH,
+        backend: str = "direct",
+        num_collectors: int | None = None,
+        backend_options: dict | None = None,
+        seed: int | None = None,
+        local_env: EnvBase | None = None,
         collector_kwargs: dict | None = None,
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}.")
-        self.env = env() if not isinstance(env, EnvBase) else env
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r} is not one of {BACKENDS}.")
+        remote = backend != "direct"
+        if remote and isinstance(env, EnvBase):
+            raise TypeError(
+                f"backend={backend!r} needs an env factory (a callable defined in an importable "
+                f"module, made again in every worker), got an env instance "
+                f"({type(env).__name__})."
+            )
+        if not remote and (num_collectors not in (None, 1) or backend_options):
+            raise ValueError(
+                "num_collectors and backend_options need backend='process' or 'ray', "
+                f"got backend={backend!r}."
+            )
+        self.backend = backend
+        self.num_collectors = int(num_collectors or 2) if remote else 1
+        if self.num_collectors < 1:
+            raise ValueError(f"num_collectors must be >= 1, got {num_collectors}.")
+        # With workers this local env only tells the batch size and specs; it is never stepped.
+        if isinstance(env, EnvBase):
+            local_env = env
+        self._owns_env = local_env is None
+        self.env = local_env if local_env is not None else env()
         self.policy = policy
         self.horizon = int(horizon)
-        self.num_envs = max(1, self.env.batch_size.numel())
+        self.envs_per_collector = max(1, self.env.batch_size.numel())
+        self.num_envs = self.envs_per_collector * self.num_collectors
         self.steps_per_batch = _chunk_steps(self.horizon, self.num_envs, max_frames_per_batch)
         kwargs = {"auto_register_policy_transforms": False, **(collector_kwargs or {})}
         if isinstance(policy, MixPolicyBase):  # the collector calls it once at init
             policy.set_episode(0, self.horizon)
+        if backend == "ray":  # the per-actor collectors take the Collector arguments
+            kwargs = {"collector_kwargs": kwargs}
+        if remote:
+            kwargs.update(
+                backend=backend,
+                num_collectors=self.num_collectors,
+                sync=True,
+                backend_options=dict(backend_options or {}),
+            )
         self.collector = Collector(
-            self.env,
+            env if remote else self.env,
             policy,
             frames_per_batch=self.num_envs * self.steps_per_batch,
-            total_frames=-1,
+            # RayCollector reads -1 as "no frames", not "endless"
+            total_frames=sys.maxsize if remote else -1,
             **kwargs,
         )
-        self._start_env = find_start_pose_env(self.env)
+        if seed is not None:
+            self.collector.set_seed(int(seed))
+        self._start_env = None if remote else find_start_pose_env(self.env)
 
     def episode(
         self, episode: int, start_poses: torch.Tensor | None = None
@@ -114,12 +178,26 @@ class RationalSamplingCollector:
             if self._start_env is None:
                 raise ValueError(
                     f"start_poses were given but {type(self.env).__name__} has no "
-                    "set_start_poses(); pass start_poses=None for this env."
+                    "set_start_poses() reachable with backend="
+                    f"{self.backend!r}; pass start_poses=None (workers' envs draw their own)."
                 )
             self._start_env.set_start_poses(start_poses)
-        self.collector.reset()
+        if self.backend != "direct":
+            self.collector.update_policy_weights_()
+        self._reset_envs()
         for _ in range(self.horizon // self.steps_per_batch):
-            yield self.collector.next()
+            batch = self.collector.next()
+            if batch is None:
+                raise RuntimeError(f"The {self.backend!r} collector stopped mid-episode.")
+            yield batch
+
+    def _reset_envs(self) -> None:
+        if self.backend == "ray":  # RayCollector has no reset(): reset every actor's collector
+            import ray
+
+            ray.get([worker.reset.remote() for worker in self.collector.remote_collectors])
+        else:
+            self.collector.reset()
 
     def run_episode(
         self,
@@ -143,5 +221,10 @@ class RationalSamplingCollector:
         return metrics
 
     def shutdown(self) -> None:
-        """Stops the underlying collector (the env is left open for the caller)."""
-        self.collector.shutdown(close_env=False)
+        """Stops the collector and its workers (an env passed as an instance stays open)."""
+        if self.backend == "direct":
+            self.collector.shutdown(close_env=False)
+        else:
+            self.collector.shutdown()
+        if self._owns_env and not self.env.is_closed:
+            self.env.close()

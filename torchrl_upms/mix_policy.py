@@ -118,6 +118,10 @@ class MixPolicyBase(TensorDictModuleBase):
         self.episode = 0
         self.horizon: int | None = None
         self.teacher_only = False
+        # (episode, horizon or -1, generation): a buffer, so that TorchRL's weight sync carries
+        # the schedule to policy copies in process or Ray workers (see set_episode).
+        self.register_buffer("schedule", torch.tensor([0, -1, 0], dtype=torch.int64))
+        self._schedule_seen = (0, -1, 0)
         produced = {
             keys.TEACHER_UNCERTAINTY,
             keys.TEACHER_ACTION,
@@ -181,9 +185,26 @@ class MixPolicyBase(TensorDictModuleBase):
 
     # -------------------------------------------------------------- schedule
     def set_episode(self, episode: int, horizon: int | None = None) -> None:
-        """Tells the policy a new episode starts (its schedule may depend on it)."""
-        self.episode = int(episode)
-        self.horizon = horizon
+        """Tells the policy a new episode starts (its schedule may depend on it).
+
+        The episode is written into the ``schedule`` buffer (with a generation counter), and
+        every :meth:`forward` compares it with the last one it saw: a copy of this policy in
+        another process picks the new episode up from its first call after a weight update
+        (``collector.update_policy_weights_()``), with no other channel.
+        """
+        generation = int(self.schedule[2]) + 1
+        value = [int(episode), -1 if horizon is None else int(horizon), generation]
+        self.schedule.copy_(torch.tensor(value, dtype=torch.int64))
+        self._sync_schedule()
+
+    def _sync_schedule(self) -> None:
+        seen = tuple(self.schedule.tolist())
+        if seen == self._schedule_seen:
+            return
+        self._schedule_seen = seen
+        episode, horizon, _ = seen
+        self.episode = episode
+        self.horizon = None if horizon < 0 else horizon
         self.teacher_only = self.teacher_first_episode and self.episode == 0
         self.on_episode_start()
 
@@ -228,6 +249,7 @@ class MixPolicyBase(TensorDictModuleBase):
 
     # --------------------------------------------------------------- forward
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._sync_schedule()
         batch = tensordict.batch_size
         if self.lazy_teacher:
             self.teacher.uncertainty_step(tensordict)

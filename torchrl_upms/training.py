@@ -27,6 +27,7 @@ from torchrl_upms import keys
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.algorithms import Algorithm, make_algorithm
 from torchrl_upms.collectors import (
+    BACKENDS,
     MAX_FRAMES_PER_BATCH,
     RationalSamplingCollector,
     find_start_pose_env,
@@ -174,6 +175,17 @@ class InteractiveTrainer:
         log_dir: where the default CSV logger writes.
         progress: show a progress bar (tqdm).
         on_episode: called with each episode's metrics row (e.g. to print a table).
+        max_frames_per_batch: the collector's largest batch (an episode is split into chunks).
+        backend: ``"direct"``, ``"process"`` or ``"ray"``: where the envs run (see
+            :class:`~torchrl_upms.collectors.RationalSamplingCollector`); the other two need
+            ``env`` as a factory in an importable module. Training, aggregation and metrics
+            stay in this process; the learner's weights reach the workers before every episode.
+        num_collectors: workers of the ``"process"``/``"ray"`` backends (default 2).
+        backend_options: passed to TorchRL's collector (e.g. Ray's ``remote_configs``).
+
+    With workers, start poses are not scheduled (each worker's env draws its own, seeded from
+    ``seed``), and a resumed run restores the learner, optimizer and every aggregated row but
+    not the workers' env RNGs: it loses no data but is not bit-identical to an uninterrupted one.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -217,8 +229,22 @@ class InteractiveTrainer:
         progress: bool = True,
         on_episode: Callable[[dict], None] | None = None,
         max_frames_per_batch: int = MAX_FRAMES_PER_BATCH,
+        backend: str = "direct",
+        num_collectors: int | None = None,
+        backend_options: dict | None = None,
     ) -> None:
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r} is not one of {BACKENDS}.")
+        if backend != "direct" and isinstance(env, EnvBase):
+            raise TypeError(
+                f"backend={backend!r} needs env as a factory (a callable in an importable "
+                f"module, made again in every worker), got an env instance ({type(env).__name__})."
+            )
+        self.backend = backend
+        self.num_collectors = int(num_collectors or 2) if backend != "direct" else 1
+        self.backend_options = backend_options
+        self._env_factory = env if backend != "direct" else None
         self.env = env() if not isinstance(env, EnvBase) else env
         self.teacher = teacher
         self.learner = learner
@@ -244,7 +270,7 @@ class InteractiveTrainer:
         self.policy = self.algorithm.make_policy(
             teacher, learner, explorer if self.algorithm.explorer else None
         )
-        self.num_envs = max(1, self.env.batch_size.numel())
+        self.num_envs = max(1, self.env.batch_size.numel()) * self.num_collectors
         self.dataset = AggregatedDataset(
             list(learner.in_keys),
             max_size=self.episodes * self.horizon * self.num_envs,
@@ -263,7 +289,10 @@ class InteractiveTrainer:
 
     # ------------------------------------------------------------ start poses
     def start_poses(self, episode: int, env: EnvBase | None = None) -> torch.Tensor | None:
-        """The start poses of ``episode`` (None if the env cannot take start poses)."""
+        """The start poses of ``episode`` (None if the env cannot take start poses, and for
+        the training env with the ``"process"``/``"ray"`` backends)."""
+        if env is None and self.backend != "direct":
+            return None
         pose_env = find_start_pose_env(env or self.env)
         if pose_env is None:
             return None
@@ -275,11 +304,17 @@ class InteractiveTrainer:
         """Runs the remaining episodes; returns one metrics row per episode (all of them)."""
         torch.manual_seed(self.seed)
         if self._collector is None:
+            remote = self.backend != "direct"
             self._collector = RationalSamplingCollector(
-                self.env,
+                self._env_factory if remote else self.env,
                 self.policy,
                 horizon=self.horizon,
                 max_frames_per_batch=self._max_frames_per_batch,
+                backend=self.backend,
+                num_collectors=self.num_collectors if remote else None,
+                backend_options=self.backend_options,
+                seed=self.seed if remote else None,
+                local_env=self.env if remote else None,
             )
         start = 0
         if resume and self.checkpoint_dir is not None and self._checkpoint_path().exists():
@@ -350,7 +385,8 @@ class InteractiveTrainer:
 
     def _env_rngs(self) -> list[torch.Generator]:
         out = []
-        for env in (self.env, self.eval_env):
+        trained = self.env if self.backend == "direct" else None  # workers' RNGs stay there
+        for env in (trained, self.eval_env):
             base = find_start_pose_env(env) if env is not None else None
             if base is not None and isinstance(getattr(base, "rng", None), torch.Generator):
                 out.append(base.rng)
