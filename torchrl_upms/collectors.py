@@ -156,12 +156,13 @@ class RationalSamplingCollector:
                 sync=True,
                 backend_options=dict(backend_options or {}),
             )
+        frames = self.num_envs * self.steps_per_batch
         self.collector = Collector(
             env if remote else self.env,
             policy,
-            frames_per_batch=self.num_envs * self.steps_per_batch,
-            # RayCollector reads -1 as "no frames", not "endless"
-            total_frames=sys.maxsize if remote else -1,
+            frames_per_batch=frames,
+            # RayCollector reads -1 as "no frames", not "endless": a huge multiple of the batch
+            total_frames=frames * (sys.maxsize // frames) if remote else -1,
             **kwargs,
         )
         if seed is not None:

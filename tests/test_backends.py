@@ -1,0 +1,216 @@
+"""The collector and trainer on TorchRL's process and Ray backends (Pendulum-v1).
+
+The env and policy pieces come from importable modules (``torchrl_upms.envs.pendulum``):
+workers unpickle them. Ray tests are marked ``ray`` and need the ``ray`` extra.
+"""
+
+import os
+import tempfile
+import time
+
+import pytest
+import torch
+from torch import nn
+from torchrl.envs import SerialEnv
+
+from torchrl_upms import InteractiveTrainer, MCDropoutUncertainty, keys
+from torchrl_upms.algorithms import make_algorithm
+from torchrl_upms.collectors import RationalSamplingCollector
+from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.metrics import EPISODE_METRICS
+
+HORIZON = 40
+
+
+def make_serial_pendulums() -> SerialEnv:
+    return SerialEnv(2, make_pendulum_env)
+
+
+def deterministic_learner(seed: int = 0) -> MCDropoutUncertainty:
+    """No dropout: the learner's action is a pure function of its weights."""
+    torch.manual_seed(seed)
+    net = nn.Sequential(nn.Linear(3, 32), nn.Tanh(), nn.Linear(32, 1))
+    return MCDropoutUncertainty(net, num_samples=2)
+
+
+def make_policy(learner, name: str = "upms-ne"):
+    return make_algorithm(name).make_policy(make_pendulum_teacher(sticky=True), learner, None)
+
+
+def check_learner_matches(collector, learner) -> None:
+    """The workers' learner actions equal this process's learner on the same observations."""
+    batches = list(collector.episode(5))
+    for batch in batches:
+        with torch.no_grad():
+            local = learner.module(batch.get(keys.OBSERVATION))
+        torch.testing.assert_close(batch.get(keys.LEARNER_ACTION), local)
+
+
+@pytest.mark.timeout(300)
+class TestProcessBackend:
+    def test_same_metric_keys_and_counts_as_direct(self):
+        results = {}
+        for backend in ("direct", "process"):
+            learner = deterministic_learner()
+            env = make_serial_pendulums if backend == "direct" else make_pendulum_env
+            collector = RationalSamplingCollector(
+                env, make_policy(learner), horizon=HORIZON, backend=backend, seed=0
+            )
+            try:
+                results[backend] = [collector.run_episode(e) for e in range(2)]
+            finally:
+                collector.shutdown()
+        direct, process = results["direct"], results["process"]
+        for d, p in zip(direct, process, strict=True):
+            assert d.keys() == p.keys() == {*EPISODE_METRICS, "rows_added", "num_envs"}
+            assert d["frames"] == p["frames"] == 2 * HORIZON
+            assert d["num_envs"] == p["num_envs"] == 2
+            assert d["safety_violations"] is p["safety_violations"] is None
+            total = p["teacher_steps"] + p["learner_steps"] + p["explorer_steps"]
+            assert total == p["frames"]
+        # Episode 0 is the teacher's everywhere, on both backends: the schedule reached the
+        # workers; in episode 1 the learner drives somewhere (the same rule on both).
+        assert direct[0]["interventions"] == process[0]["interventions"] == 2 * HORIZON
+        assert direct[1]["learner_steps"] > 0 and process[1]["learner_steps"] > 0
+
+    def test_trainer_weights_reach_workers(self, tmp_path):
+        learner = deterministic_learner()
+        trainer = InteractiveTrainer(
+            make_pendulum_env,
+            make_pendulum_teacher(sticky=True),
+            learner,
+            "upms-ne-sl",
+            episodes=3,
+            horizon=HORIZON,
+            epochs=2,
+            backend="process",
+            num_collectors=2,
+            log_dir=tmp_path,
+            progress=False,
+        )
+        before = [p.detach().clone() for p in learner.parameters()]
+        try:
+            rows = trainer.train()
+            assert [r["frames"] for r in rows] == [2 * HORIZON] * 3
+            assert rows[0]["interventions"] == 2 * HORIZON
+            assert len(trainer.dataset) == sum(r["rows_added"] for r in rows)
+            assert any(not torch.equal(a, b) for a, b in zip(before, learner.parameters()))
+            check_learner_matches(trainer._collector, learner)
+        finally:
+            trainer.close()
+
+    def test_bad_arguments(self):
+        policy = make_policy(deterministic_learner())
+        with pytest.raises(ValueError, match="backend='threads' is not one of"):
+            RationalSamplingCollector(make_pendulum_env, policy, horizon=4, backend="threads")
+        with pytest.raises(TypeError, match="needs an env factory"):
+            RationalSamplingCollector(make_pendulum_env(), policy, horizon=4, backend="process")
+        with pytest.raises(ValueError, match="num_collectors and backend_options need"):
+            RationalSamplingCollector(make_pendulum_env, policy, horizon=4, num_collectors=2)
+        with pytest.raises(TypeError, match="needs env as a factory"):
+            InteractiveTrainer(
+                make_pendulum_env(),
+                make_pendulum_teacher(),
+                deterministic_learner(),
+                "upms",
+                backend="ray",
+                log_dir=tempfile.mkdtemp(),
+            )
+
+    def test_start_poses_need_the_direct_backend(self):
+        collector = RationalSamplingCollector(
+            make_pendulum_env, make_policy(deterministic_learner()), horizon=4, backend="process"
+        )
+        try:
+            with pytest.raises(ValueError, match="start_poses were given"):
+                next(collector.episode(0, start_poses=torch.zeros(2, 3)))
+        finally:
+            collector.shutdown()
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    # Loopback only, no usage stats: set before ray is imported.
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    ray = pytest.importorskip("ray", reason="ray (the ray extra) is not installed in this venv")
+    with tempfile.TemporaryDirectory(prefix="ray-") as tmp:
+        ray.init(
+            address="local",
+            num_cpus=2,
+            include_dashboard=False,
+            _temp_dir=tmp,
+            log_to_driver=False,
+        )
+        try:
+            yield ray
+        finally:
+            ray.shutdown()
+
+
+def wait_for_free_cpus(ray, cpus: int, timeout: float = 30.0) -> bool:
+    """Ray frees an actor's resources shortly after it exits."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if ray.available_resources().get("CPU", 0) == cpus:
+            return True
+        time.sleep(0.2)
+    return False
+
+
+RAY_OPTIONS = {"remote_configs": {"num_cpus": 1, "memory": 1 << 30}}
+
+
+@pytest.mark.ray
+@pytest.mark.timeout(400)
+class TestRayBackend:
+    def test_keys_weights_schedule_and_shutdown(self, ray_cluster):
+        learner = deterministic_learner()
+        policy = make_policy(learner)
+        collector = RationalSamplingCollector(
+            make_pendulum_env,
+            policy,
+            horizon=HORIZON,
+            backend="ray",
+            num_collectors=2,
+            backend_options=RAY_OPTIONS,
+            seed=0,
+        )
+        try:
+            first = collector.run_episode(0)
+            assert first["frames"] == first["interventions"] == 2 * HORIZON
+            assert first.keys() == {*EPISODE_METRICS, "rows_added", "num_envs"}
+            batch = next(collector.episode(1))
+            for key in (keys.MIX_SOURCE, keys.MIX_P_TEACHER, keys.TEACHER_QUERIED):
+                assert key in batch.keys(True, True)
+            # New weights reach the actors at the next episode.
+            with torch.no_grad():
+                learner.module[-1].bias.add_(1.0)
+            check_learner_matches(collector, learner)
+            assert ray_cluster.available_resources().get("CPU", 0) == 0  # the 2 actors
+        finally:
+            collector.shutdown()
+        assert wait_for_free_cpus(ray_cluster, 2)  # the actors are gone
+
+    def test_trainer_on_ray(self, ray_cluster, tmp_path):
+        trainer = InteractiveTrainer(
+            make_pendulum_env,
+            make_pendulum_teacher(sticky=True),
+            deterministic_learner(),
+            "upms-ne-sl",
+            episodes=2,
+            horizon=HORIZON,
+            epochs=1,
+            backend="ray",
+            num_collectors=2,
+            backend_options=RAY_OPTIONS,
+            log_dir=tmp_path,
+            progress=False,
+        )
+        try:
+            rows = trainer.train()
+        finally:
+            trainer.close()
+        assert [r["frames"] for r in rows] == [2 * HORIZON] * 2
+        assert rows[1]["learner_steps"] > 0
+        assert len(trainer.dataset) == sum(r["rows_added"] for r in rows)
