@@ -94,7 +94,9 @@ class TestProcessBackend:
             assert [r["frames"] for r in rows] == [2 * HORIZON] * 3
             assert rows[0]["interventions"] == 2 * HORIZON
             assert len(trainer.dataset) == sum(r["rows_added"] for r in rows)
-            assert any(not torch.equal(a, b) for a, b in zip(before, learner.parameters()))
+            assert any(
+                not torch.equal(a, b) for a, b in zip(before, learner.parameters(), strict=True)
+            )
             check_learner_matches(trainer._collector, learner)
         finally:
             trainer.close()
