@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -90,15 +90,21 @@ def evaluate(
     *,
     horizon: int = 512,
     start_poses: torch.Tensor | None = None,
+    seed: int | None = None,
+    action_key: NestedKey = keys.LEARNER_ACTION,
 ) -> dict[str, float | None]:
     """The learner alone, deterministic (eval mode), for ``horizon`` steps.
 
     Args:
-        learner: writes ``("learner", "action")``.
+        learner: writes ``action_key`` (a teacher module works too, with
+            ``action_key=("teacher", "action")``: the teacher's own score on the same starts).
         env: the env (every env of its batch is one robot); with ``respawn="start"`` each
             out-of-bounds event is counted and the robot goes on from its start pose.
         horizon: steps.
         start_poses: held-out start poses ``[num_envs, 3]`` (envs with ``set_start_poses``).
+        seed: ``env.set_seed(seed)`` before the reset: fixed evaluation starts for envs that
+            draw their own (e.g. gymnasium envs).
+        action_key: where ``learner`` writes the action to execute.
 
     Returns:
         Per robot means: ``eval_out_of_bounds`` (events), ``eval_penalties`` (steps),
@@ -113,6 +119,8 @@ def evaluate(
             if pose_env is None:
                 raise ValueError("start_poses given but the env has no set_start_poses().")
             pose_env.set_start_poses(start_poses)
+        if seed is not None:
+            env.set_seed(int(seed))
         td = env.reset()
         robots = max(1, env.batch_size.numel())
         sums: dict[str, float] = {"oob": 0.0, "pen": 0.0, "dist": 0.0, "ret": 0.0}
@@ -120,7 +128,7 @@ def evaluate(
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(horizon):
                 learner(td)
-                td.set(keys.ACTION, td.get(keys.LEARNER_ACTION))
+                td.set(keys.ACTION, td.get(action_key))
                 td, next_td = env.step_and_maybe_reset(td)
                 step = td.get("next")
                 present = set(step.keys(True, True))
@@ -171,6 +179,8 @@ class InteractiveTrainer:
             held-out start poses (seed ``start_pose_seed + 100000``).
         eval_horizon: steps of each evaluation (defaults to ``horizon``).
         eval_every: evaluate after every ``eval_every``-th episode and after the last one.
+            Envs without start poses are evaluated from ``eval_env.set_seed(eval_seed)``
+            (:attr:`eval_seed` = ``start_pose_seed + 100000``): the same starts every time.
         storage: ``"memory"`` or ``"memmap"`` for the aggregated rows.
         log_dir: where the default CSV logger writes.
         progress: show a progress bar (tqdm).
@@ -257,6 +267,7 @@ class InteractiveTrainer:
         self.eval_env = eval_env
         self.eval_horizon = int(eval_horizon or horizon)
         self.eval_every = max(1, int(eval_every))
+        self.eval_seed = self.start_pose_seed + EVAL_SEED_OFFSET
         self.progress = progress
         self.on_episode = on_episode
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir is not None else None
@@ -375,7 +386,13 @@ class InteractiveTrainer:
         if self.eval_env is not None and (last or (episode + 1) % self.eval_every == 0):
             poses = self.start_poses(EVAL_SEED_OFFSET, self.eval_env)
             row.update(
-                evaluate(self.learner, self.eval_env, horizon=self.eval_horizon, start_poses=poses)
+                evaluate(
+                    self.learner,
+                    self.eval_env,
+                    horizon=self.eval_horizon,
+                    start_poses=poses,
+                    seed=self.eval_seed if poses is None else None,
+                )
             )
         return row
 

@@ -11,13 +11,15 @@ moving fast (``|theta'| > 1.5``): the gate a human would use to catch a falling 
 
 from __future__ import annotations
 
+import gymnasium as gym
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import GymEnv, TransformedEnv
+from torchrl.envs import GymEnv, GymWrapper, TransformedEnv
 
 from torchrl_upms import keys
 from torchrl_upms.teachers import GatedTeacher, teacher_state_primer
 
+ENV_ID = "Pendulum-v1"
 CATCH_ANGLE = 0.6  # rad: below it, PD; above it, energy pumping
 GATE_ANGLE = 0.4  # rad: the teacher attends beyond it
 GATE_SPEED = 1.5  # rad/s: ... or beyond this angular speed
@@ -64,14 +66,31 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
     )
 
 
-def make_pendulum_env(**kwargs) -> TransformedEnv:
-    """``GymEnv("Pendulum-v1")`` with :func:`~torchrl_upms.teachers.teacher_state_primer`.
+def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
+    """``Pendulum-v1`` with :func:`~torchrl_upms.teachers.teacher_state_primer`.
 
-    A module-level factory, so it can be handed to multi-process collectors.
+    ``num_envs > 1`` wraps gymnasium's synchronous vector env (``gym.make_vec``, same-step
+    autoreset): one TorchRL env of batch ``[num_envs]`` stepped in one call, in this process.
+    A module-level factory, so it can be handed to multi-process and Ray collectors (with
+    arguments through ``functools.partial``).
 
     Examples:
         >>> env = make_pendulum_env()
         >>> env.reset()["teacher", "in_control"].shape
         torch.Size([1])
+        >>> make_pendulum_env(num_envs=4).batch_size
+        torch.Size([4])
     """
-    return TransformedEnv(GymEnv("Pendulum-v1", **kwargs), teacher_state_primer())
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}.")
+    if num_envs == 1:
+        base = GymEnv(ENV_ID, **kwargs)
+    else:
+        vector = gym.make_vec(
+            ENV_ID,
+            num_envs=num_envs,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+        )
+        base = GymWrapper(vector, **kwargs)
+    return TransformedEnv(base, teacher_state_primer())

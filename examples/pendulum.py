@@ -1,0 +1,146 @@
+"""Safe interactive imitation learning on gymnasium's Pendulum-v1 (UPMS beyond lane following).
+
+A scripted teacher (energy swing-up, then a PD law that catches and holds the pole upright)
+attends only while the pole is far from upright (|theta| > 0.4 rad) or moving fast
+(|theta'| > 1.5 rad/s), and stays in control once it has stepped in until the mixing rule
+hands back (sticky). An MLP learner with MC dropout shares control with it; the chosen
+algorithm decides who acts and what is aggregated; the learner trains after every episode.
+Prints, per algorithm, the expert queries, the steps the teacher executed, and the learner's
+return alone on fixed evaluation seeds beside the teacher's on the same seeds. Writes
+OUT/metrics.csv.
+
+    python examples/pendulum.py                               # UPMS, 10 episodes x 200 steps
+    python examples/pendulum.py --algorithm all --episodes 5
+    python examples/pendulum.py --backend process --num-collectors 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_upms import keys
+from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.metrics import write_metrics_csv
+from torchrl_upms.models import make_state_learner
+from torchrl_upms.training import InteractiveTrainer, evaluate
+
+
+def main() -> None:
+    # ------------------------------------------------------------------------ flags
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--algorithm",
+        default="upms",
+        help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
+    )
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--horizon", type=int, default=200, help="Pendulum-v1 truncates at 200")
+    parser.add_argument("--num-envs", type=int, default=4, help="pendulums per collector")
+    parser.add_argument("--eval-envs", type=int, default=8, help="fixed evaluation seeds")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=10)
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
+    parser.add_argument("--backend", default="direct", choices=["direct", "process", "ray"])
+    parser.add_argument("--num-collectors", type=int, default=2, help="workers (process / ray)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
+    parser.add_argument("--out", default="runs/pendulum")
+    args = parser.parse_args()
+
+    algorithms = algorithm_names() if args.algorithm == "all" else args.algorithm.split(",")
+    for name in algorithms:
+        make_algorithm(name)  # fails early, listing the known names, on a typo
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ray_options = {}
+    if args.backend == "ray":
+        import ray
+
+        ray.init(address="local", num_cpus=args.num_collectors, include_dashboard=False)
+        ray_options = {"remote_configs": {"num_cpus": 1}}
+
+    # ------------------------------------------------------------------------ envs
+    # A factory from an importable module: process and Ray workers make their own envs with it.
+    env_factory = functools.partial(make_pendulum_env, num_envs=args.num_envs)
+    eval_env = make_pendulum_env(num_envs=args.eval_envs)
+    EVAL_SEED = 100_000
+
+    # The teacher alone on the evaluation seeds: the score the learner is measured against.
+    teacher_score = evaluate(
+        make_pendulum_teacher(),
+        eval_env,
+        horizon=args.horizon,
+        seed=EVAL_SEED,
+        action_key=keys.TEACHER_ACTION,
+    )["eval_return"]
+
+    # ------------------------------------------------------------------------ runs
+    rows: list[dict] = []
+    summary: list[tuple[str, int, int, int, float]] = []
+    started = time.time()
+    for name in algorithms:
+        torch.manual_seed(args.seed)
+        learner = make_state_learner(3, action_dim=1, hidden=(128, 128))
+        trainer = InteractiveTrainer(
+            env_factory if args.backend != "direct" else env_factory(),
+            make_pendulum_teacher(sticky=True),
+            learner,
+            name,
+            # The paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits the torque law
+            # (swing-up and catch, with a switch between them) far better with Adam.
+            optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
+            episodes=args.episodes,
+            horizon=args.horizon,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            explorer="gaussian",
+            seed=args.seed,
+            backend=args.backend,
+            num_collectors=args.num_collectors if args.backend != "direct" else None,
+            backend_options=ray_options or None,
+            log_dir=out / "logs",
+            progress=False,
+        )
+        try:
+            run = trainer.train()
+        finally:
+            trainer.close()
+        learner_score = evaluate(trainer.learner, eval_env, horizon=args.horizon, seed=EVAL_SEED)[
+            "eval_return"
+        ]
+        run[-1]["eval_return"] = learner_score
+        rows += run
+        queries = sum(r["interventions"] for r in run)
+        executed = sum(r["teacher_steps"] for r in run)
+        frames = sum(r["frames"] for r in run)
+        summary.append((name, queries, executed, frames, learner_score))
+        print(
+            f"{name:>16}: {queries:5d} expert queries, teacher executed {executed:5d} of "
+            f"{frames} steps; learner alone {learner_score:8.1f} vs teacher {teacher_score:8.1f}"
+        )
+
+    # ------------------------------------------------------------------------ outputs
+    write_metrics_csv(rows, out / "metrics.csv")
+    print(
+        f"\nPendulum-v1, {args.episodes} x {args.horizon} steps x {args.num_envs} envs "
+        f"({args.backend}); return on {args.eval_envs} fixed seeds; {time.time() - started:.0f} s\n"
+    )
+    print("| algorithm | expert queries | teacher steps | learner return | teacher return |")
+    print("|---|---|---|---|---|")
+    for name, queries, executed, frames, score in summary:
+        print(f"| {name} | {queries} | {executed} / {frames} | {score:.1f} | {teacher_score:.1f} |")
+    print(f"\nwrote {out / 'metrics.csv'}")
+    if args.backend == "ray":
+        ray.shutdown()
+
+
+if __name__ == "__main__":  # process workers re-import this file: run only as a script
+    main()
