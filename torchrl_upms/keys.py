@@ -20,6 +20,10 @@ ACTION: NestedKey = "action"
 LANE_POSE: NestedKey = ("lane", "pose")  # [dist, angle, dot_dir]
 LANE_ROUTE: NestedKey = ("lane", "route")  # [s (m along the route), offset, heading error]
 LANE_PROGRESS: NestedKey = ("lane", "progress")  # metres driven along the route this episode
+# CarRacing's privileged keys (torchrl_upms.envs.car_racing).
+TRACK_AHEAD: NestedKey = ("track", "ahead")  # [K, 2] centre-line points ahead, car frame
+TRACK_PROGRESS: NestedKey = ("track", "progress")  # [1] share of the lap's tiles visited
+CAR_SPEED: NestedKey = ("car", "speed")  # [1] units/s
 ROBOT_POSE: NestedKey = ("robot", "pose")  # [x, z, angle] (privileged)
 START_POSE: NestedKey = ("robot", "start_pose")  # [x, z, angle]: the episode's start pose
 PENALTY: NestedKey = "penalty"  # bool

@@ -70,8 +70,10 @@ class LaneCNNTrunk(nn.Module):
         self.net.to(memory_format=torch.channels_last)
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        x = pixels.contiguous(memory_format=torch.channels_last)
-        return self.net(x).flatten(1)
+        """``[*B, 3, H, W]`` (any batch dims, or none) -> features ``[*B, F]``."""
+        batch = pixels.shape[:-3]
+        x = pixels.reshape(-1, *pixels.shape[-3:]).contiguous(memory_format=torch.channels_last)
+        return self.net(x).flatten(1).reshape(*batch, -1)
 
 
 def mlp_head(in_features: int, hidden: Sequence[int], out_features: int, dropout: float):

@@ -1,0 +1,160 @@
+"""Safe interactive imitation learning on gymnasium's CarRacing-v3, learner from pixels.
+
+The teacher has privileged access to the track (pure pursuit on the centre line, speed from
+the curvature ahead) and attends while the car is more than 2 units off the centre line or
+heading more than 0.35 rad off it, staying in control once it has stepped in until the mixing
+rule hands back. The learner sees only the 96x96 frames, resized with torch (64x64 by
+default), through a CNN with MC dropout. ``"out_of_bounds"`` marks the step on which the car
+leaves the road. Prints, per algorithm, the expert queries, the steps the teacher executed,
+the safety violations, and the learner's return alone on fixed tracks beside the teacher's.
+Writes OUT/metrics.csv. Needs the ``box2d`` extra.
+
+    python examples/car_racing.py                             # UPMS, 10 episodes x 1000 steps
+    python examples/car_racing.py --algorithm upms,dagger --episodes 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_upms import keys
+from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
+from torchrl_upms.metrics import write_metrics_csv
+from torchrl_upms.models import make_camera_learner
+from torchrl_upms.training import InteractiveTrainer, evaluate
+
+
+def main() -> None:
+    # ------------------------------------------------------------------------ flags
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--algorithm",
+        default="upms",
+        help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
+    )
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--horizon", type=int, default=1000, help="CarRacing's time limit")
+    parser.add_argument("--image-size", type=int, nargs=2, default=(64, 64), metavar=("H", "W"))
+    parser.add_argument("--eval-episodes", type=int, default=3, help="fixed evaluation tracks")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=5)
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
+    parser.add_argument("--backend", default="direct", choices=["direct", "process", "ray"])
+    parser.add_argument("--num-collectors", type=int, default=2, help="workers (process / ray)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
+    parser.add_argument("--out", default="runs/car_racing")
+    args = parser.parse_args()
+
+    algorithms = algorithm_names() if args.algorithm == "all" else args.algorithm.split(",")
+    for name in algorithms:
+        make_algorithm(name)  # fails early, listing the known names, on a typo
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ray_options = {}
+    if args.backend == "ray":
+        import ray
+
+        ray.init(address="local", num_cpus=args.num_collectors, include_dashboard=False)
+        ray_options = {"remote_configs": {"num_cpus": 1}}
+
+    # ------------------------------------------------------------------------ envs
+    image_size = tuple(args.image_size)
+    steps = args.horizon
+    env_factory = functools.partial(
+        make_car_racing_env, image_size, max_episode_steps=args.horizon
+    )
+    eval_env = env_factory()
+    eval_seeds = [100_000 + i for i in range(args.eval_episodes)]
+
+    def score(actor, action_key=keys.LEARNER_ACTION) -> dict[str, float]:
+        """Mean return and leave-the-road events over the fixed evaluation tracks."""
+        runs = [
+            evaluate(actor, eval_env, horizon=steps, seed=seed, action_key=action_key)
+            for seed in eval_seeds
+        ]
+        return {
+            name: sum(r[name] for r in runs) / len(runs)
+            for name in ("eval_return", "eval_out_of_bounds")
+        }
+
+    teacher_score = score(
+        make_car_racing_teacher(always=True, sticky=False), action_key=keys.TEACHER_ACTION
+    )
+
+    # ------------------------------------------------------------------------ runs
+    rows: list[dict] = []
+    summary: list[tuple] = []
+    started = time.time()
+    for name in algorithms:
+        torch.manual_seed(args.seed)
+        learner = make_camera_learner(image_size, action_dim=3)
+        trainer = InteractiveTrainer(
+            env_factory if args.backend != "direct" else env_factory(),
+            make_car_racing_teacher(sticky=True),
+            learner,
+            name,
+            optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
+            episodes=args.episodes,
+            horizon=args.horizon,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            explorer="gaussian",
+            seed=args.seed,
+            backend=args.backend,
+            num_collectors=args.num_collectors if args.backend != "direct" else None,
+            backend_options=ray_options or None,
+            log_dir=out / "logs",
+            progress=True,
+        )
+        try:
+            run = trainer.train()
+        finally:
+            trainer.close()
+        learner_score = score(trainer.learner)
+        run[-1].update(learner_score)
+        rows += run
+        queries = sum(r["interventions"] for r in run)
+        executed = sum(r["teacher_steps"] for r in run)
+        violations = sum(r["safety_violations"] for r in run)
+        frames = sum(r["frames"] for r in run)
+        summary.append((name, queries, executed, frames, violations, learner_score))
+        print(
+            f"{name:>16}: {queries:6d} expert queries, teacher executed {executed:6d} of "
+            f"{frames} steps, {violations} safety violations; learner alone "
+            f"{learner_score['eval_return']:7.1f} vs teacher {teacher_score['eval_return']:7.1f}"
+        )
+
+    # ------------------------------------------------------------------------ outputs
+    write_metrics_csv(rows, out / "metrics.csv")
+    print(
+        f"\nCarRacing-v3, {args.episodes} x {args.horizon} steps, frames {image_size} "
+        f"({args.backend}); {len(eval_seeds)} fixed evaluation tracks; "
+        f"{time.time() - started:.0f} s\n"
+    )
+    print(
+        "| algorithm | expert queries | teacher steps | safety violations | learner return "
+        "| learner off-road | teacher return | teacher off-road |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    t_ret, t_off = teacher_score["eval_return"], teacher_score["eval_out_of_bounds"]
+    for name, queries, executed, frames, violations, s in summary:
+        print(
+            f"| {name} | {queries} | {executed} / {frames} | {violations} | "
+            f"{s['eval_return']:.1f} | {s['eval_out_of_bounds']:.2f} | {t_ret:.1f} | {t_off:.2f} |"
+        )
+    print(f"\nwrote {out / 'metrics.csv'}")
+    if args.backend == "ray":
+        ray.shutdown()
+
+
+if __name__ == "__main__":  # process workers re-import this file: run only as a script
+    main()
