@@ -69,9 +69,7 @@ def main() -> None:
     # ------------------------------------------------------------------------ envs
     image_size = tuple(args.image_size)
     steps = args.horizon
-    env_factory = functools.partial(
-        make_car_racing_env, image_size, max_episode_steps=args.horizon
-    )
+    env_factory = functools.partial(make_car_racing_env, image_size, max_episode_steps=args.horizon)
     eval_env = env_factory()
     eval_seeds = [100_000 + i for i in range(args.eval_episodes)]
 

@@ -28,9 +28,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import Bounded
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform
-from torchrl.data import Bounded
 
 from torchrl_upms import keys
 from torchrl_upms.teachers import GatedTeacher, teacher_state_primer
