@@ -4,6 +4,7 @@ The env and policy pieces come from importable modules (``torchrl_upms.envs.pend
 workers unpickle them. Ray tests are marked ``ray`` and need the ``ray`` extra.
 """
 
+import functools
 import os
 import tempfile
 import time
@@ -16,8 +17,10 @@ from torchrl.envs import SerialEnv
 from torchrl_upms import InteractiveTrainer, MCDropoutUncertainty, keys
 from torchrl_upms.algorithms import make_algorithm
 from torchrl_upms.collectors import RationalSamplingCollector
+from torchrl_upms.envs.make import make_primed_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.metrics import EPISODE_METRICS
+from torchrl_upms.models import make_camera_learner
 
 HORIZON = 40
 
@@ -42,7 +45,7 @@ def check_learner_matches(collector, learner) -> None:
     batches = list(collector.episode(5))
     for batch in batches:
         with torch.no_grad():
-            local = learner.module(batch.get(keys.OBSERVATION))
+            local = learner.predict(*[batch.get(key) for key in learner.in_keys])
         torch.testing.assert_close(batch.get(keys.LEARNER_ACTION), local)
 
 
@@ -193,6 +196,23 @@ class TestRayBackend:
         finally:
             collector.shutdown()
         assert wait_for_free_cpus(ray_cluster, 2)  # the actors are gone
+
+    def test_camera_learner_on_lane_following(self, ray_cluster):
+        # A CNN learner (its weights received over torch.distributed by the actors) on the
+        # built-in env, made in the actors by an importable factory.
+        learner = make_camera_learner(dropout=0.0, num_samples=2)
+        env_fn = functools.partial(make_primed_env, "lane", num_envs=2, obs="camera", seed=0)
+        policy = make_algorithm("upms-ne").make_policy(make_teacher("lane", "udem1"), learner, None)
+        collector = RationalSamplingCollector(
+            env_fn, policy, horizon=8, backend="ray", backend_options=RAY_OPTIONS
+        )
+        try:
+            assert collector.run_episode(0)["interventions"] == 2 * 2 * 8
+            with torch.no_grad():
+                learner.module[-1].bias.add_(0.5)
+            check_learner_matches(collector, learner)
+        finally:
+            collector.shutdown()
 
     def test_trainer_on_ray(self, ray_cluster, tmp_path):
         trainer = InteractiveTrainer(

@@ -8,10 +8,11 @@ Examples:
 
 from __future__ import annotations
 
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_upms.envs.lane_following import LaneFollowingEnv
 from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.teachers import teacher_state_primer
 
 ENV_KINDS = ("lane", "duckietown")
 
@@ -51,3 +52,25 @@ def make_teacher(kind: str, map_name: str) -> PurePursuitTeacher:
 
         return make_duckietown_teacher(map_name)
     return PurePursuitTeacher(map_name)
+
+
+def make_primed_env(
+    kind: str = "lane",
+    map_name: str = "udem1",
+    *,
+    num_envs: int = 1,
+    obs: str = "camera",
+    seed: int | None = None,
+) -> TransformedEnv:
+    """:func:`make_env` with :func:`~torchrl_upms.teachers.teacher_state_primer` appended: what
+    a sticky teacher needs. A module-level factory for the process and Ray backends (give it
+    its arguments with ``functools.partial``).
+
+    Examples:
+        >>> import functools
+        >>> factory = functools.partial(make_primed_env, num_envs=2, obs="state", seed=0)
+        >>> factory().reset()["teacher", "in_control"].shape
+        torch.Size([2, 1])
+    """
+    env = make_env(kind, map_name, num_envs=num_envs, obs=obs, seed=seed)
+    return TransformedEnv(env, teacher_state_primer())
