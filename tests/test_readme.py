@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from torchrl_upms.algorithms import REGISTRY
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
@@ -17,11 +19,14 @@ def test_readme_has_examples():
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_block_runs(index, tmp_path):
     cwd = os.getcwd()
+    registered = dict(REGISTRY)  # a block may register an algorithm: keep the registry as is
     os.chdir(tmp_path)  # the examples may write under runs/
     try:
         exec(compile(BLOCKS[index], f"README.md block {index}", "exec"), {})
     finally:
         os.chdir(cwd)
+        REGISTRY.clear()
+        REGISTRY.update(registered)
 
 
 def test_quickstart_test_command_is_the_ci_command():

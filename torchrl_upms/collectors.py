@@ -5,8 +5,11 @@ collector runs the episode protocol around it: every episode starts with a reset
 at the episode's start poses (when the env supports scheduled start poses), lasts ``horizon``
 steps, hands every batch to the aggregated dataset and tallies the episode's metrics.
 
-It works with any TorchRL env whose batches carry what the policy and the label rule read;
-``"penalty"`` and ``"out_of_bounds"`` are optional (their metrics are then ``None``).
+The env contract: any TorchRL env (batched or not) with an action spec and the keys the
+learner and the teacher read. ``"penalty"`` and ``"out_of_bounds"`` (``[*B, 1]`` per step)
+are optional: without them their metrics are ``None`` (unavailable), not zero. Start poses
+are optional too: an env (or the base env under transforms) with ``set_start_poses`` gets the
+same poses for every algorithm; any other env starts where its own seeded reset puts it.
 
 Collection scales through TorchRL's own backends: ``backend="process"`` (a
 ``MultiSyncCollector`` of ``num_collectors`` worker processes) or ``backend="ray"`` (a

@@ -8,6 +8,10 @@ batched forward, and write under ``prefix`` (``"learner"`` by default):
 * ``(prefix, "uncertainty")``: that variance reduced over action dims ``[*B, 1]``.
 
 The variance is the population variance over samples (``correction=0``).
+
+The learner contract: any module writing ``("learner", "action")`` and
+``("learner", "uncertainty")`` (``[*B, 1]``, ``>= 0``) on every row can be mixed; a
+``predict(*inputs)`` method (both estimators here have one) is what the trainer fits.
 """
 
 from __future__ import annotations
