@@ -28,6 +28,7 @@ from torchrl_upms.collectors import RationalSamplingCollector
 from torchrl_upms.envs.make import make_primed_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.explorers import UniformExplorer
+from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.models import make_camera_learner, make_state_learner
 
 
@@ -59,20 +60,10 @@ def main() -> None:
     }
     backends = ["direct", "process"] + ([] if args.no_ray else ["ray"])
 
-    ray_init_s = None
+    ray_init_s, ray_options = None, None
     if "ray" in backends:
-        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # loopback only
-        os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-        import ray
-
         started = time.perf_counter()
-        ray.init(
-            address="local",
-            num_cpus=2,
-            include_dashboard=False,
-            log_to_driver=False,
-            _temp_dir=tempfile.mkdtemp(prefix="ray-"),
-        )
+        ray_options = start_local_ray(2, temp_dir=tempfile.mkdtemp(prefix="ray-"))
         ray_init_s = time.perf_counter() - started
 
     print(
@@ -93,7 +84,7 @@ def main() -> None:
             local = env_fn()
             explorer = UniformExplorer(local.action_spec)
             policy = make_algorithm("upms").make_policy(teacher(), learner(), explorer)
-            options = {"remote_configs": {"num_cpus": 1}} if backend == "ray" else None
+            options = ray_options if backend == "ray" else None
             started = time.perf_counter()
             collector = RationalSamplingCollector(
                 env_fn if remote else local,
@@ -126,6 +117,8 @@ def main() -> None:
                 flush=True,
             )
     if ray_init_s is not None:
+        import ray
+
         ray.shutdown()
 
 

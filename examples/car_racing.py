@@ -25,6 +25,7 @@ import torch
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, make_algorithm
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
+from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.models import make_camera_learner
 from torchrl_upms.training import InteractiveTrainer, evaluate
@@ -59,12 +60,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ray_options = {}
-    if args.backend == "ray":
-        import ray
-
-        ray.init(address="local", num_cpus=args.num_collectors, include_dashboard=False)
-        ray_options = {"remote_configs": {"num_cpus": 1}}
+    # Ray: a local cluster on loopback with one CPU per actor (multi-node: see the README).
+    ray_options = start_local_ray(args.num_collectors) if args.backend == "ray" else None
 
     # ------------------------------------------------------------------------ envs
     image_size = tuple(args.image_size)
@@ -109,7 +106,7 @@ def main() -> None:
             seed=args.seed,
             backend=args.backend,
             num_collectors=args.num_collectors if args.backend != "direct" else None,
-            backend_options=ray_options or None,
+            backend_options=ray_options,
             log_dir=out / "logs",
             progress=True,
         )
@@ -151,6 +148,8 @@ def main() -> None:
         )
     print(f"\nwrote {out / 'metrics.csv'}")
     if args.backend == "ray":
+        import ray
+
         ray.shutdown()
 
 

@@ -26,6 +26,7 @@ import torch
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, make_algorithm
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.models import make_state_learner
 from torchrl_upms.training import InteractiveTrainer, evaluate
@@ -60,12 +61,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ray_options = {}
-    if args.backend == "ray":
-        import ray
-
-        ray.init(address="local", num_cpus=args.num_collectors, include_dashboard=False)
-        ray_options = {"remote_configs": {"num_cpus": 1}}
+    # Ray: a local cluster on loopback with one CPU per actor (multi-node: see the README).
+    ray_options = start_local_ray(args.num_collectors) if args.backend == "ray" else None
 
     # ------------------------------------------------------------------------ envs
     # A factory from an importable module: process and Ray workers make their own envs with it.
@@ -105,7 +102,7 @@ def main() -> None:
             seed=args.seed,
             backend=args.backend,
             num_collectors=args.num_collectors if args.backend != "direct" else None,
-            backend_options=ray_options or None,
+            backend_options=ray_options,
             log_dir=out / "logs",
             progress=False,
         )
@@ -139,6 +136,8 @@ def main() -> None:
         print(f"| {name} | {queries} | {executed} / {frames} | {score:.1f} | {teacher_score:.1f} |")
     print(f"\nwrote {out / 'metrics.csv'}")
     if args.backend == "ray":
+        import ray
+
         ray.shutdown()
 
 

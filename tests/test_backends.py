@@ -5,7 +5,6 @@ workers unpickle them. Ray tests are marked ``ray`` and need the ``ray`` extra.
 """
 
 import functools
-import os
 import tempfile
 import time
 
@@ -19,6 +18,7 @@ from torchrl_upms.algorithms import make_algorithm
 from torchrl_upms.collectors import RationalSamplingCollector
 from torchrl_upms.envs.make import make_primed_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import EPISODE_METRICS
 from torchrl_upms.models import make_camera_learner
 
@@ -135,20 +135,11 @@ class TestProcessBackend:
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    # Loopback only, no usage stats: set before ray is imported.
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
     ray = pytest.importorskip("ray", reason="ray (the ray extra) is not installed in this venv")
     with tempfile.TemporaryDirectory(prefix="ray-") as tmp:
-        ray.init(
-            address="local",
-            num_cpus=2,
-            include_dashboard=False,
-            _temp_dir=tmp,
-            log_to_driver=False,
-        )
+        options = start_local_ray(2, temp_dir=tmp, memory=1 << 30)
         try:
-            yield ray
+            yield ray, options
         finally:
             ray.shutdown()
 
@@ -163,13 +154,11 @@ def wait_for_free_cpus(ray, cpus: int, timeout: float = 30.0) -> bool:
     return False
 
 
-RAY_OPTIONS = {"remote_configs": {"num_cpus": 1, "memory": 1 << 30}}
-
-
 @pytest.mark.ray
 @pytest.mark.timeout(400)
 class TestRayBackend:
     def test_keys_weights_schedule_and_shutdown(self, ray_cluster):
+        ray, options = ray_cluster
         learner = deterministic_learner()
         policy = make_policy(learner)
         collector = RationalSamplingCollector(
@@ -178,7 +167,7 @@ class TestRayBackend:
             horizon=HORIZON,
             backend="ray",
             num_collectors=2,
-            backend_options=RAY_OPTIONS,
+            backend_options=options,
             seed=0,
         )
         try:
@@ -192,19 +181,20 @@ class TestRayBackend:
             with torch.no_grad():
                 learner.module[-1].bias.add_(1.0)
             check_learner_matches(collector, learner)
-            assert ray_cluster.available_resources().get("CPU", 0) == 0  # the 2 actors
+            assert ray.available_resources().get("CPU", 0) == 0  # the 2 actors
         finally:
             collector.shutdown()
-        assert wait_for_free_cpus(ray_cluster, 2)  # the actors are gone
+        assert wait_for_free_cpus(ray, 2)  # the actors are gone
 
     def test_camera_learner_on_lane_following(self, ray_cluster):
+        _, options = ray_cluster
         # A CNN learner (its weights received over torch.distributed by the actors) on the
         # built-in env, made in the actors by an importable factory.
         learner = make_camera_learner(dropout=0.0, num_samples=2)
         env_fn = functools.partial(make_primed_env, "lane", num_envs=2, obs="camera", seed=0)
         policy = make_algorithm("upms-ne").make_policy(make_teacher("lane", "udem1"), learner, None)
         collector = RationalSamplingCollector(
-            env_fn, policy, horizon=8, backend="ray", backend_options=RAY_OPTIONS
+            env_fn, policy, horizon=8, backend="ray", backend_options=options
         )
         try:
             assert collector.run_episode(0)["interventions"] == 2 * 2 * 8
@@ -215,6 +205,7 @@ class TestRayBackend:
             collector.shutdown()
 
     def test_trainer_on_ray(self, ray_cluster, tmp_path):
+        _, options = ray_cluster
         trainer = InteractiveTrainer(
             make_pendulum_env,
             make_pendulum_teacher(sticky=True),
@@ -225,7 +216,7 @@ class TestRayBackend:
             epochs=1,
             backend="ray",
             num_collectors=2,
-            backend_options=RAY_OPTIONS,
+            backend_options=options,
             log_dir=tmp_path,
             progress=False,
         )
