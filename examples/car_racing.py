@@ -93,7 +93,7 @@ def main() -> None:
         torch.manual_seed(args.seed)
         learner = make_camera_learner(image_size, action_dim=3)
         trainer = InteractiveTrainer(
-            env_factory if args.backend != "direct" else env_factory(),
+            env_factory,  # made (and seeded with --seed) by the trainer, or by each worker
             make_car_racing_teacher(sticky=True),
             learner,
             name,

@@ -87,7 +87,7 @@ def main() -> None:
         torch.manual_seed(args.seed)
         learner = make_state_learner(3, action_dim=1, hidden=(128, 128))
         trainer = InteractiveTrainer(
-            env_factory if args.backend != "direct" else env_factory(),
+            env_factory,  # made (and seeded with --seed) by the trainer, or by each worker
             make_pendulum_teacher(sticky=True),
             learner,
             name,

@@ -14,7 +14,8 @@ from torchrl_upms.envs.pendulum import (
     pendulum_should_intervene,
     pendulum_teacher_action,
 )
-from torchrl_upms.training import evaluate
+from torchrl_upms.models import make_state_learner
+from torchrl_upms.training import InteractiveTrainer, evaluate
 
 
 def teacher_rollout(num_envs: int, seed: int, steps: int = 200):
@@ -86,3 +87,30 @@ class TestPendulumTeacher:
         ]
         assert scores[0] == scores[1]  # fixed seeds, the same starts
         assert scores[0] > -400  # random torques score about -1200 on Pendulum-v1
+
+
+class TestPendulumTraining:
+    def run(self, seed: int, tmp_path) -> list[dict]:
+        torch.manual_seed(123)  # the learner's init: the same for every run here
+        trainer = InteractiveTrainer(
+            make_pendulum_env,  # a factory: the trainer makes the env and seeds it
+            make_pendulum_teacher(sticky=True),
+            make_state_learner(3, action_dim=1, hidden=(32,)),
+            "upms-ne",
+            episodes=2,
+            horizon=30,
+            epochs=1,
+            seed=seed,
+            log_dir=tmp_path,
+            progress=False,
+        )
+        try:
+            return trainer.train()
+        finally:
+            trainer.close()
+
+    def test_same_seed_same_result(self, tmp_path):
+        first, again, other = self.run(0, tmp_path), self.run(0, tmp_path), self.run(1, tmp_path)
+        assert first == again
+        assert [r["reward"] for r in first] != [r["reward"] for r in other]
+        assert first[0]["safety_violations"] is None  # Pendulum has no out_of_bounds

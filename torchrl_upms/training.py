@@ -161,7 +161,9 @@ class InteractiveTrainer:
     """Batched online interactive imitation learning (Alg. 3) with any registered algorithm.
 
     Args:
-        env: the training env (or a callable making it).
+        env: the training env, or a callable making it (then the env is seeded with
+            ``seed``: here for the direct backend, in every worker for the others; an env
+            instance is used as it was made).
         teacher: the teacher (a :class:`~torchrl_upms.teachers.TeacherBase` or module).
         learner: the learner module (e.g. :func:`~torchrl_upms.models.make_state_learner`).
         algorithm: a registered name or an :class:`~torchrl_upms.algorithms.Algorithm`.
@@ -255,7 +257,10 @@ class InteractiveTrainer:
         self.num_collectors = int(num_collectors or 2) if backend != "direct" else 1
         self.backend_options = backend_options
         self._env_factory = env if backend != "direct" else None
-        self.env = env() if not isinstance(env, EnvBase) else env
+        made_here = not isinstance(env, EnvBase)
+        self.env = env() if made_here else env
+        if made_here and backend == "direct":  # as the workers' envs are: seeded from `seed`
+            self.env.set_seed(int(seed))
         self.teacher = teacher
         self.learner = learner
         self.episodes = int(episodes)
