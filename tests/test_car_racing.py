@@ -83,6 +83,8 @@ class TestCarRacingTeacher:
     def test_gate(self, env):
         td = env.reset()
         teacher = make_car_racing_teacher(sticky=False)
+        assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == 0.0  # at rest
+        td[keys.CAR_SPEED] = torch.tensor([30.0])
         td[keys.LANE_POSE] = torch.tensor([0.5, 0.1, 1.0])
         assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == float("inf")
         td[keys.LANE_POSE] = torch.tensor([3.0, 0.1, 1.0])

@@ -17,7 +17,8 @@ width 6.67 units):
 :func:`make_car_racing_env` wraps it for TorchRL (``GymWrapper``), turns the frame
 channels-first and resizes it with torch to ``image_size``, and appends the teacher's state
 primer. :class:`CarRacingTeacher` is pure pursuit on ``("track", "ahead")`` with the speed
-set from the curvature ahead, gated like the lane teacher.
+set from the curvature ahead. It attends while the car is more than 2 units off the centre
+line, heading more than 0.35 rad off it, or slower than 10 units/s.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ TRACK_HALF_WIDTH = 40 / 6.0  # CarRacing's TRACK_WIDTH: from the centre line to 
 POINTS_AHEAD = 20
 GATE_DISTANCE = 2.0  # units from the centre line: the teacher attends beyond it
 GATE_HEADING = 0.35  # rad of heading error: ... or beyond this
+GATE_SPEED = 10.0  # units/s: ... or slower than this (a stalled car is not safe either)
 
 
 def _wrap(angle: np.ndarray | torch.Tensor):
@@ -229,9 +231,11 @@ def car_racing_teacher_action(tensordict: TensorDictBase) -> torch.Tensor:
 
 
 def car_racing_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
-    """Bool ``[*B, 1]``: more than 2 units off the centre line or heading 0.35 rad off."""
+    """Bool ``[*B, 1]``: more than 2 units off the centre line, heading 0.35 rad off, or
+    slower than 10 units/s (so the teacher also starts the car and takes over a stalled one)."""
     pose = tensordict.get(keys.LANE_POSE)
-    return (pose[..., 0:1].abs() > GATE_DISTANCE) | (pose[..., 1:2].abs() > GATE_HEADING)
+    off_line = (pose[..., 0:1].abs() > GATE_DISTANCE) | (pose[..., 1:2].abs() > GATE_HEADING)
+    return off_line | (tensordict.get(keys.CAR_SPEED) < GATE_SPEED)
 
 
 def _always(tensordict: TensorDictBase) -> torch.Tensor:
