@@ -3,11 +3,11 @@
 The teacher has privileged access to the track (pure pursuit on the centre line, speed from
 the curvature ahead) and attends while the car is more than 2 units off the centre line,
 heading more than 0.35 rad off it, or slower than 10 units/s, staying in control once it has
-stepped in until the mixing rule hands back. The learner sees only the 96x96 frames, resized with torch (64x64 by
-default), through a CNN with MC dropout. ``"out_of_bounds"`` marks the step on which the car
-leaves the road. Prints, per algorithm, the expert queries, the steps the teacher executed,
-the safety violations, and the learner's return alone on fixed tracks beside the teacher's.
-Writes OUT/metrics.csv. Needs the ``box2d`` extra.
+stepped in until the mixing rule hands back. The learner sees only the 96x96 frames, resized
+with torch (64x64 by default), through a CNN with MC dropout. ``"out_of_bounds"`` marks the
+step on which the car leaves the road. Prints, per algorithm, the expert queries, the steps
+the teacher executed, the safety violations, and the learner's return alone on fixed tracks
+beside the teacher's. Writes OUT/metrics.csv. Needs the ``box2d`` extra.
 
     python examples/car_racing.py                             # UPMS, 10 episodes x 1000 steps
     python examples/car_racing.py --algorithm upms,dagger --episodes 5
