@@ -104,6 +104,38 @@ class TestProcessBackend:
         finally:
             trainer.close()
 
+    def test_resume_keeps_every_aggregated_row(self, tmp_path):
+        def trainer(episodes: int) -> InteractiveTrainer:
+            return InteractiveTrainer(
+                make_pendulum_env,
+                make_pendulum_teacher(sticky=True),
+                deterministic_learner(),
+                "upms-ne-sl",
+                episodes=episodes,
+                horizon=HORIZON,
+                epochs=1,
+                backend="process",
+                checkpoint_dir=tmp_path / "ckpt",
+                log_dir=tmp_path,
+                progress=False,
+            )
+
+        first = trainer(2)
+        try:
+            first.train()
+            kept = first.dataset.all()
+        finally:
+            first.close()
+        resumed = trainer(3)
+        try:
+            rows = resumed.train(resume=True)
+        finally:
+            resumed.close()
+        assert [r["episode"] for r in rows] == [0, 1, 2]
+        assert len(resumed.dataset) == len(kept) + rows[2]["rows_added"]
+        again = resumed.dataset.all()[: len(kept)]
+        torch.testing.assert_close(again[keys.LABEL], kept[keys.LABEL])
+
     def test_bad_arguments(self):
         policy = make_policy(deterministic_learner())
         with pytest.raises(ValueError, match="backend='threads' is not one of"):
