@@ -104,6 +104,29 @@ class TestProcessBackend:
         finally:
             trainer.close()
 
+    def test_same_seed_same_result(self, tmp_path):
+        def run() -> list[dict]:
+            torch.manual_seed(5)  # the learner's init
+            net = nn.Sequential(nn.Linear(3, 32), nn.ReLU(), nn.Dropout(0.1), nn.Linear(32, 1))
+            trainer = InteractiveTrainer(
+                make_pendulum_env,
+                make_pendulum_teacher(sticky=True),
+                MCDropoutUncertainty(net, num_samples=5),  # dropout runs in the workers
+                "upms-ne",
+                episodes=2,
+                horizon=HORIZON,
+                epochs=1,
+                backend="process",
+                log_dir=tmp_path,
+                progress=False,
+            )
+            try:
+                return trainer.train()
+            finally:
+                trainer.close()
+
+        assert run() == run()
+
     def test_resume_keeps_every_aggregated_row(self, tmp_path):
         def trainer(episodes: int) -> InteractiveTrainer:
             return InteractiveTrainer(
