@@ -68,14 +68,14 @@ def main() -> None:
     # A factory from an importable module: process and Ray workers make their own envs with it.
     env_factory = functools.partial(make_pendulum_env, num_envs=args.num_envs)
     eval_env = make_pendulum_env(num_envs=args.eval_envs)
-    EVAL_SEED = 100_000
+    eval_seed = 100_000  # fixed starts, far from the training seeds
 
     # The teacher alone on the evaluation seeds: the score the learner is measured against.
     teacher_score = evaluate(
         make_pendulum_teacher(),
         eval_env,
         horizon=args.horizon,
-        seed=EVAL_SEED,
+        seed=eval_seed,
         action_key=keys.TEACHER_ACTION,
     )["eval_return"]
 
@@ -110,7 +110,7 @@ def main() -> None:
             run = trainer.train()
         finally:
             trainer.close()
-        learner_score = evaluate(trainer.learner, eval_env, horizon=args.horizon, seed=EVAL_SEED)[
+        learner_score = evaluate(trainer.learner, eval_env, horizon=args.horizon, seed=eval_seed)[
             "eval_return"
         ]
         run[-1]["eval_return"] = learner_score
