@@ -21,7 +21,7 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from torchrl_upms import teacher_state_primer
-from torchrl_upms.algorithms import TABLE_ORDER, algorithm_names, make_algorithm
+from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.metrics import (
     plot_fig3,
@@ -53,13 +53,9 @@ args = parser.parse_args()
 
 if args.threads:
     torch.set_num_threads(args.threads)
-names = (
-    [a for a in TABLE_ORDER if a in algorithm_names()]
-    if args.algorithms == "all"
-    else (args.algorithms.split(","))
-)
-for name in names:
-    make_algorithm(name)  # fails early on a typo, listing the known names
+names = parse_algorithms(args.algorithms)  # fails early, listing the known names, on a typo
+if args.algorithms == "all":  # in Table I's order, then any others
+    names = [n for n in TABLE_ORDER if n in names] + [n for n in names if n not in TABLE_ORDER]
 out = Path(args.out or f"runs/table1_{args.env}")
 eval_envs = args.eval_envs or (4 if args.env == "lane" else 1)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 
 from torchrl_upms import keys
-from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.algorithms import algorithm_names, parse_algorithms
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
 from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
@@ -53,9 +53,7 @@ def main() -> None:
     parser.add_argument("--out", default="runs/car_racing")
     args = parser.parse_args()
 
-    algorithms = algorithm_names() if args.algorithm == "all" else args.algorithm.split(",")
-    for name in algorithms:
-        make_algorithm(name)  # fails early, listing the known names, on a typo
+    algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)

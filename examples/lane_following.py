@@ -21,7 +21,7 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from torchrl_upms import teacher_state_primer
-from torchrl_upms.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.algorithms import algorithm_names, make_algorithm, parse_algorithms
 from torchrl_upms.envs.lane_following import STATE_DIM
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.metrics import (
@@ -66,9 +66,7 @@ parser.add_argument("--out", default="runs/lane_following")
 parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
 args = parser.parse_args()
 
-algorithms = algorithm_names() if args.algorithm == "all" else args.algorithm.split(",")
-for name in algorithms:
-    make_algorithm(name)  # fails early, listing the known names, on a typo
+algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
 if args.threads:
     torch.set_num_threads(args.threads)
 out = Path(args.out)

@@ -107,6 +107,25 @@ def algorithm_names() -> list[str]:
     return sorted(REGISTRY)
 
 
+def parse_algorithms(spec: str) -> list[str]:
+    """Names from a command-line value: ``"all"`` (every registered name, sorted) or a
+    comma-separated list, checked at once.
+
+    Raises:
+        ValueError: an unknown name (the known ones are listed).
+
+    Examples:
+        >>> parse_algorithms("upms,dagger")
+        ['upms', 'dagger']
+        >>> len(parse_algorithms("all")) >= 10
+        True
+    """
+    names = algorithm_names() if spec == "all" else [n.strip() for n in spec.split(",") if n]
+    for name in names:
+        make_algorithm(name)  # fails early, listing the known names, on a typo
+    return names
+
+
 def make_algorithm(name: str, **overrides) -> Algorithm:
     """The registered algorithm ``name`` with parameters overridden.
 
