@@ -182,6 +182,5 @@ class TakeoverPolicy(MixPolicyBase):
     def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
         acts = torch.isfinite(u_t)
         if isinstance(self.teacher, GatedTeacher):
-            gate = torch.as_tensor(self.teacher.should_intervene(tensordict), dtype=torch.bool)
-            acts = acts & gate.reshape(u_t.shape).to(acts.device)
+            acts = acts & self.teacher.gate(tensordict).reshape(u_t.shape).to(acts.device)
         return _decision(_pick(acts), acts.float(), u_t, u_l)

@@ -95,6 +95,8 @@ class GatedTeacher(TeacherBase):
             :func:`teacher_state_primer` on the env.
         in_keys: the keys ``act`` reads; only those are copied for the rows it is asked on.
             Defaults to ``act.in_keys`` when ``act`` is a module, else every entry.
+        always: attend on every row, whatever ``should_intervene`` says (supervised
+            learning); the sticky hold is then moot and off.
 
     Examples:
         >>> import torch
@@ -116,10 +118,13 @@ class GatedTeacher(TeacherBase):
         *,
         sticky: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
+        always: bool = False,
     ) -> None:
         super().__init__()
         self.act = act
         self.should_intervene = should_intervene
+        self.always = bool(always)
+        sticky = sticky and not self.always
         self.sticky = sticky
         if in_keys is None:
             in_keys = getattr(act, "in_keys", None)
@@ -130,11 +135,20 @@ class GatedTeacher(TeacherBase):
             in_keys.append(keys.TEACHER_IN_CONTROL)
         self.in_keys = in_keys
 
+    def gate(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B, 1]``: where the teacher wants to step in (everywhere if ``always``),
+        without the sticky hold."""
+        batch = tensordict.batch_size
+        if self.always:
+            return torch.ones(*batch, 1, dtype=torch.bool)
+        return torch.as_tensor(self.should_intervene(tensordict), dtype=torch.bool).reshape(
+            *batch, 1
+        )
+
     def attending(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Bool ``[*B, 1]``: where the teacher attends (``U_T = 0``)."""
         batch = tensordict.batch_size
-        attend = torch.as_tensor(self.should_intervene(tensordict), dtype=torch.bool)
-        attend = attend.reshape(*batch, 1)
+        attend = self.gate(tensordict)
         if self.sticky:
             in_control = tensordict.get(keys.TEACHER_IN_CONTROL, None)
             if in_control is None:

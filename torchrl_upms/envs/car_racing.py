@@ -238,10 +238,6 @@ def car_racing_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
     return off_line | (tensordict.get(keys.CAR_SPEED) < GATE_SPEED)
 
 
-def _always(tensordict: TensorDictBase) -> torch.Tensor:
-    return torch.ones(*tensordict.batch_size, 1, dtype=torch.bool)
-
-
 def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> GatedTeacher:
     """The privileged CarRacing teacher, gated (or ``always`` attending).
 
@@ -254,7 +250,8 @@ def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> Gat
     """
     return GatedTeacher(
         car_racing_teacher_action,
-        _always if always else car_racing_should_intervene,
+        car_racing_should_intervene,
         sticky=sticky,
         in_keys=[keys.TRACK_AHEAD, keys.CAR_SPEED],
+        always=always,
     )

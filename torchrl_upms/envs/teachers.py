@@ -65,14 +65,14 @@ class PurePursuitTeacher(GatedTeacher):
         self.speed = float(speed)
         self.lookahead = float(lookahead)
         self.threshold = float(threshold)
-        self.always = always
         self.max_speed = float(max_speed)
         self.max_yaw_rate = float(max_yaw_rate)
         super().__init__(
             self.pursue,
             self.should_intervene,
-            sticky=sticky and not always,
+            sticky=sticky,
             in_keys=[keys.ROBOT_POSE, keys.LANE_ROUTE],
+            always=always,
         )
 
     @staticmethod
@@ -91,9 +91,7 @@ class PurePursuitTeacher(GatedTeacher):
         return (xz - point.to(xz)).abs().sum(-1).reshape(*pose.shape[:-1], 1)
 
     def should_intervene(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Bool ``[*B, 1]``: always, or the deviation exceeds the threshold."""
-        if self.always:
-            return torch.ones(*tensordict.batch_size, 1, dtype=torch.bool)
+        """Bool ``[*B, 1]``: the deviation exceeds the threshold (``always`` is the gate's)."""
         return self.deviation(tensordict) > self.threshold
 
     def pursue(self, tensordict: TensorDictBase) -> torch.Tensor:
