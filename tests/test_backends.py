@@ -167,7 +167,7 @@ class TestProcessBackend:
             RationalSamplingCollector(make_pendulum_env(), policy, horizon=4, backend="process")
         with pytest.raises(ValueError, match="num_collectors and backend_options need"):
             RationalSamplingCollector(make_pendulum_env, policy, horizon=4, num_collectors=2)
-        with pytest.raises(TypeError, match="needs env as a factory"):
+        with pytest.raises(TypeError, match="needs an env factory"):
             InteractiveTrainer(
                 make_pendulum_env(),
                 make_pendulum_teacher(),

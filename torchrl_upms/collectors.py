@@ -60,6 +60,29 @@ def find_start_pose_env(env: EnvBase):
     return None
 
 
+def resolve_backend(backend: str, env: Any, num_collectors: int | None) -> int:
+    """Checks a backend choice against the env argument; returns the number of collectors
+    (1 for ``"direct"``, ``num_collectors`` or 2 for the others).
+
+    Raises:
+        ValueError: an unknown backend, or fewer than 1 collector.
+        TypeError: an env instance for ``"process"``/``"ray"`` (they need a factory).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not one of {BACKENDS}.")
+    if backend == "direct":
+        return 1
+    if isinstance(env, EnvBase):
+        raise TypeError(
+            f"backend={backend!r} needs an env factory (a callable defined in an importable "
+            f"module, made again in every worker), got an env instance ({type(env).__name__})."
+        )
+    workers = int(num_collectors or 2)
+    if workers < 1:
+        raise ValueError(f"num_collectors must be >= 1, got {num_collectors}.")
+    return workers
+
+
 class RationalSamplingCollector:
     """Runs the interactive-learning episode protocol with a mixing policy.
 
@@ -119,24 +142,15 @@ class RationalSamplingCollector:
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}.")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend={backend!r} is not one of {BACKENDS}.")
+        workers = resolve_backend(backend, env, num_collectors)
         remote = backend != "direct"
-        if remote and isinstance(env, EnvBase):
-            raise TypeError(
-                f"backend={backend!r} needs an env factory (a callable defined in an importable "
-                f"module, made again in every worker), got an env instance "
-                f"({type(env).__name__})."
-            )
         if not remote and (num_collectors not in (None, 1) or backend_options):
             raise ValueError(
                 "num_collectors and backend_options need backend='process' or 'ray', "
                 f"got backend={backend!r}."
             )
         self.backend = backend
-        self.num_collectors = int(num_collectors or 2) if remote else 1
-        if self.num_collectors < 1:
-            raise ValueError(f"num_collectors must be >= 1, got {num_collectors}.")
+        self.num_collectors = workers
         # With workers this local env only tells the batch size and specs; it is never stepped.
         if isinstance(env, EnvBase):
             local_env = env

@@ -27,10 +27,10 @@ from torchrl_upms import keys
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.algorithms import Algorithm, make_algorithm
 from torchrl_upms.collectors import (
-    BACKENDS,
     MAX_FRAMES_PER_BATCH,
     RationalSamplingCollector,
     find_start_pose_env,
+    resolve_backend,
 )
 from torchrl_upms.explorers import AuthorsLaneExplorer, GaussianExplorer, UniformExplorer
 
@@ -246,15 +246,8 @@ class InteractiveTrainer:
         backend_options: dict | None = None,
     ) -> None:
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
-        if backend not in BACKENDS:
-            raise ValueError(f"backend={backend!r} is not one of {BACKENDS}.")
-        if backend != "direct" and isinstance(env, EnvBase):
-            raise TypeError(
-                f"backend={backend!r} needs env as a factory (a callable in an importable "
-                f"module, made again in every worker), got an env instance ({type(env).__name__})."
-            )
+        self.num_collectors = resolve_backend(backend, env, num_collectors)
         self.backend = backend
-        self.num_collectors = int(num_collectors or 2) if backend != "direct" else 1
         self.backend_options = backend_options
         self._env_factory = env if backend != "direct" else None
         made_here = not isinstance(env, EnvBase)
