@@ -1,23 +1,29 @@
-"""Tile maps against the real Duckietown simulator's ground truth (shared/data)."""
+"""Tile maps against the real Duckietown simulator's ground truth (tests/data)."""
 
 import csv
 import math
+import subprocess
+import sys
+from importlib.resources import files
 from pathlib import Path
 
 import pytest
 import torch
 
-from torchrl_upms.envs.maps import BUILTIN_MAPS, TileMap, load_map
+from torchrl_upms.envs.heading import tangent_heading, tangent_right, wrap_angle
+from torchrl_upms.envs.maps import BUILTIN_MAPS, LanePose, TileMap, load_map, parse_map_yaml
+from torchrl_upms.envs.route import RouteProjection
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"
 MAPS = ["udem1", "loop_empty"]
+MIN_ROWS = 2000  # enough rows for the agreement thresholds below to mean something
 
 
 def ground_truth(name: str) -> dict[str, torch.Tensor]:
-    path = DATA / f"{name}_lane_geometry.csv"
-    if not path.exists():
-        pytest.skip(f"ground-truth file {path} is not present beside the checkout")
-    rows = list(csv.DictReader(path.open()))
+    """The columns of ``tests/data/<name>_lane_geometry.csv`` (empty cells: NaN)."""
+    with (DATA / f"{name}_lane_geometry.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) >= MIN_ROWS
     cols = {}
     for key in rows[0]:
         cols[key] = torch.tensor(
@@ -72,14 +78,14 @@ class TestRoute:
         route = load_map(name).route
         gaps = (route.points.roll(-1, 0) - route.points).norm(dim=-1)
         assert gaps.max() < 0.02  # no jump, including the closing segment
-        turn = torch.remainder(route.curvature * gaps + math.pi, 2 * math.pi) - math.pi
+        turn = wrap_angle(route.curvature * gaps)
         assert turn.sum().abs().item() == pytest.approx(2 * math.pi, abs=1e-3)  # one loop
 
     @pytest.mark.parametrize("name", MAPS)
     def test_route_is_drivable_and_right_lane(self, name):
         m = load_map(name)
         pts = m.route.points.double()
-        angle = torch.atan2(-m.route.tangents[:, 1], m.route.tangents[:, 0]).double()
+        angle = tangent_heading(m.route.tangents).double()
         assert m.drivable(pts).all()
         assert m.valid_pose(pts, angle).all()
         lp = m.lane_pose(pts, angle)
@@ -98,22 +104,65 @@ class TestRoute:
         m = load_map(name)
         s = torch.rand(500) * m.route_length
         point, tangent = m.route_point(s)
-        right = torch.stack([-tangent[:, 1], tangent[:, 0]], -1)
         off = (torch.rand(500) - 0.5) * 0.1  # within the lane: projections are unique
-        proj = m.route_projection(point + off.unsqueeze(-1) * right)
+        proj = m.route_projection(point + off.unsqueeze(-1) * tangent_right(tangent))
         torch.testing.assert_close(proj["offset"], off, atol=5e-3, rtol=0)
         ds = torch.remainder(proj["s"] - s + m.route_length / 2, m.route_length)
         assert (ds - m.route_length / 2).abs().max() < 0.01
 
+    @pytest.mark.parametrize("start", [(0, 0), (9, 1), (2, 2)])
+    def test_bad_route_start(self, start):  # off the grid, or on floor / grass
+        with pytest.raises(ValueError, match="not a drivable tile"):
+            load_map("udem1", route_start=start)
+
+
+class TestResults:
+    """Lane poses and route projections are typed, with the documented by-name access."""
+
+    @pytest.mark.parametrize("name", MAPS)
+    def test_lane_pose_fields(self, name):
+        m = load_map(name)
+        xz = torch.rand(64, 2, dtype=torch.float64) * torch.tensor(m.extent, dtype=torch.float64)
+        lp = m.lane_pose(xz, torch.rand(64, dtype=torch.float64) * 6)
+        assert isinstance(lp, LanePose)
+        for key in ["in_lane", "dist", "dot_dir", "angle_rad", "point", "tangent"]:
+            assert lp[key] is getattr(lp, key)
+            assert len(lp[key]) == 64
+        assert lp.dist.dtype == torch.float64 and lp.in_lane.dtype == torch.bool
+        with pytest.raises(KeyError):
+            lp["s"]
+
+    @pytest.mark.parametrize("name", MAPS)
+    def test_route_projection_fields(self, name):
+        m = load_map(name)
+        proj = m.route_projection(m.route.points[:10])
+        assert isinstance(proj, RouteProjection)
+        for key in ["index", "s", "offset", "point", "tangent"]:
+            assert proj[key] is getattr(proj, key)
+        assert torch.equal(proj.index, torch.arange(10))
+        with pytest.raises(KeyError):
+            proj["dist"]
+
 
 class TestLoading:
+    def test_builtin_maps_are_the_packaged_files(self):
+        packaged = files("torchrl_upms.envs") / "maps_data"
+        names = {p.name[: -len(".yaml")] for p in packaged.iterdir() if p.name.endswith(".yaml")}
+        assert names == set(BUILTIN_MAPS)
+        for name in BUILTIN_MAPS:
+            m = load_map(name)
+            assert m.name == name and m.tile_size == 0.585
+
     def test_yaml_roundtrip(self, tmp_path):
         yaml = pytest.importorskip("yaml")
+        text = (files("torchrl_upms.envs") / "maps_data" / "loop_empty.yaml").read_text()
+        tiles, tile_size = parse_map_yaml(text)
         path = tmp_path / "my_loop.yaml"
-        path.write_text(yaml.safe_dump({"tiles": BUILTIN_MAPS["loop_empty"], "tile_size": 0.585}))
-        m = load_map(path)
+        path.write_text(yaml.safe_dump({"tiles": tiles, "tile_size": tile_size}))
+        m, ref = load_map(path), load_map("loop_empty")
         assert m.name == "my_loop"
-        assert m.route_length == pytest.approx(load_map("loop_empty").route_length)
+        assert m.route_length == pytest.approx(ref.route_length)
+        assert torch.equal(m.route.points, ref.route.points)
 
     @pytest.mark.parametrize(
         "bad,match",
@@ -126,6 +175,12 @@ class TestLoading:
         with pytest.raises(ValueError, match=match):
             load_map(bad)
 
+    def test_file_without_tiles(self, tmp_path):
+        path = tmp_path / "nothing.yaml"
+        path.write_text("tile_size: 0.585\n")
+        with pytest.raises(ValueError, match="no 'tiles' grid"):
+            load_map(path)
+
     @pytest.mark.parametrize(
         "tiles,match",
         [
@@ -133,6 +188,7 @@ class TestLoading:
             ([["road/N"]], "kind 'road'"),
             ([["floor"]], "no drivable"),
             ([["straight/N", "floor"]], "leaves the road"),
+            ([["straight/N"], []], "same length"),
         ],
     )
     def test_bad_tiles(self, tiles, match):
@@ -148,3 +204,10 @@ class TestLoading:
         r, g, b = tex
         assert ((r > 0.9) & (g > 0.7) & (b < 0.2)).any()
         assert ((r > 0.9) & (g > 0.9) & (b > 0.9)).any()
+
+    def test_texture_does_not_import_maps(self):
+        # The texture draws tiles only: importing it alone must work and leave maps unloaded.
+        code = "import sys, torchrl_upms.envs.texture; print(sorted(sys.modules))"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        assert "'torchrl_upms.envs.maps'" not in out.stdout

@@ -3,38 +3,49 @@
 from torchrl_upms import keys
 from torchrl_upms.aggregation import AggregatedDataset, LabelRule
 from torchrl_upms.algorithms import Algorithm, algorithm_names, make_algorithm, register
-from torchrl_upms.collectors import RationalSamplingCollector
-from torchrl_upms.explorers import AuthorsLaneExplorer, GaussianExplorer, UniformExplorer
-from torchrl_upms.mix_policy import MixPolicyBase
-from torchrl_upms.mixing import RationalMixPolicy, confidence, rational_weights
-from torchrl_upms.teachers import GatedTeacher, LazyTeacher, TeacherBase, teacher_state_primer
-from torchrl_upms.training import InteractiveTrainer, evaluate
+from torchrl_upms.collectors import InteractiveCollector, RationalSamplingCollector
+from torchrl_upms.config import BackendConfig, TrainerConfig
+from torchrl_upms.evaluation import evaluate
+from torchrl_upms.explorers import EXPLORERS, GaussianExplorer, UniformExplorer, make_explorer
+from torchrl_upms.losses import ImitationLoss
+from torchrl_upms.mixing import Decision, MixPolicyBase, RationalMixPolicy, confidence
+from torchrl_upms.mixing import TeacherQuery, rational_weights
+from torchrl_upms.teachers import GatedTeacher, TeacherBase, teacher_state_primer
+from torchrl_upms.teachers import with_teacher_state
+from torchrl_upms.training import InteractiveTrainer
 from torchrl_upms.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
 
 __all__ = [
+    "EXPLORERS",
     "AggregatedDataset",
     "Algorithm",
-    "AuthorsLaneExplorer",
+    "BackendConfig",
+    "Decision",
     "EnsembleUncertainty",
     "GatedTeacher",
     "GaussianExplorer",
+    "ImitationLoss",
+    "InteractiveCollector",
     "InteractiveTrainer",
     "LabelRule",
-    "LazyTeacher",
     "MCDropoutUncertainty",
     "MixPolicyBase",
     "RationalMixPolicy",
     "RationalSamplingCollector",
     "TeacherBase",
+    "TeacherQuery",
+    "TrainerConfig",
     "UniformExplorer",
     "algorithm_names",
     "confidence",
     "evaluate",
     "keys",
     "make_algorithm",
+    "make_explorer",
     "rational_weights",
     "register",
     "teacher_state_primer",
+    "with_teacher_state",
 ]
 
 __version__ = "0.1.0"

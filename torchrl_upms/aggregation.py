@@ -17,12 +17,18 @@ from typing import Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import (
+    LazyMemmapStorage,
+    LazyTensorStorage,
+    SamplerWithoutReplacement,
+    TensorDictReplayBuffer,
+)
 
 from torchrl_upms import keys
+from torchrl_upms.config import STORAGES
 
 TEACHER_LABEL_RULES = ("queried", "acting")
-STORAGES = ("memory", "memmap")
+EMPTY_SAMPLER = {"len_storage": 0, "_sample_list": None, "drop_last": False, "_ran_out": False}
 
 
 @dataclass(frozen=True)
@@ -70,7 +76,14 @@ class LabelRule:
 
 
 class AggregatedDataset:
-    """The aggregated ``(observation, label)`` rows, on a ``TensorDictReplayBuffer``.
+    """The aggregated ``(observation, label)`` rows: a thin ``TensorDictReplayBuffer``.
+
+    Training epochs come from the buffer's ``SamplerWithoutReplacement(drop_last=False)`` with
+    a seeded generator: one shuffled pass over every row per epoch, the last minibatch smaller.
+    The sampler draws the next epoch's order as soon as one ends; :meth:`epochs` rewinds the
+    generator past the order nobody reads after the last epoch, so a training phase draws
+    exactly one permutation per epoch (and a run's shuffles do not depend on how its phases
+    are split).
 
     Args:
         obs_keys: the observation keys the learner reads (stored with each row).
@@ -94,7 +107,7 @@ class AggregatedDataset:
         ... }, [4])
         >>> data.extend(batch, episode=0)
         2
-        >>> [b["label"].shape for b in data.epoch(batch_size=1)]
+        >>> [b["label"].shape for b in data.epochs(1, batch_size=1)]
         [torch.Size([1, 2]), torch.Size([1, 2])]
     """
 
@@ -110,8 +123,8 @@ class AggregatedDataset:
     ) -> None:
         if storage not in STORAGES:
             raise ValueError(f"storage={storage!r} is not one of {STORAGES}.")
-        if max_size < 1:
-            raise ValueError(f"max_size must be >= 1, got {max_size}.")
+        if not isinstance(max_size, int) or max_size < 1:
+            raise ValueError(f"AggregatedDataset max_size must be an int >= 1, got {max_size!r}.")
         self.obs_keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
         self.label_rule = label_rule or LabelRule()
         self.max_size = int(max_size)
@@ -119,8 +132,27 @@ class AggregatedDataset:
             store = LazyTensorStorage(self.max_size)
         else:
             store = LazyMemmapStorage(self.max_size, scratch_dir=scratch_dir)
-        self.buffer = TensorDictReplayBuffer(storage=store)
         self.generator = torch.Generator().manual_seed(seed)
+        self.buffer = TensorDictReplayBuffer(
+            storage=store,
+            sampler=SamplerWithoutReplacement(drop_last=False),
+            generator=self.generator,
+        )
+
+    @classmethod
+    def from_config(cls, obs_keys, max_size: int, algorithm, config) -> AggregatedDataset:
+        """The dataset of a run: ``algorithm``'s label rule, ``config``'s storage and seed
+        (a memmap storage lives under the checkpoint or log directory)."""
+        scratch = f"{config.checkpoint_dir or config.log_dir}/memmap"
+        memmap = config.storage == "memmap"
+        return cls(
+            obs_keys,
+            max_size,
+            label_rule=algorithm.labels,
+            storage=config.storage,
+            scratch_dir=scratch if memmap else None,
+            seed=config.seed,
+        )
 
     def __len__(self) -> int:
         return len(self.buffer)
@@ -165,12 +197,26 @@ class AggregatedDataset:
         """Every stored row, in insertion order."""
         return self.buffer.storage[torch.arange(len(self))]
 
+    def epochs(self, epochs: int, batch_size: int) -> Iterator[TensorDictBase]:
+        """``epochs`` shuffled passes over every row, in minibatches of ``batch_size``."""
+        n = len(self)
+        if n == 0 or epochs == 0:
+            return
+        per_epoch = math.ceil(n / batch_size)
+        for e in range(epochs):
+            for b in range(per_epoch):
+                last = e == epochs - 1 and b == per_epoch - 1
+                if last:  # the sampler then draws an order for an epoch that never comes
+                    state = self.generator.get_state()
+                batch = self.buffer.sample(batch_size)
+                if last:
+                    self.generator.set_state(state)
+                    self.buffer.sampler.load_state_dict(EMPTY_SAMPLER)
+                yield batch
+
     def epoch(self, batch_size: int) -> Iterator[TensorDictBase]:
         """One shuffled pass over every row, in minibatches (the last may be smaller)."""
-        n = len(self)
-        order = torch.randperm(n, generator=self.generator)
-        for b in range(math.ceil(n / batch_size)):
-            yield self.buffer.storage[order[b * batch_size : (b + 1) * batch_size]]
+        return self.epochs(1, batch_size)
 
     # ------------------------------------------------------------ checkpoint
     def dump(self, path: str | Path) -> None:
@@ -198,11 +244,15 @@ class AggregatedDataset:
         if meta["len"] and meta["max_size"] == self.max_size:
             self.buffer.loads(path / "buffer")
         elif meta["len"]:  # saved with another capacity (e.g. a run resumed for more episodes)
-            saved = TensorDictReplayBuffer(storage=LazyTensorStorage(meta["max_size"]))
+            saved = TensorDictReplayBuffer(
+                storage=LazyTensorStorage(meta["max_size"]), sampler=SamplerWithoutReplacement()
+            )
             saved.loads(path / "buffer")
             self.buffer.empty()
             self.buffer.extend(saved.storage[torch.arange(meta["len"])])
         self.generator.set_state(meta["generator"])
+        self.buffer.set_rng(self.generator)  # loads() installs a generator of its own
+        self.buffer.sampler.load_state_dict(EMPTY_SAMPLER)
         if len(self) != meta["len"]:
             raise RuntimeError(
                 f"Checkpoint at {path} holds {meta['len']} rows but {len(self)} were restored."

@@ -1,9 +1,10 @@
 """One registry of interactive imitation-learning algorithms.
 
-An :class:`Algorithm` is a mixing rule (a :class:`~torchrl_upms.mix_policy.MixPolicyBase`
-subclass and its parameters), whether it needs an explorer, and a label rule. The schedule over
-episodes lives in the rule (``set_episode``): every algorithm here gives episode 0 to the
-teacher alone (the paper's protocol). Adding an algorithm is adding one :func:`register` call.
+An :class:`Algorithm` is a mixing rule (a :class:`~torchrl_upms.mixing.base.MixPolicyBase`
+subclass and the parameters that differ from its defaults), whether it needs an explorer, and
+a label rule. The schedule over episodes lives in the rule (``set_episode``): every algorithm
+gives episode 0 to the teacher alone (the paper's protocol, :data:`PROTOCOL`). Adding an
+algorithm is adding one :func:`register` call.
 
 Examples:
     >>> algo = make_algorithm("dagger", p=0.95)
@@ -25,19 +26,21 @@ from typing import Any
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_upms.aggregation import LabelRule
-from torchrl_upms.baselines import (
+from torchrl_upms.mixing import (
     AggreVaTePolicy,
     BetaMixPolicy,
     DropoutDAggerPolicy,
     EnsembleDAggerPolicy,
+    MixPolicyBase,
+    RationalMixPolicy,
     TakeoverPolicy,
     TeacherPolicy,
 )
-from torchrl_upms.mix_policy import MixPolicyBase
-from torchrl_upms.mixing import RationalMixPolicy
 
 # Overrides that change the label rule rather than the policy's parameters.
 LABEL_OVERRIDES = ("self_label", "label_every_step")
+# The interactive protocol's setting of every rule: episode 0 is the teacher's alone.
+PROTOCOL = {"teacher_first_episode": True}
 
 
 @dataclass(frozen=True)
@@ -67,10 +70,11 @@ class Algorithm:
         explorer: TensorDictModuleBase | None = None,
         **kwargs,
     ) -> MixPolicyBase:
-        """Builds the rule's policy; ``explorer`` is required when :attr:`explorer` is set."""
+        """Builds the rule's policy; ``explorer`` is required (and used) when :attr:`explorer`
+        is set, and ignored otherwise."""
         if self.explorer and explorer is None:
             raise ValueError(f"Algorithm {self.name!r} needs an explorer.")
-        params = {"teacher_first_episode": True, **self.params, **kwargs}
+        params = {**PROTOCOL, **self.params, **kwargs}
         if self.explorer:
             params["explorer"] = explorer
         return self.policy_cls(teacher, learner, **params)
@@ -161,19 +165,14 @@ def make_algorithm(name: str, **overrides) -> Algorithm:
 
 
 # ---------------------------------------------------------------- the registry
+# Each entry holds only what differs from its rule's defaults.
 register(
-    Algorithm(
-        "supervised",
-        TeacherPolicy,
-        {"query": "every"},
-        description="the teacher acts and labels every step",
-    )
+    Algorithm("supervised", TeacherPolicy, description="the teacher acts and labels every step")
 )
 register(
     Algorithm(
         "dagger",
         BetaMixPolicy,
-        {"p": 0.99},
         description="teacher acts w.p. beta_i = p^(i-1); labels where queried",
     )
 )
@@ -181,8 +180,7 @@ register(
     Algorithm(
         "aggrevate",
         AggreVaTePolicy,
-        {"p": 0.99},
-        LabelRule(teacher="acting"),
+        labels=LabelRule(teacher="acting"),
         explorer=True,
         description="DAgger mixing until t ~ U(0, T), the explorer at t, the teacher after",
     )
@@ -191,7 +189,6 @@ register(
     Algorithm(
         "dropout-dagger",
         DropoutDAggerPolicy,
-        {"threshold": 0.1},
         description="teacher acts where any MC-dropout variance > threshold",
     )
 )
@@ -199,7 +196,6 @@ register(
     Algorithm(
         "ensemble-dagger",
         EnsembleDAggerPolicy,
-        {"tau": 0.1, "chi": 0.01},
         description="learner acts iff |mean - a*| <= tau and variance <= chi",
     )
 )
@@ -207,35 +203,17 @@ register(
     Algorithm(
         "hg-dagger",
         TakeoverPolicy,
-        {},
-        LabelRule(teacher="acting"),
+        labels=LabelRule(teacher="acting"),
         description="the gated teacher takes over; takeover steps are aggregated",
     )
 )
-_UPMS = {"k": 30.0, "query": "attentive"}
-register(
-    Algorithm(
-        "upms",
-        RationalMixPolicy,
-        _UPMS,
-        explorer=True,
-        description="UA-RPM + UA-RS (k = 30)",
-    )
-)
-register(
-    Algorithm(
-        "upms-ne",
-        RationalMixPolicy,
-        _UPMS,
-        description="UA-RPM, no exploration",
-    )
-)
+register(Algorithm("upms", RationalMixPolicy, explorer=True, description="UA-RPM + UA-RS (k = 30)"))
+register(Algorithm("upms-ne", RationalMixPolicy, description="UA-RPM, no exploration"))
 register(
     Algorithm(
         "upms-sl",
         RationalMixPolicy,
-        _UPMS,
-        LabelRule(self_label=True),
+        labels=LabelRule(self_label=True),
         explorer=True,
         description="UA-RPM + UA-RS + self-labels",
     )
@@ -244,8 +222,7 @@ register(
     Algorithm(
         "upms-ne-sl",
         RationalMixPolicy,
-        _UPMS,
-        LabelRule(self_label=True),
+        labels=LabelRule(self_label=True),
         description="UA-RPM + self-labels",
     )
 )

@@ -1,8 +1,12 @@
-"""Exploration policies for UA-RS. Each writes ``("explorer", "action")``."""
+"""Generic exploration policies for UA-RS and AggreVaTe; each writes ``("explorer", "action")``.
+
+An env's own explorers (the authors' lane explorer) live with that env and are passed to
+:func:`make_explorer` as a ``registry``.
+"""
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable, Mapping
 
 import torch
 from tensordict import NestedKey, TensorDictBase
@@ -94,25 +98,29 @@ class GaussianExplorer(TensorDictModuleBase):
         return tensordict
 
 
-class AuthorsLaneExplorer(TensorDictModuleBase):
-    """The explorer of the authors' lane-following code: ``v ~ U(0, 1)``, ``omega ~ U(0, pi)``.
+EXPLORERS: dict[str, Callable[[TensorSpec], TensorDictModuleBase]] = {
+    "uniform": UniformExplorer,
+    "gaussian": GaussianExplorer,
+}
 
-    In DuckietownEnv's ``[-1, 1]`` action units that omega is clipped to 1 (a full left turn)
-    about 68% of the time: a quirk of the original, kept here to reproduce it, not a design.
+
+def make_explorer(
+    name: str,
+    action_spec: TensorSpec,
+    registry: Mapping[str, Callable[[TensorSpec], TensorDictModuleBase]] | None = None,
+) -> TensorDictModuleBase:
+    """The explorer ``name`` for ``action_spec``, from :data:`EXPLORERS` or ``registry``
+    (an env's own explorers, e.g. :data:`~torchrl_upms.envs.lane_teacher.LANE_EXPLORERS`).
+
+    Raises:
+        ValueError: an unknown name (the known ones are listed).
 
     Examples:
-        >>> from tensordict import TensorDict
-        >>> a = AuthorsLaneExplorer()(TensorDict({}, [1000]))["explorer", "action"]
-        >>> bool((a[:, 1] <= 1).all()) and bool((a[:, 0] >= 0).all())
-        True
+        >>> from torchrl.data import Bounded
+        >>> type(make_explorer("gaussian", Bounded(-1.0, 1.0, shape=(2,)))).__name__
+        'GaussianExplorer'
     """
-
-    in_keys: list[NestedKey] = []
-    out_keys = [keys.EXPLORER_ACTION]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        draws = torch.rand(*tensordict.batch_size, 2)
-        v = draws[..., :1]
-        omega = (draws[..., 1:] * math.pi).clamp_max(1.0)
-        tensordict.set(keys.EXPLORER_ACTION, torch.cat([v, omega], -1))
-        return tensordict
+    known = {**EXPLORERS, **(registry or {})}
+    if name not in known:
+        raise ValueError(f"Unknown explorer {name!r}; choose one of {sorted(known)}.")
+    return known[name](action_spec)

@@ -1,7 +1,8 @@
-"""Every nested key torchrl_upms reads or writes, defined once.
+"""The library's contract keys, defined once.
 
-All tensors are float32 ``[*batch, 1]`` unless said otherwise. Import the constants from
-here instead of writing key literals anywhere else.
+These are the keys the core (mixing policies, label rules, metrics, trainer) reads or writes.
+All tensors are float32 ``[*batch, 1]`` unless said otherwise. An env's own keys (a lane
+pose, a robot pose, a track) live in that env's module, so a new env edits no core file.
 
 Examples:
     >>> from torchrl_upms import keys
@@ -13,25 +14,18 @@ from __future__ import annotations
 
 from tensordict import NestedKey
 
-# Environment side.
+# TorchRL's standard env keys.
 OBSERVATION: NestedKey = "observation"
-PIXELS: NestedKey = "pixels"
+PIXELS: NestedKey = "pixels"  # uint8 [*batch, H, W, 3] (TorchRL's image layout)
 ACTION: NestedKey = "action"
-LANE_POSE: NestedKey = ("lane", "pose")  # [dist, angle, dot_dir]
-LANE_ROUTE: NestedKey = ("lane", "route")  # [s (m along the route), offset, heading error]
-LANE_PROGRESS: NestedKey = ("lane", "progress")  # metres driven along the route this episode
-# CarRacing's privileged keys (torchrl_upms.envs.car_racing).
-TRACK_AHEAD: NestedKey = ("track", "ahead")  # [K, 2] centre-line points ahead, car frame
-TRACK_PROGRESS: NestedKey = ("track", "progress")  # [1] share of the lap's tiles visited
-CAR_SPEED: NestedKey = ("car", "speed")  # [1] units/s
-ROBOT_POSE: NestedKey = ("robot", "pose")  # [x, z, angle] (privileged)
-START_POSE: NestedKey = ("robot", "start_pose")  # [x, z, angle]: the episode's start pose
-PENALTY: NestedKey = "penalty"  # bool
-OUT_OF_BOUNDS: NestedKey = "out_of_bounds"  # bool
 REWARD: NestedKey = "reward"
 DONE: NestedKey = "done"
 TERMINATED: NestedKey = "terminated"
 TRUNCATED: NestedKey = "truncated"
+
+# Safety signals an env may write on every step (bool; their metrics are None without them).
+PENALTY: NestedKey = "penalty"
+OUT_OF_BOUNDS: NestedKey = "out_of_bounds"
 
 # Teacher side.
 TEACHER_ACTION: NestedKey = ("teacher", "action")  # zeros where the teacher gave none

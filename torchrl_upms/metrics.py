@@ -80,6 +80,13 @@ class EpisodeTally:
         return out
 
 
+def log_row(logger, row: dict, step: int) -> None:
+    """Logs every numeric value of a metrics ``row`` to a torchrl ``Logger`` at ``step``."""
+    for name, value in row.items():
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            logger.log_scalar(name, float(value), step=step)
+
+
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     n = len(values)
     mean = sum(values) / n

@@ -21,7 +21,8 @@ MC_MODES = ("head", "full")
 
 
 class PerImageStandardize(nn.Module):
-    """uint8 or float images ``[N, C, H, W]`` -> zero mean, unit variance per image.
+    """uint8 or float images ``[N, C, H, W]`` (any memory format) -> zero mean, unit variance
+    per image.
 
     The denominator is ``max(std, 1 / sqrt(C * H * W))`` so a flat image does not blow up.
     """
@@ -71,9 +72,10 @@ class LaneCNNTrunk(nn.Module):
         )
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        """``[*B, 3, H, W]`` (any batch dims, or none) -> features ``[*B, F]``."""
+        """``[*B, H, W, 3]`` (TorchRL's image layout; any batch dims, or none) -> ``[*B, F]``."""
         batch = pixels.shape[:-3]
-        x = pixels.reshape(-1, *pixels.shape[-3:]).contiguous(memory_format=torch.channels_last)
+        x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2)  # channels-last NCHW
+        x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x).flatten(1).reshape(*batch, -1)
 
 
@@ -99,7 +101,7 @@ def make_camera_learner(
     """The authors' kind of CNN learner with MC dropout (188k parameters at 60x80).
 
     Args:
-        camera_size: ``(H, W)`` of the input images ``[N, 3, H, W]``.
+        camera_size: ``(H, W)`` of the input images ``[N, H, W, 3]``.
         num_samples: MC dropout samples.
         dropout: the drop probability (the authors kept 0.9, i.e. 0.1).
         mc: ``"head"`` (fast, default): dropout only in the dense head, the convolutional
@@ -112,7 +114,7 @@ def make_camera_learner(
         >>> import torch
         >>> from tensordict import TensorDict
         >>> learner = make_camera_learner(num_samples=5)
-        >>> pixels = torch.randint(0, 255, (4, 3, 60, 80), dtype=torch.uint8)
+        >>> pixels = torch.randint(0, 255, (4, 60, 80, 3), dtype=torch.uint8)
         >>> td = TensorDict({"pixels": pixels}, [4])
         >>> learner(td)["learner", "uncertainty"].shape
         torch.Size([4, 1])
@@ -123,7 +125,7 @@ def make_camera_learner(
         raise ValueError(f"mc={mc!r} is not one of {MC_MODES}.")
     trunk = LaneCNNTrunk(dropout=dropout if mc == "full" else 0.0)
     with torch.no_grad():
-        features = trunk(torch.zeros(1, 3, *camera_size)).shape[-1]
+        features = trunk(torch.zeros(1, *camera_size, 3)).shape[-1]
     head = mlp_head(features, (64, 32), action_dim, dropout)
     if mc == "head":
         return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], trunk=trunk)

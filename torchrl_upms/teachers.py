@@ -2,10 +2,11 @@
 
 A teacher reports how uncertain it is (``("teacher", "uncertainty")``, ``U_T >= 0``,
 ``inf`` when it is not attending) and, when asked, an action (``("teacher", "action")``).
-:class:`~torchrl_upms.mixing.RationalMixPolicy` accepts two kinds of teacher:
+:class:`~torchrl_upms.mixing.upms.RationalMixPolicy` accepts two kinds of teacher:
 
 * any :class:`~tensordict.nn.TensorDictModuleBase` writing both keys on every row, or
-* a :class:`TeacherBase` (anything with ``uncertainty_step`` and ``action_step``): the mixing
+* a :class:`TeacherBase` (any :class:`~torchrl_upms.contracts.LazyTeacher`: an
+  ``uncertainty_step`` and an ``action_step``): the mixing
   policy calls ``uncertainty_step`` on the whole batch and ``action_step`` only on the rows
   whose teacher action is needed, so an expensive or human teacher is asked only then.
 """
@@ -13,34 +14,20 @@ A teacher reports how uncertain it is (``("teacher", "uncertainty")``, ``U_T >= 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol, runtime_checkable
 
 import torch
 from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary
-from torchrl.envs import TensorDictPrimer
+from torchrl.envs import EnvBase, TensorDictPrimer, TransformedEnv
 
 from torchrl_upms import keys
-
-
-@runtime_checkable
-class LazyTeacher(Protocol):
-    """What :class:`~torchrl_upms.mixing.RationalMixPolicy` needs from a lazy teacher."""
-
-    def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Writes ``("teacher", "uncertainty")`` ``[*B, 1]`` for every row."""
-        ...
-
-    def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Writes ``("teacher", "action")`` for every row of ``tensordict``."""
-        ...
 
 
 def teacher_state_primer() -> TensorDictPrimer:
     """A transform that carries ``("teacher", "in_control")`` from step to step.
 
-    :class:`~torchrl_upms.mixing.RationalMixPolicy` writes
+    :class:`~torchrl_upms.mixing.base.MixPolicyBase` writes
     ``("next", "teacher", "in_control")`` (did the teacher act this step?); this primer
     declares the key in the env's observation spec so that TorchRL carries it to the next
     step, and resets it to ``False`` at every reset. A sticky :class:`GatedTeacher` reads it.
@@ -53,6 +40,22 @@ def teacher_state_primer() -> TensorDictPrimer:
     """
     spec = Binary(n=1, shape=(1,), dtype=torch.bool)
     return TensorDictPrimer({keys.TEACHER_IN_CONTROL: spec}, default_value=False, expand_specs=True)
+
+
+def with_teacher_state(env: EnvBase) -> TransformedEnv:
+    """``env`` with :func:`teacher_state_primer` appended: the one way every env factory of
+    the library attaches the teacher's carried state.
+
+    Examples:
+        >>> from torchrl.envs import GymEnv
+        >>> env = with_teacher_state(GymEnv("Pendulum-v1"))
+        >>> env.reset()["teacher", "in_control"].shape
+        torch.Size([1])
+    """
+    if isinstance(env, TransformedEnv):
+        env.append_transform(teacher_state_primer())
+        return env
+    return TransformedEnv(env, teacher_state_primer())
 
 
 class TeacherBase(TensorDictModuleBase):
@@ -140,7 +143,7 @@ class GatedTeacher(TeacherBase):
         without the sticky hold."""
         batch = tensordict.batch_size
         if self.always:
-            return torch.ones(*batch, 1, dtype=torch.bool)
+            return torch.ones(*batch, 1, dtype=torch.bool, device=tensordict.device)
         return torch.as_tensor(self.should_intervene(tensordict), dtype=torch.bool).reshape(
             *batch, 1
         )

@@ -1,1 +1,30 @@
-"""Environments and their privileged teachers."""
+"""The envs and their teachers: the built-in lane-following env, the real Duckietown simulator
+(the ``duckietown`` extra, imported on demand), Pendulum and CarRacing (``box2d``).
+
+Examples:
+    >>> from torchrl_upms.envs import ENV_KINDS, LaneFollowingEnv
+    >>> ENV_KINDS, LaneFollowingEnv(num_envs=2, obs="state", seed=0).batch_size
+    (('lane', 'duckietown'), torch.Size([2]))
+"""
+
+from torchrl_upms.envs.lane_following import LaneFollowingEnv
+from torchrl_upms.envs.lane_signals import LaneEvalMetrics, LaneSignals
+from torchrl_upms.envs.lane_teacher import LANE_EXPLORERS, AuthorsLaneExplorer, PurePursuitTeacher
+from torchrl_upms.envs.make import ENV_KINDS, make_env, make_teacher
+from torchrl_upms.envs.maps import TileMap, load_map
+from torchrl_upms.teachers import with_teacher_state
+
+__all__ = [
+    "ENV_KINDS",
+    "LANE_EXPLORERS",
+    "AuthorsLaneExplorer",
+    "LaneEvalMetrics",
+    "LaneFollowingEnv",
+    "LaneSignals",
+    "PurePursuitTeacher",
+    "TileMap",
+    "load_map",
+    "make_env",
+    "make_teacher",
+    "with_teacher_state",
+]

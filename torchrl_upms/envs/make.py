@@ -1,18 +1,24 @@
-"""Building the lane-following env and its teacher by kind: the built-in env or the simulator.
+"""The lane-following envs and teachers by kind: the built-in env or the real simulator.
+
+Every env comes with :func:`~torchrl_upms.teachers.with_teacher_state` (what a sticky teacher
+needs), and with TorchRL's ``StepCounter`` when ``max_steps`` is given. These are module-level
+factories, so process and Ray workers can make them (arguments through ``functools.partial``).
 
 Examples:
     >>> env = make_env("lane", "loop_empty", num_envs=2, obs="state", seed=0)
     >>> env.batch_size, type(make_teacher("lane", "loop_empty")).__name__
     (torch.Size([2]), 'PurePursuitTeacher')
+    >>> env.reset()["teacher", "in_control"].shape
+    torch.Size([2, 1])
 """
 
 from __future__ import annotations
 
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
-from torchrl_upms.teachers import teacher_state_primer
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.teachers import with_teacher_state
 
 ENV_KINDS = ("lane", "duckietown")
 
@@ -23,10 +29,16 @@ def _check(kind: str) -> None:
 
 
 def make_env(
-    kind: str, map_name: str, *, num_envs: int = 1, obs: str = "camera", seed: int | None = None
-) -> EnvBase:
+    kind: str = "lane",
+    map_name: str = "udem1",
+    *,
+    num_envs: int = 1,
+    obs: str = "camera",
+    seed: int | None = None,
+    max_steps: int | None = None,
+) -> TransformedEnv:
     """``LaneFollowingEnv`` (``"lane"``) or the real simulator (``"duckietown"``, camera only;
-    several simulators in a ``SerialEnv``)."""
+    several simulators in a ``SerialEnv``), with the teacher's state primer."""
     _check(kind)
     if kind == "duckietown":
         if obs != "camera":
@@ -40,11 +52,16 @@ def make_env(
             ) from err
         from torchrl_upms.envs.duckietown import make_duckietown_env
 
-        return make_duckietown_env(map_name, seed=seed, num_envs=num_envs)
-    return LaneFollowingEnv(map_name, num_envs=num_envs, obs=obs, seed=seed)
+        env = make_duckietown_env(map_name, seed=seed, num_envs=num_envs)
+    else:
+        env = LaneFollowingEnv(map_name, num_envs=num_envs, obs=obs, seed=seed)
+    env = with_teacher_state(env)
+    if max_steps is not None:
+        env.append_transform(StepCounter(max_steps))
+    return env
 
 
-def make_teacher(kind: str, map_name: str) -> PurePursuitTeacher:
+def make_teacher(kind: str = "lane", map_name: str = "udem1") -> PurePursuitTeacher:
     """The pure-pursuit teacher, with the simulator's measured scales for ``"duckietown"``."""
     _check(kind)
     if kind == "duckietown":
@@ -52,25 +69,3 @@ def make_teacher(kind: str, map_name: str) -> PurePursuitTeacher:
 
         return make_duckietown_teacher(map_name)
     return PurePursuitTeacher(map_name)
-
-
-def make_primed_env(
-    kind: str = "lane",
-    map_name: str = "udem1",
-    *,
-    num_envs: int = 1,
-    obs: str = "camera",
-    seed: int | None = None,
-) -> TransformedEnv:
-    """:func:`make_env` with :func:`~torchrl_upms.teachers.teacher_state_primer` appended: what
-    a sticky teacher needs. A module-level factory for the process and Ray backends (give it
-    its arguments with ``functools.partial``).
-
-    Examples:
-        >>> import functools
-        >>> factory = functools.partial(make_primed_env, num_envs=2, obs="state", seed=0)
-        >>> factory().reset()["teacher", "in_control"].shape
-        torch.Size([2, 1])
-    """
-    env = make_env(kind, map_name, num_envs=num_envs, obs=obs, seed=seed)
-    return TransformedEnv(env, teacher_state_primer())

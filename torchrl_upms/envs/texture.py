@@ -4,13 +4,19 @@ Each texture pixel is mapped into its tile's canonical (orientation S) frame, in
 about the tile centre, where each kind's markings are simple shapes: lines along ``z`` on
 straight tiles, rings about the inside corner on curves, corner arcs and stop lines at
 junctions.
+
+Examples:
+    >>> from torchrl_upms.envs.maps import load_map
+    >>> m = load_map("loop_empty")
+    >>> render_texture(m, 10.0).shape  # 8 x 7 tiles of 0.585 m at 10 pixels per metre
+    torch.Size([3, 41, 47])
 """
 
 from __future__ import annotations
 
 import torch
 
-from torchrl_upms.envs.maps import KINDS
+from torchrl_upms.envs.tiles import KINDS
 
 # Colours (RGB in [0, 1]).
 ROAD = (0.16, 0.16, 0.18)
@@ -98,7 +104,25 @@ def _paint(image: torch.Tensor, mask: torch.Tensor, colour) -> None:
 
 
 def render_texture(tile_map, pixels_per_metre: float = 200.0) -> torch.Tensor:
-    """Draws ``tile_map`` top-down: ``[3, H_px, W_px]`` float in ``[0, 1]``, row = z."""
+    """Draws a tile map top-down.
+
+    Asphalt on drivable tiles, white edge lines, dashed yellow centre lines, red stop lines at
+    junction entries; a floor checker, grass and bare asphalt elsewhere.
+
+    Args:
+        tile_map: a :class:`~torchrl_upms.envs.maps.TileMap` (read: ``extent``,
+            ``tile_size``, ``width``, ``height``, ``kind_index``, ``orientation``).
+        pixels_per_metre: the resolution.
+
+    Returns:
+        RGB ``[3, H_px, W_px]`` float in ``[0, 1]``; pixel rows follow ``z``, columns ``x``.
+
+    Examples:
+        >>> from torchrl_upms.envs.maps import load_map
+        >>> image = render_texture(load_map("udem1"), 20.0)
+        >>> image.shape, bool(image.min() >= 0), bool(image.max() <= 1)
+        (torch.Size([3, 82, 94]), True, True)
+    """
     x_max, z_max = tile_map.extent
     w_px, h_px = round(x_max * pixels_per_metre), round(z_max * pixels_per_metre)
     xs = (torch.arange(w_px, dtype=torch.float32) + 0.5) / pixels_per_metre

@@ -2,7 +2,7 @@
 
 Each class is one rule: who acts on each row. Everything else (lazy teacher queries, the
 explorer, the keys written) is the shared machinery of
-:class:`~torchrl_upms.mix_policy.MixPolicyBase`. The ``alpha`` keys hold ``f(U)`` of each side
+:class:`~torchrl_upms.mixing.base.MixPolicyBase`. The ``alpha`` keys hold ``f(U)`` of each side
 for information; ``p_teacher`` is the probability the teacher acts under the rule.
 """
 
@@ -12,9 +12,9 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_upms import keys
-from torchrl_upms.mix_policy import Decision, MixPolicyBase, is_deterministic
-from torchrl_upms.mixing import confidence
-from torchrl_upms.teachers import GatedTeacher
+from torchrl_upms.contracts import TakeoverTeacher
+from torchrl_upms.mixing.base import Decision, MixPolicyBase, confidence, is_deterministic
+from torchrl_upms.mixing.query import TeacherQuery
 
 
 def _decision(source: torch.Tensor, p_teacher: torch.Tensor, u_t, u_l) -> Decision:
@@ -49,7 +49,13 @@ class TeacherPolicy(MixPolicyBase):
         kwargs.setdefault("query", "every")
         super().__init__(teacher, learner, **kwargs)
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         acts = torch.ones_like(u_t, dtype=torch.bool)
         return _decision(_pick(acts), torch.ones_like(u_t), u_t, u_l)
 
@@ -57,11 +63,11 @@ class TeacherPolicy(MixPolicyBase):
 class BetaMixPolicy(MixPolicyBase):
     """DAgger: the teacher acts with probability ``beta_i = p ** (i - 1)`` in episode ``i >= 1``.
 
-    Episode 0 is the teacher's alone (``teacher_first_episode``). Under a deterministic
+    Under a deterministic
     exploration type the teacher acts where ``beta >= 0.5``.
 
     Args:
-        teacher, learner: as in :class:`~torchrl_upms.mix_policy.MixPolicyBase`.
+        teacher, learner: as in :class:`~torchrl_upms.mixing.base.MixPolicyBase`.
         p: the decay of the schedule (0.99 in the paper's table).
         **kwargs: passed to the base (``query="every"`` is classic DAgger's label rule).
     """
@@ -69,7 +75,6 @@ class BetaMixPolicy(MixPolicyBase):
     def __init__(self, teacher, learner, *, p: float = 0.99, **kwargs) -> None:
         if not 0.0 <= p <= 1.0:
             raise ValueError(f"p must be in [0, 1], got {p!r}.")
-        kwargs.setdefault("teacher_first_episode", True)
         super().__init__(teacher, learner, **kwargs)
         self.p = float(p)
         self.beta = 1.0
@@ -77,7 +82,13 @@ class BetaMixPolicy(MixPolicyBase):
     def on_episode_start(self) -> None:
         self.beta = self.p ** max(self.episode - 1, 0)
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         if is_deterministic():
             acts = torch.full_like(u_t, self.beta >= 0.5, dtype=torch.bool)
         else:
@@ -104,8 +115,14 @@ class AggreVaTePolicy(BetaMixPolicy):
         super().on_episode_start()
         self._t = self._step = None
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
-        mixed = super().decide(tensordict, u_t, u_l)
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
+        mixed = super().decide(tensordict, u_t, u_l, query)
         if self._t is None or self._t.shape != u_t.shape:
             if self.horizon is None:
                 raise RuntimeError("AggreVaTePolicy needs set_episode(episode, horizon) first.")
@@ -128,11 +145,16 @@ class DropoutDAggerPolicy(MixPolicyBase):
     """
 
     def __init__(self, teacher, learner, *, threshold: float = 0.1, **kwargs) -> None:
-        kwargs.setdefault("teacher_first_episode", True)
         super().__init__(teacher, learner, **kwargs)
         self.threshold = float(threshold)
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         variance = tensordict.get(keys.LEARNER_VARIANCE, None)
         if variance is None:
             raise KeyError(
@@ -150,14 +172,19 @@ class EnsembleDAggerPolicy(MixPolicyBase):
     """
 
     def __init__(self, teacher, learner, *, tau: float = 0.1, chi: float = 0.01, **kwargs):
-        kwargs.setdefault("teacher_first_episode", True)
         kwargs.setdefault("query", "every")
         super().__init__(teacher, learner, **kwargs)
         self.tau, self.chi = float(tau), float(chi)
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         everywhere = torch.ones(tensordict.batch_size, dtype=torch.bool, device=u_t.device)
-        expert = self.teacher_action(tensordict, everywhere)
+        expert = query(everywhere)
         gap = (tensordict.get(keys.LEARNER_ACTION) - expert).norm(dim=-1, keepdim=True)
         learner_ok = (gap <= self.tau) & (u_l <= self.chi)
         return _decision(_pick(~learner_ok), (~learner_ok).float(), u_t, u_l)
@@ -167,20 +194,23 @@ class TakeoverPolicy(MixPolicyBase):
     """HG-DAgger (Kelly et al. 2019): the gated teacher takes over where it decides to, else the
     learner drives; aggregate only takeover steps (its label rule).
 
-    With a :class:`~torchrl_upms.teachers.GatedTeacher` the takeover follows its gate
-    (``should_intervene``) without the sticky hold: the hold keeps the teacher attending while
+    With a teacher that has a ``gate()`` (:class:`~torchrl_upms.contracts.TakeoverTeacher`,
+    e.g. :class:`~torchrl_upms.teachers.GatedTeacher`) the takeover follows the gate
+    without the sticky hold: the hold keeps the teacher attending while
     it is in control, so under this rule, where nobody else hands control back, the teacher
     would keep it until the episode ends. The teacher releases control when its gate does
     (for the lane teacher: back within 4 cm of the lane centre). Other teachers take over
     wherever their uncertainty is finite.
     """
 
-    def __init__(self, teacher, learner, **kwargs) -> None:
-        kwargs.setdefault("teacher_first_episode", True)
-        super().__init__(teacher, learner, **kwargs)
-
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         acts = torch.isfinite(u_t)
-        if isinstance(self.teacher, GatedTeacher):
+        if isinstance(self.teacher, TakeoverTeacher):
             acts = acts & self.teacher.gate(tensordict).reshape(u_t.shape).to(acts.device)
         return _decision(_pick(acts), acts.float(), u_t, u_l)

@@ -1,14 +1,22 @@
-"""PurePursuitTeacher: a privileged lane-following teacher for LaneFollowingEnv (and any env
-that writes ``("robot", "pose")`` and ``("lane", "route")`` for a :class:`TileMap`)."""
+"""The lane-following teacher and explorer: :class:`PurePursuitTeacher` (privileged, for
+LaneFollowingEnv and the real simulator: any env writing ``("robot", "pose")`` and
+``("lane", "route")`` for a :class:`~torchrl_upms.envs.maps.TileMap`) and the authors' lane
+explorer (:data:`LANE_EXPLORERS`)."""
 
 from __future__ import annotations
 
+import math
+
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
-from torchrl_upms.envs.lane_following import MAX_SPEED, MAX_YAW_RATE
-from torchrl_upms.envs.maps import TileMap, heading_vector, load_map, right_vector
+from torchrl_upms.envs.heading import heading_vector, right_vector
+from torchrl_upms.envs.lane_keys import LANE_ROUTE, ROBOT_POSE
+from torchrl_upms.envs.maps import TileMap, load_map
+from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE
 from torchrl_upms.teachers import GatedTeacher
 
 TEACHER_SPEED = 0.52  # v: 0.63 m/s, one lap of udem1 in 512 steps at 30 frames/s
@@ -22,7 +30,7 @@ class PurePursuitTeacher(GatedTeacher):
     the robot frame ``(f, l)``, gives the arc curvature ``kappa = 2 l / (f^2 + l^2)``; the yaw
     rate is ``speed * kappa``, in action units ``omega = yaw / max_yaw_rate`` (clipped).
 
-    Gate (ALGORITHMS.md, simulated teacher): ``U_T = 0`` when the L1 distance between the robot
+    Gate (the paper's simulated teacher): ``U_T = 0`` when the L1 distance between the robot
     and its closest point on the centre curve exceeds ``threshold`` (0.04 m), or with
     ``sticky`` while the teacher was in control the previous step; else ``U_T = inf``. With
     ``always=True`` it always attends (``U_T = 0``, supervised learning).
@@ -71,7 +79,7 @@ class PurePursuitTeacher(GatedTeacher):
             self.pursue,
             self.should_intervene,
             sticky=sticky,
-            in_keys=[keys.ROBOT_POSE, keys.LANE_ROUTE],
+            in_keys=[ROBOT_POSE, LANE_ROUTE],
             always=always,
         )
 
@@ -84,8 +92,8 @@ class PurePursuitTeacher(GatedTeacher):
 
     def deviation(self, tensordict: TensorDictBase) -> torch.Tensor:
         """L1 distance ``[*B, 1]`` from the robot to its closest point on the centre curve."""
-        pose = self._read(tensordict, keys.ROBOT_POSE)
-        s = self._read(tensordict, keys.LANE_ROUTE)[..., 0]
+        pose = self._read(tensordict, ROBOT_POSE)
+        s = self._read(tensordict, LANE_ROUTE)[..., 0]
         point, _ = self.map.route_point(s.reshape(-1))
         xz = pose[..., :2].reshape(-1, 2)
         return (xz - point.to(xz)).abs().sum(-1).reshape(*pose.shape[:-1], 1)
@@ -96,8 +104,8 @@ class PurePursuitTeacher(GatedTeacher):
 
     def pursue(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The pure-pursuit action ``[*B, 2]``."""
-        pose = self._read(tensordict, keys.ROBOT_POSE)
-        s = self._read(tensordict, keys.LANE_ROUTE)[..., 0]
+        pose = self._read(tensordict, ROBOT_POSE)
+        s = self._read(tensordict, LANE_ROUTE)[..., 0]
         flat = pose.reshape(-1, 3)
         target, _ = self.map.route_point(s.reshape(-1) + self.lookahead)
         d = target.to(flat) - flat[:, :2]
@@ -107,3 +115,35 @@ class PurePursuitTeacher(GatedTeacher):
         v = torch.full_like(kappa, self.speed)
         omega = (v * self.max_speed * kappa / self.max_yaw_rate).clamp(-1.0, 1.0)
         return torch.stack([v, omega], -1).reshape(*pose.shape[:-1], 2)
+
+
+class AuthorsLaneExplorer(TensorDictModuleBase):
+    """The explorer of the authors' lane-following code: ``v ~ U(0, 1)``, ``omega ~ U(0, pi)``.
+
+    In DuckietownEnv's ``[-1, 1]`` action units that omega is clipped to 1 (a full left turn)
+    about 68% of the time: a quirk of the original, kept here to reproduce it, not a design.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> a = AuthorsLaneExplorer()(TensorDict({}, [1000]))["explorer", "action"]
+        >>> bool((a[:, 1] <= 1).all()) and bool((a[:, 0] >= 0).all())
+        True
+    """
+
+    in_keys: list[NestedKey] = []
+    out_keys = [keys.EXPLORER_ACTION]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        draws = torch.rand(*tensordict.batch_size, 2, device=tensordict.device)
+        v = draws[..., :1]
+        omega = (draws[..., 1:] * math.pi).clamp_max(1.0)
+        tensordict.set(keys.EXPLORER_ACTION, torch.cat([v, omega], -1))
+        return tensordict
+
+
+def _authors_explorer(action_spec: TensorSpec) -> AuthorsLaneExplorer:
+    return AuthorsLaneExplorer()
+
+
+# The lane env's own explorers, for :func:`~torchrl_upms.explorers.make_explorer`'s registry.
+LANE_EXPLORERS = {"authors": _authors_explorer}

@@ -1,11 +1,11 @@
-"""MixPolicyBase: the mechanics every teacher/learner mixing policy shares.
+"""MixPolicyBase: the mechanics every teacher/learner mixing rule shares.
 
 A mixing policy runs the teacher's uncertainty step and the learner, lets its rule
 (:meth:`MixPolicyBase.decide`) pick a source per row (0 teacher, 1 learner, 2 explorer), asks
 the teacher for an action only on the rows that need one, runs the explorer only where it
 acts, and writes the executed ``"action"`` with every ``("mix", ...)`` key on every call.
-:class:`~torchrl_upms.mixing.RationalMixPolicy` (UPMS) and the baselines of
-:mod:`torchrl_upms.baselines` differ only in their rule.
+:class:`~torchrl_upms.mixing.upms.RationalMixPolicy` (UPMS) and the baselines of
+:mod:`torchrl_upms.mixing.baselines` differ only in their rule.
 """
 
 from __future__ import annotations
@@ -20,9 +20,25 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_upms import keys
-from torchrl_upms.teachers import LazyTeacher
+from torchrl_upms.contracts import LazyTeacher
+from torchrl_upms.mixing.query import TeacherQuery, select_rows
 
 QUERY_RULES = ("attentive", "acting", "every")
+DEFAULT_K = 30.0  # the paper's safety coefficient
+# What the mixing policy itself writes or reads from its teacher and learner.
+PRODUCED = (
+    keys.TEACHER_UNCERTAINTY,
+    keys.TEACHER_ACTION,
+    keys.LEARNER_ACTION,
+    keys.LEARNER_UNCERTAINTY,
+)
+MIX_KEYS = (
+    keys.MIX_ALPHA_TEACHER,
+    keys.MIX_ALPHA_LEARNER,
+    keys.MIX_P_TEACHER,
+    keys.MIX_SOURCE,
+    keys.MIX_IMPOSSIBLE,
+)
 
 
 @dataclass
@@ -34,6 +50,27 @@ class Decision:
     alpha_teacher: torch.Tensor
     alpha_learner: torch.Tensor
     impossible: torch.Tensor  # bool
+
+
+def confidence(u: torch.Tensor, k: float = DEFAULT_K) -> torch.Tensor:
+    """The confidence ``f(U) = 1 - tanh(k * U)`` of an uncertainty ``U >= 0``.
+
+    Computed as ``2 * sigmoid(-2 k U)``, which equals ``1 - tanh(k U)`` but keeps full
+    relative precision for large ``U`` (so ratios of small confidences stay exact), and gives
+    ``f(0) = 1`` and ``f(inf) = 0``.
+
+    Args:
+        u: uncertainties, any shape, ``>= 0`` (``inf`` allowed).
+        k: the safety coefficient (saturation / threshold; 30 in the paper).
+
+    Examples:
+        >>> confidence(torch.tensor([0.0, 0.01, float("inf")]))
+        tensor([1.0000, 0.7087, 0.0000])
+    """
+    u = torch.as_tensor(u)
+    if not u.is_floating_point():
+        u = u.float()
+    return 2.0 * torch.sigmoid(-2.0 * k * u)
 
 
 def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
@@ -70,18 +107,48 @@ def is_deterministic() -> bool:
     return etype is not None and etype != ExplorationType.RANDOM
 
 
-def _rows(tensordict: TensorDictBase, in_keys: list[NestedKey] | None, mask: torch.Tensor):
-    """``tensordict[mask]``, indexing only ``in_keys`` (all entries when None)."""
-    if in_keys is not None:
-        tensordict = tensordict.select(*in_keys, strict=False)
-    return tensordict[mask]
+def mix_spec(action_spec: TensorSpec | None) -> Composite:
+    """The unbatched spec of the mixing keys (and of ``"action"`` when known)."""
+    unit = Bounded(0.0, 1.0, shape=(1,), dtype=torch.float32)
+    spec = Composite(
+        {
+            keys.MIX_ALPHA_TEACHER: unit.clone(),
+            keys.MIX_ALPHA_LEARNER: unit.clone(),
+            keys.MIX_P_TEACHER: unit.clone(),
+            keys.MIX_SOURCE: Categorical(3, shape=(1,), dtype=torch.int64),
+            keys.MIX_IMPOSSIBLE: Binary(n=1, shape=(1,), dtype=torch.bool),
+            keys.TEACHER_QUERIED: Binary(n=1, shape=(1,), dtype=torch.bool),
+        }
+    )
+    if action_spec is not None:
+        spec[keys.ACTION] = action_spec.clone()
+    return spec
+
+
+def learner_action_spec(learner: TensorDictModuleBase) -> TensorSpec | None:
+    """The learner's action spec, if its ``spec`` tells one."""
+    spec = getattr(learner, "spec", None)
+    if isinstance(spec, Composite):
+        for key in (keys.ACTION, keys.LEARNER_ACTION):
+            if key in spec.keys(True, True):
+                return spec[key]
+        return None
+    return spec if isinstance(spec, TensorSpec) else None
+
+
+def teacher_only(u_t: torch.Tensor) -> Decision:
+    """The teacher acts on every row (the protocol's first episode)."""
+    ones = torch.ones_like(u_t)
+    source = torch.full(u_t.shape, keys.SOURCE_TEACHER, dtype=torch.int64, device=u_t.device)
+    zeros = torch.zeros_like(u_t, dtype=torch.bool)
+    return Decision(source, ones, ones, torch.zeros_like(u_t), zeros)
 
 
 class MixPolicyBase(TensorDictModuleBase):
     """Shared mechanics of the mixing policies; subclasses implement :meth:`decide`.
 
     Args:
-        teacher: a :class:`~torchrl_upms.teachers.TeacherBase` (lazy: its ``action_step`` runs
+        teacher: a :class:`~torchrl_upms.contracts.LazyTeacher` (its ``action_step`` runs
             only on the rows that need it) or any module writing ``("teacher", "action")`` and
             ``("teacher", "uncertainty")`` on every row.
         learner: a module writing ``("learner", "action")`` and ``("learner", "uncertainty")``.
@@ -89,7 +156,7 @@ class MixPolicyBase(TensorDictModuleBase):
         query: which rows query the teacher beyond those where it acts: ``"acting"`` (none),
             ``"attentive"`` (finite ``U_T``: an attentive teacher labels), ``"every"`` (all).
         teacher_first_episode: in episode 0 (see :meth:`set_episode`) the teacher acts and
-            labels everywhere (the paper's protocol).
+            labels everywhere (the paper's protocol: the algorithm registry turns it on).
         action_spec: the spec of ``"action"`` for :attr:`spec`; defaults to the learner's.
         validate: check the uncertainties (shape, NaN, sign) on every call.
     """
@@ -108,75 +175,35 @@ class MixPolicyBase(TensorDictModuleBase):
         super().__init__()
         if query not in QUERY_RULES:
             raise ValueError(f"query={query!r} is not one of {QUERY_RULES}.")
-        self.teacher = teacher
-        self.learner = learner
-        self.explorer = explorer
+        self.teacher, self.learner, self.explorer = teacher, learner, explorer
         self.query = query
         self.teacher_first_episode = teacher_first_episode
         self.validate = validate
         self.lazy_teacher = isinstance(teacher, LazyTeacher)
-        self.episode = 0
-        self.horizon: int | None = None
-        self.teacher_only = False
+        self.episode, self.horizon, self.teacher_only = 0, None, False
         # (episode, horizon or -1, generation): a buffer, so that TorchRL's weight sync carries
         # the schedule to policy copies in process or Ray workers (see set_episode).
         self.register_buffer("schedule", torch.tensor([0, -1, 0], dtype=torch.int64))
         self._schedule_seen = (0, -1, 0)
-        produced = {
-            keys.TEACHER_UNCERTAINTY,
-            keys.TEACHER_ACTION,
-            keys.LEARNER_ACTION,
-            keys.LEARNER_UNCERTAINTY,
-        }
         in_keys: list[NestedKey] = []
         for module in (teacher, learner, explorer):
             for key in getattr(module, "in_keys", []):
-                if key not in in_keys and key not in produced:
+                if key not in in_keys and key not in PRODUCED:
                     in_keys.append(key)
         self.in_keys = in_keys
+        extra = [k for k in getattr(learner, "out_keys", []) if k not in PRODUCED]
         self.out_keys = [
             keys.TEACHER_UNCERTAINTY,
             keys.TEACHER_ACTION,
             keys.TEACHER_QUERIED,
             keys.LEARNER_ACTION,
             keys.LEARNER_UNCERTAINTY,
-            *[key for key in getattr(learner, "out_keys", []) if key not in produced],
-            keys.MIX_ALPHA_TEACHER,
-            keys.MIX_ALPHA_LEARNER,
-            keys.MIX_P_TEACHER,
-            keys.MIX_SOURCE,
-            keys.MIX_IMPOSSIBLE,
+            *extra,
+            *MIX_KEYS,
             keys.ACTION,
             keys.next_key(keys.TEACHER_IN_CONTROL),
         ]
-        self._spec = self._make_spec(action_spec)
-        self._asked: torch.Tensor | None = None
-        self._teacher_actions: torch.Tensor | None = None
-
-    # ----------------------------------------------------------------- specs
-    def _make_spec(self, action_spec: TensorSpec | None) -> Composite:
-        if action_spec is None:
-            learner_spec = getattr(self.learner, "spec", None)
-            if isinstance(learner_spec, Composite):
-                for key in (keys.ACTION, keys.LEARNER_ACTION):
-                    if action_spec is None and key in learner_spec.keys(True, True):
-                        action_spec = learner_spec[key]
-            elif isinstance(learner_spec, TensorSpec):
-                action_spec = learner_spec
-        unit = Bounded(0.0, 1.0, shape=(1,), dtype=torch.float32)
-        spec = Composite(
-            {
-                keys.MIX_ALPHA_TEACHER: unit.clone(),
-                keys.MIX_ALPHA_LEARNER: unit.clone(),
-                keys.MIX_P_TEACHER: unit.clone(),
-                keys.MIX_SOURCE: Categorical(3, shape=(1,), dtype=torch.int64),
-                keys.MIX_IMPOSSIBLE: Binary(n=1, shape=(1,), dtype=torch.bool),
-                keys.TEACHER_QUERIED: Binary(n=1, shape=(1,), dtype=torch.bool),
-            }
-        )
-        if action_spec is not None:
-            spec[keys.ACTION] = action_spec.clone()
-        return spec
+        self._spec = mix_spec(action_spec or learner_action_spec(learner))
 
     @property
     def spec(self) -> Composite:
@@ -212,40 +239,19 @@ class MixPolicyBase(TensorDictModuleBase):
         """Hook: per-episode state of a rule (e.g. DAgger's beta)."""
 
     # ------------------------------------------------------------------ rule
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
-        """Picks the source of every row. Subclasses implement it."""
-        raise NotImplementedError
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
+        """Picks the source of every row. Subclasses implement it.
 
-    def teacher_action(self, tensordict: TensorDictBase, mask: torch.Tensor) -> torch.Tensor:
-        """The teacher's actions ``[*B, A]`` on ``mask`` rows, asking it only once per row.
-
-        A rule that needs the teacher's action to decide (EnsembleDAgger) calls this; the
-        rows it asks count as queried.
+        ``query(mask)`` returns the teacher's actions, asking it on the ``mask`` rows (a rule
+        that needs them to decide, as EnsembleDAgger; the rows asked count as queried).
         """
-        mask = mask.reshape(tensordict.batch_size)
-        assert self._teacher_actions is not None and self._asked is not None
-        new = mask & ~self._asked
-        if bool(new.any()):
-            if self.lazy_teacher:
-                rows = _rows(tensordict, getattr(self.teacher, "action_in_keys", None), new)
-                rows = self.teacher.action_step(rows)
-                values = rows.get(keys.TEACHER_ACTION)
-            else:
-                full = tensordict.get(keys.TEACHER_ACTION, None)
-                if full is None:
-                    raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
-                values = full[new]
-            out = self._teacher_actions
-            out[new] = values.to(out.dtype).reshape(out[new].shape)
-            self._asked = self._asked | new
-        return self._teacher_actions
-
-    def _explorer_action(self, tensordict: TensorDictBase, mask: torch.Tensor, like):
-        action = torch.zeros_like(like)
-        rows = _rows(tensordict, list(self.explorer.in_keys), mask)
-        values = self.explorer(rows).get(keys.EXPLORER_ACTION)
-        action[mask] = values.to(action.dtype).reshape(action[mask].shape)
-        return action
+        raise NotImplementedError
 
     # --------------------------------------------------------------- forward
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -265,41 +271,20 @@ class MixPolicyBase(TensorDictModuleBase):
         learner_action = tensordict.get(keys.LEARNER_ACTION, None)
         if learner_action is None:
             raise KeyError(f"The learner did not write {keys.LEARNER_ACTION!r}.")
-        self._teacher_actions = torch.zeros_like(learner_action)
-        self._asked = torch.zeros(batch, dtype=torch.bool, device=learner_action.device)
-
+        query = TeacherQuery(self.teacher, tensordict, like=learner_action)
         if self.teacher_only:
-            ones = torch.ones_like(u_t)
-            decision = Decision(
-                source=torch.full(
-                    u_t.shape, keys.SOURCE_TEACHER, dtype=torch.int64, device=u_t.device
-                ),
-                p_teacher=ones,
-                alpha_teacher=ones,
-                alpha_learner=torch.zeros_like(u_t),
-                impossible=torch.zeros_like(u_t, dtype=torch.bool),
-            )
-            wanted = torch.ones_like(u_t, dtype=torch.bool)
+            decision, wanted = teacher_only(u_t), torch.ones_like(u_t, dtype=torch.bool)
         else:
-            decision = self.decide(tensordict, u_t, u_l)
-            wanted = self._query_rule(u_t)
+            decision, wanted = self.decide(tensordict, u_t, u_l, query), self._wanted(u_t)
         source = decision.source
         teacher_acts = source == keys.SOURCE_TEACHER
-        teacher_action = self.teacher_action(tensordict, (teacher_acts | wanted).reshape(batch))
-        queried = self._asked.reshape(*batch, 1).clone()
-
+        teacher_action = query((teacher_acts | wanted).reshape(batch))
         action = torch.where(teacher_acts, teacher_action, learner_action)
         explores = source == keys.SOURCE_EXPLORER
         if bool(explores.any()):
-            if self.explorer is None:
-                raise RuntimeError(f"{type(self).__name__} chose the explorer but has none.")
-            explorer_action = self._explorer_action(
-                tensordict, explores.reshape(batch), learner_action
-            )
-            action = torch.where(explores, explorer_action, action)
-
+            action = torch.where(explores, self._explore(tensordict, explores, action), action)
         tensordict.set(keys.TEACHER_ACTION, teacher_action.clone())
-        tensordict.set(keys.TEACHER_QUERIED, queried)
+        tensordict.set(keys.TEACHER_QUERIED, query.asked.reshape(*batch, 1).clone())
         tensordict.set(keys.MIX_ALPHA_TEACHER, decision.alpha_teacher)
         tensordict.set(keys.MIX_ALPHA_LEARNER, decision.alpha_learner)
         tensordict.set(keys.MIX_P_TEACHER, decision.p_teacher)
@@ -307,10 +292,21 @@ class MixPolicyBase(TensorDictModuleBase):
         tensordict.set(keys.MIX_IMPOSSIBLE, decision.impossible)
         tensordict.set(keys.ACTION, action)
         tensordict.set(keys.next_key(keys.TEACHER_IN_CONTROL), teacher_acts)
-        self._teacher_actions = self._asked = None
         return tensordict
 
-    def _query_rule(self, u_t: torch.Tensor) -> torch.Tensor:
+    def _explore(self, tensordict, explores: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        """The explorer's actions on the ``explores`` rows (zeros elsewhere)."""
+        if self.explorer is None:
+            raise RuntimeError(f"{type(self).__name__} chose the explorer but has none.")
+        mask = explores.reshape(tensordict.batch_size)
+        out = torch.zeros_like(like)
+        rows = select_rows(tensordict, list(self.explorer.in_keys), mask)
+        values = self.explorer(rows).get(keys.EXPLORER_ACTION)
+        out[mask] = values.to(out.dtype).reshape(out[mask].shape)
+        return out
+
+    def _wanted(self, u_t: torch.Tensor) -> torch.Tensor:
+        """The rows whose label the query rule asks for, besides the teacher's own."""
         if self.query == "every":
             return torch.ones_like(u_t, dtype=torch.bool)
         if self.query == "attentive":

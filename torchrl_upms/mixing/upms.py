@@ -1,4 +1,4 @@
-"""Uncertainty-aware rational policy mixing (UA-RPM) and sampling (UA-RS).
+"""UPMS: uncertainty-aware rational policy mixing (UA-RPM) and sampling (UA-RS).
 
 Each step and each env, the teacher ``T`` and the learner ``L`` report uncertainties
 ``U_T, U_L >= 0``. Their confidences are ``alpha = f(U) = 1 - tanh(k * U)`` and the teacher
@@ -18,39 +18,26 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
-from torchrl_upms.mix_policy import Decision, MixPolicyBase, is_deterministic
-from torchrl_upms.teachers import LazyTeacher
+from torchrl_upms.contracts import LazyTeacher
+from torchrl_upms.mixing.base import (
+    DEFAULT_K,
+    Decision,
+    MixPolicyBase,
+    confidence,
+    is_deterministic,
+)
+from torchrl_upms.mixing.query import TeacherQuery
 
 ON_IMPOSSIBLE = ("teacher", "learner", "raise")
 EXPLORE_WEIGHTS = ("chosen", "confidence")
-
-
-def confidence(u: torch.Tensor, k: float = 30.0) -> torch.Tensor:
-    """The confidence ``f(U) = 1 - tanh(k * U)`` of an uncertainty ``U >= 0``.
-
-    Computed as ``2 * sigmoid(-2 k U)``, which equals ``1 - tanh(k U)`` but keeps full
-    relative precision for large ``U`` (so ratios of small confidences stay exact), and gives
-    ``f(0) = 1`` and ``f(inf) = 0``.
-
-    Args:
-        u: uncertainties, any shape, ``>= 0`` (``inf`` allowed).
-        k: the safety coefficient (saturation / threshold; 30 in the paper).
-
-    Examples:
-        >>> confidence(torch.tensor([0.0, 0.01, float("inf")]))
-        tensor([1.0000, 0.7087, 0.0000])
-    """
-    u = torch.as_tensor(u)
-    if not u.is_floating_point():
-        u = u.float()
-    return 2.0 * torch.sigmoid(-2.0 * k * u)
+DEFAULT_EPS = 1e-6
 
 
 def rational_weights(
     u_teacher: torch.Tensor,
     u_learner: torch.Tensor,
-    k: float = 30.0,
-    eps: float = 1e-6,
+    k: float = DEFAULT_K,
+    eps: float = DEFAULT_EPS,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """UA-RPM weights, elementwise over any (broadcastable) batch shape.
 
@@ -105,7 +92,7 @@ class RationalMixPolicy(MixPolicyBase):
     teachers.
 
     Args:
-        teacher: a :class:`~torchrl_upms.teachers.TeacherBase` (lazy: its ``action_step`` runs
+        teacher: a :class:`~torchrl_upms.contracts.LazyTeacher` (lazy: its ``action_step`` runs
             only on ``td[mask]``) or any module writing ``("teacher", "action")`` and
             ``("teacher", "uncertainty")`` on every row.
         learner: a module writing ``("learner", "action")`` and ``("learner", "uncertainty")``.
@@ -123,7 +110,7 @@ class RationalMixPolicy(MixPolicyBase):
         query: ``"attentive"``, ``"acting"`` or ``"every"`` (every row queries: the paper's
             label-every-step wording).
         teacher_first_episode: the teacher acts and labels everywhere in episode 0 (see
-            :meth:`~torchrl_upms.mix_policy.MixPolicyBase.set_episode`).
+            :meth:`~torchrl_upms.mixing.base.MixPolicyBase.set_episode`).
         eps: the impossibility threshold on ``alpha_T + alpha_L``.
         action_spec: the spec of ``"action"``, for :attr:`spec`; defaults to the learner's.
         validate: check the uncertainties (shape, NaN, sign) on every call.
@@ -152,13 +139,13 @@ class RationalMixPolicy(MixPolicyBase):
         teacher: TensorDictModuleBase | LazyTeacher,
         learner: TensorDictModuleBase,
         *,
-        k: float = 30.0,
+        k: float = DEFAULT_K,
         on_impossible: Literal["teacher", "learner", "raise"] = "teacher",
         explorer: TensorDictModuleBase | None = None,
         explore_weight: Literal["chosen", "confidence"] = "chosen",
         query: Literal["attentive", "acting", "every"] = "attentive",
         teacher_first_episode: bool = False,
-        eps: float = 1e-6,
+        eps: float = DEFAULT_EPS,
         action_spec: TensorSpec | None = None,
         validate: bool = True,
     ) -> None:
@@ -182,7 +169,13 @@ class RationalMixPolicy(MixPolicyBase):
         self.explore_weight = explore_weight
         self.eps = float(eps)
 
-    def decide(self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
+    def decide(
+        self,
+        tensordict: TensorDictBase,
+        u_t: torch.Tensor,
+        u_l: torch.Tensor,
+        query: TeacherQuery,
+    ) -> Decision:
         alpha_t, alpha_l, p_teacher, impossible = rational_weights(u_t, u_l, self.k, self.eps)
         deterministic = is_deterministic()
         if deterministic:

@@ -1,0 +1,150 @@
+"""The run's settings in two dataclasses, shared by the trainer, the collector and the examples.
+
+:class:`TrainerConfig` holds the protocol (episodes, horizon, training phase, seeds,
+evaluation, checkpoints); :class:`BackendConfig` where the envs run. Each field's ``help`` is
+its documentation and the examples' ``--flag`` text (:func:`add_flags` / :func:`from_flags`):
+one place per default.
+
+Examples:
+    >>> import argparse
+    >>> parser = argparse.ArgumentParser()
+    >>> add_flags(parser, TrainerConfig)
+    >>> config = from_flags(TrainerConfig, parser.parse_args(["--episodes", "3"]))
+    >>> config.episodes, config.horizon
+    (3, 512)
+    >>> TrainerConfig(horizon=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: TrainerConfig.horizon must be >= 1, got 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+BACKENDS = ("direct", "process", "ray")
+STORAGES = ("memory", "memmap")
+MAX_FRAMES_PER_BATCH = 16384
+EVAL_SEED_OFFSET = 100_000  # held-out evaluation starts: far from the training seeds
+
+
+def _flag(default, help: str, **extra) -> Any:
+    return field(default=default, metadata={"help": help, **extra})
+
+
+def _at_least(config, name: str, low: int) -> None:
+    value = getattr(config, name)
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{type(config).__name__}.{name} must be >= {low}, got {value!r}.")
+
+
+@dataclass
+class TrainerConfig:
+    """The interactive protocol (the paper's Alg. 3) and its bookkeeping."""
+
+    episodes: int = _flag(10, "episodes of the protocol (episode 0: the teacher alone)")
+    horizon: int = _flag(512, "steps per episode")
+    epochs: int = _flag(10, "training epochs over the aggregated data after each episode")
+    batch_size: int = _flag(32, "minibatch size of the training phase")
+    seed: int = _flag(0, "seeds torch, the env made from a factory and the dataset shuffle")
+    start_pose_seed: int = _flag(1234, "episode i starts at poses drawn with this seed + i")
+    eval_horizon: int | None = _flag(None, "steps of each evaluation (default: horizon)")
+    eval_every: int = _flag(1, "evaluate after every N-th episode and after the last one")
+    storage: str = _flag("memory", "aggregated rows in 'memory' or on disk ('memmap')")
+    checkpoint_dir: str | None = _flag(None, "write a checkpoint there after every episode")
+    log_dir: str = _flag("runs", "where the default CSV logger writes")
+    progress: bool = _flag(True, "show a progress bar (tqdm)", flag=False)
+
+    def __post_init__(self) -> None:
+        for name, low in [("episodes", 1), ("horizon", 1), ("epochs", 0), ("batch_size", 1)]:
+            _at_least(self, name, low)
+        _at_least(self, "eval_every", 1)
+        if self.eval_horizon is not None:
+            _at_least(self, "eval_horizon", 1)
+        if self.storage not in STORAGES:
+            raise ValueError(f"TrainerConfig.storage={self.storage!r} is not one of {STORAGES}.")
+
+    @property
+    def eval_seed(self) -> int:
+        """The seed of the held-out evaluation starts: ``start_pose_seed + 100000``."""
+        return self.start_pose_seed + EVAL_SEED_OFFSET
+
+
+@dataclass
+class BackendConfig:
+    """Where the envs run: this process, worker processes or Ray actors (TorchRL's
+    ``Collector``, ``MultiSyncCollector`` and ``RayCollector``, always synchronous)."""
+
+    backend: str = _flag("direct", "direct, process or ray", choices=BACKENDS)
+    num_collectors: int = _flag(2, "workers of the process / ray backends")
+    options: dict | None = _flag(None, "TorchRL's backend_options (e.g. Ray's remote_configs)")
+    max_frames_per_batch: int = _flag(
+        MAX_FRAMES_PER_BATCH, "largest batch; an episode is split into equal chunks"
+    )
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"BackendConfig.backend={self.backend!r} is not one of {BACKENDS}.")
+        _at_least(self, "num_collectors", 1)
+        _at_least(self, "max_frames_per_batch", 1)
+        if self.backend == "direct" and self.options:
+            raise ValueError("BackendConfig.options need backend='process' or 'ray'.")
+
+    @property
+    def remote(self) -> bool:
+        """True for the process and Ray backends."""
+        return self.backend != "direct"
+
+    @property
+    def workers(self) -> int:
+        """Collectors: 1 for ``"direct"``, else :attr:`num_collectors`."""
+        return self.num_collectors if self.remote else 1
+
+
+def with_overrides(config: TrainerConfig | None, overrides: dict) -> TrainerConfig:
+    """``config`` (default: a new one) with fields replaced; an unknown name is a TypeError."""
+    names = {f.name for f in dataclasses.fields(TrainerConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise TypeError(
+            f"Unknown settings {unknown}; the TrainerConfig fields are {sorted(names)}."
+        )
+    return dataclasses.replace(config or TrainerConfig(), **overrides)
+
+
+def add_flags(parser: argparse.ArgumentParser, config_cls: type, skip: tuple = ()) -> None:
+    """Adds one ``--flag`` per field of ``config_cls`` (``dict`` fields and ``skip`` left out)."""
+    for f in dataclasses.fields(config_cls):
+        meta = f.metadata
+        if f.name in skip or meta.get("flag", True) is False or "dict" in str(f.type):
+            continue
+        kind = str if "str" in str(f.type) else int
+        parser.add_argument(
+            "--" + f.name.replace("_", "-"),
+            type=kind,
+            default=f.default,
+            choices=meta.get("choices"),
+            help=meta.get("help"),
+        )
+
+
+def from_flags(config_cls: type, args: argparse.Namespace, **fixed) -> Any:
+    """``config_cls`` from the parsed flags :func:`add_flags` added (and ``fixed`` values)."""
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    values = {k: v for k, v in vars(args).items() if k in names}
+    return config_cls(**{**values, **fixed})
+
+
+def episode_range(config: TrainerConfig, start: int, name: str):
+    """The episodes ``start .. episodes - 1``, under a tqdm bar with ``config.progress``."""
+    episodes = range(start, config.episodes)
+    if not config.progress:
+        return episodes
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return episodes
+    return tqdm(episodes, total=config.episodes, initial=start, desc=name, leave=False)

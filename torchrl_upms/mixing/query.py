@@ -1,0 +1,71 @@
+"""TeacherQuery: the teacher's actions of one policy call, asked at most once per row."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from torchrl_upms import keys
+from torchrl_upms.contracts import LazyTeacher
+
+
+def select_rows(
+    tensordict: TensorDictBase, in_keys: Sequence[NestedKey] | None, mask: torch.Tensor
+) -> TensorDictBase:
+    """``tensordict[mask]``, indexing only ``in_keys`` (every entry when None)."""
+    if in_keys is not None:
+        tensordict = tensordict.select(*in_keys, strict=False)
+    return tensordict[mask]
+
+
+class TeacherQuery:
+    """The teacher's actions ``[*B, A]`` for one call of a mixing policy.
+
+    A lazy teacher (:class:`~torchrl_upms.contracts.LazyTeacher`) runs its ``action_step``
+    only on the rows asked for, each row at most once; an eager teacher's
+    ``("teacher", "action")`` is read from the tensordict. Rows never asked hold zeros.
+
+    Args:
+        teacher: the teacher module.
+        tensordict: the batch of this call (the teacher's uncertainty step already ran).
+        like: a tensor shaped like the action (the learner's), for shape, dtype and device.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_upms.teachers import GatedTeacher
+        >>> teacher = GatedTeacher(lambda td: td["observation"] * 2, lambda td: td["observation"] > 0)
+        >>> td = TensorDict({"observation": torch.tensor([[1.0], [2.0]])}, [2])
+        >>> query = TeacherQuery(teacher, td, like=torch.zeros(2, 1))
+        >>> query(torch.tensor([True, False])).flatten().tolist(), query.asked.tolist()
+        ([2.0, 0.0], [True, False])
+    """
+
+    def __init__(
+        self, teacher: TensorDictModuleBase, tensordict: TensorDictBase, like: torch.Tensor
+    ) -> None:
+        self.teacher = teacher
+        self.tensordict = tensordict
+        self.lazy = isinstance(teacher, LazyTeacher)
+        self.actions = torch.zeros_like(like)
+        self.asked = torch.zeros(tensordict.batch_size, dtype=torch.bool, device=like.device)
+
+    def __call__(self, mask: torch.Tensor) -> torch.Tensor:
+        """The actions, asking the teacher on the ``mask`` rows not asked yet."""
+        td = self.tensordict
+        new = mask.reshape(td.batch_size) & ~self.asked
+        if bool(new.any()):
+            if self.lazy:
+                rows = select_rows(td, getattr(self.teacher, "action_in_keys", None), new)
+                values = self.teacher.action_step(rows).get(keys.TEACHER_ACTION)
+            else:
+                full = td.get(keys.TEACHER_ACTION, None)
+                if full is None:
+                    raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
+                values = full[new]
+            self.actions[new] = values.to(self.actions.dtype).reshape(self.actions[new].shape)
+            self.asked = self.asked | new
+        return self.actions
