@@ -16,6 +16,7 @@ import time
 import torch
 
 from torchrl_upms import keys
+from torchrl_upms.envs import car_racing, lane_keys  # noqa: E402
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -38,19 +39,19 @@ for seed in range(args.first_seed, args.first_seed + args.seeds):
             td["action"] = teacher(td)[keys.TEACHER_ACTION]
             nxt = env.step(td)["next"]
             events += int(nxt[keys.OUT_OF_BOUNDS].sum())
-            worst = max(worst, float(nxt[keys.LANE_POSE][0].abs()))
+            worst = max(worst, float(nxt[lane_keys.LANE_POSE][0].abs()))
             if nxt["done"].any():
                 break
             td = nxt
     frames += step
-    lap = bool(nxt["terminated"]) and float(nxt[keys.TRACK_PROGRESS]) > 0.9
+    lap = bool(nxt["terminated"]) and float(nxt[car_racing.TRACK_PROGRESS]) > 0.9
     finished += lap
     events_total += events
     if lap:
         steps_to_finish.append(step)
     print(
         f"seed {seed:3d}: {'lap in ' + str(step) + ' steps' if lap else 'no lap':>18}, "
-        f"progress {float(nxt[keys.TRACK_PROGRESS]):.2f}, off-road {events}, "
+        f"progress {float(nxt[car_racing.TRACK_PROGRESS]):.2f}, off-road {events}, "
         f"max |dist| {worst:.1f}",
         flush=True,
     )

@@ -24,7 +24,7 @@ import time
 import torch
 
 from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.collectors import RationalSamplingCollector
+from torchrl_upms.collectors import InteractiveCollector
 from torchrl_upms.envs.make import make_primed_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.explorers import UniformExplorer
@@ -86,7 +86,7 @@ def main() -> None:
             policy = make_algorithm("upms").make_policy(teacher(), learner(), explorer)
             options = ray_options if backend == "ray" else None
             started = time.perf_counter()
-            collector = RationalSamplingCollector(
+            collector = InteractiveCollector(
                 env_fn if remote else local,
                 policy,
                 horizon=horizon,

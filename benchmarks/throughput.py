@@ -20,7 +20,7 @@ from torchrl.envs import TransformedEnv
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
 from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.models import make_camera_learner, make_state_learner
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
-from torchrl_upms import keys  # noqa: E402
+from torchrl_upms.envs import lane_keys  # noqa: E402
 from torchrl_upms.envs.lane_following import LaneFollowingEnv  # noqa: E402
 
 here = Path(__file__).parent
@@ -21,7 +21,7 @@ s = torch.tensor([1.0, 3.4, 5.6, 8.2])  # metres along the route
 point, tangent = env.map.route_point(s)
 angle = torch.atan2(-tangent[:, 1], tangent[:, 0])
 poses = torch.cat([point, angle.unsqueeze(-1)], -1)
-td = env.reset(TensorDict({keys.START_POSE: poses}, [4]))
+td = env.reset(TensorDict({lane_keys.START_POSE: poses}, [4]))
 
 fig, axes = plt.subplots(1, 4, figsize=(16, 3.2))
 for ax, img, at in zip(axes, td["pixels"], s.tolist(), strict=True):

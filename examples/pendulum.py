@@ -25,11 +25,13 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, parse_algorithms
+from torchrl_upms.config import BackendConfig, TrainerConfig, add_flags, from_flags
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.evaluation import evaluate
 from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer, evaluate
+from torchrl_upms.training import InteractiveTrainer
 
 
 def main() -> None:
@@ -40,18 +42,14 @@ def main() -> None:
         default="upms",
         help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
     )
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--horizon", type=int, default=200, help="Pendulum-v1 truncates at 200")
     parser.add_argument("--num-envs", type=int, default=4, help="pendulums per collector")
     parser.add_argument("--eval-envs", type=int, default=8, help="fixed evaluation seeds")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--epochs", type=int, default=10)
-    parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
-    parser.add_argument("--backend", default="direct", choices=["direct", "process", "ray"])
-    parser.add_argument("--num-collectors", type=int, default=2, help="workers (process / ray)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     parser.add_argument("--out", default="runs/pendulum")
+    add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
+    add_flags(parser, BackendConfig)
+    parser.set_defaults(horizon=200, batch_size=64)
     args = parser.parse_args()
 
     algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
@@ -92,17 +90,9 @@ def main() -> None:
             # The paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits the torque law
             # (swing-up and catch, with a switch between them) far better with Adam.
             optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
-            episodes=args.episodes,
-            horizon=args.horizon,
-            epochs=args.epochs,
-            batch_size=args.batch_size,
             explorer="gaussian",
-            seed=args.seed,
-            backend=args.backend,
-            num_collectors=args.num_collectors if args.backend != "direct" else None,
-            backend_options=ray_options,
-            log_dir=out / "logs",
-            progress=False,
+            backend=from_flags(BackendConfig, args, options=ray_options),
+            config=from_flags(TrainerConfig, args, log_dir=str(out / "logs"), progress=False),
         )
         try:
             run = trainer.train()

@@ -11,14 +11,14 @@ from torchrl.data import Bounded
 from torchrl_upms import UniformExplorer, keys
 from torchrl_upms.aggregation import AggregatedDataset, LabelRule
 from torchrl_upms.algorithms import REGISTRY, TABLE_ORDER, algorithm_names, make_algorithm
-from torchrl_upms.baselines import (
+from torchrl_upms.mixing import (
     AggreVaTePolicy,
     BetaMixPolicy,
     DropoutDAggerPolicy,
     EnsembleDAggerPolicy,
+    RationalMixPolicy,
     TakeoverPolicy,
 )
-from torchrl_upms.mixing import RationalMixPolicy
 from torchrl_upms.teachers import GatedTeacher, TeacherBase
 
 PAPER = list(TABLE_ORDER)
@@ -114,7 +114,8 @@ class TestRegistry:
     )
     def test_upms_variants(self, name, self_label, explorer):
         algo = REGISTRY[name]
-        assert algo.policy_cls is RationalMixPolicy and algo.params["k"] == 30.0
+        policy = algo.make_policy(Teacher(), Learner(), explorer=EXPLORER)
+        assert algo.policy_cls is RationalMixPolicy and policy.k == 30.0  # the paper's k
         assert algo.labels.self_label == self_label and algo.explorer == explorer
 
 
@@ -270,7 +271,7 @@ class TestLabelRules:
         data = AggregatedDataset(["observation"], 100, label_rule=LabelRule(self_label=True))
         for _ in range(10):
             data.extend(labelled_batch(), episode=0)
-        seen = torch.cat([b["observation"] for b in data.epoch(7)])
+        seen = torch.cat([b["observation"] for b in data.epochs(1, 7)])
         assert len(seen) == 30 and sorted(seen.flatten().tolist()) == sorted(
             data.all()["observation"].flatten().tolist()
         )

@@ -13,13 +13,13 @@ import torch
 from torch import nn
 from torchrl.envs import SerialEnv
 
-from torchrl_upms import InteractiveTrainer, MCDropoutUncertainty, keys
+from torchrl_upms import BackendConfig, InteractiveTrainer, MCDropoutUncertainty, keys
 from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.collectors import RationalSamplingCollector
-from torchrl_upms.envs.make import make_primed_env, make_teacher
+from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.local_ray import start_local_ray
-from torchrl_upms.metrics import EPISODE_METRICS
+from torchrl_upms.metrics import EPISODE_METRICS, EpisodeTally
 from torchrl_upms.models import make_camera_learner
 
 HORIZON = 40
@@ -56,18 +56,17 @@ class TestProcessBackend:
         for backend in ("direct", "process"):
             learner = deterministic_learner()
             env = make_serial_pendulums if backend == "direct" else make_pendulum_env
-            collector = RationalSamplingCollector(
-                env, make_policy(learner), horizon=HORIZON, backend=backend, seed=0
+            collector = InteractiveCollector(
+                env, make_policy(learner), horizon=HORIZON, backend=BackendConfig(backend), seed=0
             )
             try:
-                results[backend] = [collector.run_episode(e) for e in range(2)]
+                results[backend] = [EpisodeTally.over(collector.episode(e)) for e in range(2)]
             finally:
                 collector.shutdown()
         direct, process = results["direct"], results["process"]
         for d, p in zip(direct, process, strict=True):
-            assert d.keys() == p.keys() == {*EPISODE_METRICS, "rows_added", "num_envs"}
+            assert d.keys() == p.keys() == set(EPISODE_METRICS)
             assert d["frames"] == p["frames"] == 2 * HORIZON
-            assert d["num_envs"] == p["num_envs"] == 2
             assert d["safety_violations"] is p["safety_violations"] is None
             total = p["teacher_steps"] + p["learner_steps"] + p["explorer_steps"]
             assert total == p["frames"]
@@ -86,8 +85,7 @@ class TestProcessBackend:
             episodes=3,
             horizon=HORIZON,
             epochs=2,
-            backend="process",
-            num_collectors=2,
+            backend=BackendConfig("process", num_collectors=2),
             log_dir=tmp_path,
             progress=False,
         )
@@ -116,7 +114,7 @@ class TestProcessBackend:
                 episodes=2,
                 horizon=HORIZON,
                 epochs=1,
-                backend="process",
+                backend=BackendConfig("process"),
                 log_dir=tmp_path,
                 progress=False,
             )
@@ -137,7 +135,7 @@ class TestProcessBackend:
                 episodes=episodes,
                 horizon=HORIZON,
                 epochs=1,
-                backend="process",
+                backend=BackendConfig("process"),
                 checkpoint_dir=tmp_path / "ckpt",
                 log_dir=tmp_path,
                 progress=False,
@@ -162,24 +160,30 @@ class TestProcessBackend:
     def test_bad_arguments(self):
         policy = make_policy(deterministic_learner())
         with pytest.raises(ValueError, match="backend='threads' is not one of"):
-            RationalSamplingCollector(make_pendulum_env, policy, horizon=4, backend="threads")
+            BackendConfig("threads")
+        with pytest.raises(ValueError, match="num_collectors must be >= 1, got 0"):
+            BackendConfig("process", num_collectors=0)
+        with pytest.raises(ValueError, match="options need backend='process' or 'ray'"):
+            BackendConfig("direct", options={"remote_configs": {}})
         with pytest.raises(TypeError, match="needs an env factory"):
-            RationalSamplingCollector(make_pendulum_env(), policy, horizon=4, backend="process")
-        with pytest.raises(ValueError, match="num_collectors and backend_options need"):
-            RationalSamplingCollector(make_pendulum_env, policy, horizon=4, num_collectors=2)
+            process = BackendConfig("process")
+            InteractiveCollector(make_pendulum_env(), policy, horizon=4, backend=process)
         with pytest.raises(TypeError, match="needs an env factory"):
             InteractiveTrainer(
                 make_pendulum_env(),
                 make_pendulum_teacher(),
                 deterministic_learner(),
                 "upms",
-                backend="ray",
+                backend=BackendConfig("ray"),
                 log_dir=tempfile.mkdtemp(),
             )
 
     def test_start_poses_need_the_direct_backend(self):
-        collector = RationalSamplingCollector(
-            make_pendulum_env, make_policy(deterministic_learner()), horizon=4, backend="process"
+        collector = InteractiveCollector(
+            make_pendulum_env,
+            make_policy(deterministic_learner()),
+            horizon=4,
+            backend=BackendConfig("process"),
         )
         try:
             with pytest.raises(ValueError, match="start_poses were given"):
@@ -216,19 +220,17 @@ class TestRayBackend:
         ray, options = ray_cluster
         learner = deterministic_learner()
         policy = make_policy(learner)
-        collector = RationalSamplingCollector(
+        collector = InteractiveCollector(
             make_pendulum_env,
             policy,
             horizon=HORIZON,
-            backend="ray",
-            num_collectors=2,
-            backend_options=options,
+            backend=BackendConfig("ray", num_collectors=2, options=options),
             seed=0,
         )
         try:
-            first = collector.run_episode(0)
+            first = EpisodeTally.over(collector.episode(0))
             assert first["frames"] == first["interventions"] == 2 * HORIZON
-            assert first.keys() == {*EPISODE_METRICS, "rows_added", "num_envs"}
+            assert first.keys() == set(EPISODE_METRICS)
             batch = next(collector.episode(1))
             for key in (keys.MIX_SOURCE, keys.MIX_P_TEACHER, keys.TEACHER_QUERIED):
                 assert key in batch.keys(True, True)
@@ -246,13 +248,13 @@ class TestRayBackend:
         # A CNN learner (its weights received over torch.distributed by the actors) on the
         # built-in env, made in the actors by an importable factory.
         learner = make_camera_learner(dropout=0.0, num_samples=2)
-        env_fn = functools.partial(make_primed_env, "lane", num_envs=2, obs="camera", seed=0)
+        env_fn = functools.partial(make_env, "lane", num_envs=2, obs="camera", seed=0)
         policy = make_algorithm("upms-ne").make_policy(make_teacher("lane", "udem1"), learner, None)
-        collector = RationalSamplingCollector(
-            env_fn, policy, horizon=8, backend="ray", backend_options=options
+        collector = InteractiveCollector(
+            env_fn, policy, horizon=8, backend=BackendConfig("ray", options=options)
         )
         try:
-            assert collector.run_episode(0)["interventions"] == 2 * 2 * 8
+            assert EpisodeTally.over(collector.episode(0))["interventions"] == 2 * 2 * 8
             with torch.no_grad():
                 learner.module[-1].bias.add_(0.5)
             check_learner_matches(collector, learner)
@@ -269,9 +271,7 @@ class TestRayBackend:
             episodes=2,
             horizon=HORIZON,
             epochs=1,
-            backend="ray",
-            num_collectors=2,
-            backend_options=options,
+            backend=BackendConfig("ray", num_collectors=2, options=options),
             log_dir=tmp_path,
             progress=False,
         )

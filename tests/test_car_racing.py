@@ -9,6 +9,7 @@ pytestmark = [pytest.mark.box2d, pytest.mark.timeout(600)]
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_upms import keys  # noqa: E402
+from torchrl_upms.envs import car_racing, lane_keys  # noqa: E402
 from torchrl_upms.envs.car_racing import (  # noqa: E402
     POINTS_AHEAD,
     TRACK_HALF_WIDTH,
@@ -45,49 +46,49 @@ class TestCarRacingEnv:
     def test_specs_and_keys(self, env):
         check_env_specs(env)
         td = env.reset()
-        assert td[keys.PIXELS].shape == (3, 64, 64) and td[keys.PIXELS].dtype == torch.uint8
-        assert td[keys.TRACK_AHEAD].shape == (POINTS_AHEAD, 2)
-        for key in (keys.CAR_SPEED, keys.TRACK_PROGRESS, keys.OUT_OF_BOUNDS):
+        assert td[keys.PIXELS].shape == (64, 64, 3) and td[keys.PIXELS].dtype == torch.uint8
+        assert td[car_racing.TRACK_AHEAD].shape == (POINTS_AHEAD, 2)
+        for key in (car_racing.CAR_SPEED, car_racing.TRACK_PROGRESS, keys.OUT_OF_BOUNDS):
             assert td[key].shape == (1,)
-        assert td[keys.LANE_POSE].shape == (3,)
+        assert td[lane_keys.LANE_POSE].shape == (3,)
         assert keys.TEACHER_IN_CONTROL in td.keys(True, True)
 
     def test_native_size_is_not_resized(self):
         env = make_car_racing_env((96, 96))
         try:
-            assert env.reset()[keys.PIXELS].shape == (3, 96, 96)
+            assert env.reset()[keys.PIXELS].shape == (96, 96, 3)
         finally:
             env.close()
 
     def test_track_ahead_is_in_front_at_the_start(self, env):
         env.set_seed(0)
         td = env.reset()
-        ahead = td[keys.TRACK_AHEAD]
+        ahead = td[car_racing.TRACK_AHEAD]
         assert (ahead[:, 0] > 0).all()  # the car starts on the line, facing along it
-        assert td[keys.LANE_POSE][0].abs() < 1.0
+        assert td[lane_keys.LANE_POSE][0].abs() < 1.0
 
     def test_leaving_the_road_is_one_event(self, env):
         # Full right lock and gas: the car leaves the road once and stays off a while.
         step, events = drive(env, lambda td: torch.tensor([1.0, 0.5, 0.0]), seed=1, steps=150)
         assert events == 1
-        assert step[keys.LANE_POSE][0].abs() > TRACK_HALF_WIDTH
+        assert step[lane_keys.LANE_POSE][0].abs() > TRACK_HALF_WIDTH
 
 
 class TestCarRacingTeacher:
     def test_completes_a_lap_on_the_road(self, env):
         teacher = make_car_racing_teacher(always=True, sticky=False)
         step, events = drive(env, lambda td: teacher(td)[keys.TEACHER_ACTION], seed=0, steps=1000)
-        assert bool(step["terminated"]) and float(step[keys.TRACK_PROGRESS]) > 0.95
+        assert bool(step["terminated"]) and float(step[car_racing.TRACK_PROGRESS]) > 0.95
         assert events == 0
 
     def test_gate(self, env):
         td = env.reset()
         teacher = make_car_racing_teacher(sticky=False)
         assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == 0.0  # at rest
-        td[keys.CAR_SPEED] = torch.tensor([30.0])
-        td[keys.LANE_POSE] = torch.tensor([0.5, 0.1, 1.0])
+        td[car_racing.CAR_SPEED] = torch.tensor([30.0])
+        td[lane_keys.LANE_POSE] = torch.tensor([0.5, 0.1, 1.0])
         assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == float("inf")
-        td[keys.LANE_POSE] = torch.tensor([3.0, 0.1, 1.0])
+        td[lane_keys.LANE_POSE] = torch.tensor([3.0, 0.1, 1.0])
         assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == 0.0
-        td[keys.LANE_POSE] = torch.tensor([0.0, -0.5, 1.0])
+        td[lane_keys.LANE_POSE] = torch.tensor([0.0, -0.5, 1.0])
         assert teacher.uncertainty_step(td)[keys.TEACHER_UNCERTAINTY].item() == 0.0

@@ -10,8 +10,9 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
+from torchrl_upms.envs import lane_keys
 from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.models import make_camera_learner, make_state_learner
 
 MAPS = ["udem1", "loop_empty"]
@@ -27,7 +28,7 @@ def route_pose(env, s, offset=0.0, turn=0.0):
 
 
 def reset_at(env, poses):
-    td = TensorDict({keys.START_POSE: poses}, env.batch_size)
+    td = TensorDict({lane_keys.START_POSE: poses}, env.batch_size)
     return env.reset(td)
 
 
@@ -82,7 +83,7 @@ class TestDynamicsAndSignals:
             for _ in range(30):
                 td["action"] = torch.rand(4, 2, generator=gen) * 2 - 1
                 _, td = env.step_and_maybe_reset(td)
-                poses.append(td[keys.ROBOT_POSE].clone())
+                poses.append(td[lane_keys.ROBOT_POSE].clone())
             return torch.stack(poses)
 
         assert torch.equal(run(3), run(3))
@@ -92,29 +93,29 @@ class TestDynamicsAndSignals:
         env = LaneFollowingEnv("loop_empty", obs="state", seed=0)
         # The top row of loop_empty is straight: start mid-row heading west.
         td = reset_at(env, route_pose(env, 1.0))
-        x0 = td[keys.ROBOT_POSE][0, :2].clone()
+        x0 = td[lane_keys.ROBOT_POSE][0, :2].clone()
         for _ in range(10):
             td = step_with(env, td, [0.5, 0.0])["next"]
-        travelled = (td[keys.ROBOT_POSE][0, :2] - x0).norm()
+        travelled = (td[lane_keys.ROBOT_POSE][0, :2] - x0).norm()
         assert travelled.item() == pytest.approx(0.5 * 1.2 * 10 / 30, rel=1e-4)
 
     def test_positive_omega_turns_left(self):
         env = LaneFollowingEnv("loop_empty", obs="state", seed=0)
         td = reset_at(env, route_pose(env, 1.0))
-        a0 = td[keys.ROBOT_POSE][0, 2].clone()
+        a0 = td[lane_keys.ROBOT_POSE][0, 2].clone()
         td = step_with(env, td, [0.0, 0.5])["next"]
-        assert (td[keys.ROBOT_POSE][0, 2] - a0).item() == pytest.approx(math.pi / 30, rel=1e-4)
+        assert (td[lane_keys.ROBOT_POSE][0, 2] - a0).item() == pytest.approx(math.pi / 30, rel=1e-4)
 
     @pytest.mark.parametrize("offset,turn", [(0.04, 0.0), (-0.04, 0.0), (0.0, 0.2), (0.0, -0.2)])
     def test_sign_convention(self, offset, turn):
         env = LaneFollowingEnv("udem1", obs="state", seed=0)
         td = reset_at(env, route_pose(env, 1.0, offset, turn))  # a straight tile
-        dist, angle, dot_dir = td[keys.LANE_POSE][0].tolist()
+        dist, angle, dot_dir = td[lane_keys.LANE_POSE][0].tolist()
         # dist > 0: right of the lane curve; angle > 0: heading right of the tangent (turn < 0).
         assert dist == pytest.approx(offset, abs=2e-3)
         assert angle == pytest.approx(-turn, abs=1e-2)  # Bezier vs polyline tangent
         assert dot_dir == pytest.approx(math.cos(turn), abs=1e-3)
-        assert td[keys.LANE_ROUTE][0, 1].item() == pytest.approx(offset, abs=2e-3)
+        assert td[lane_keys.LANE_ROUTE][0, 1].item() == pytest.approx(offset, abs=2e-3)
 
     def test_opposite_lane_raises_penalty(self):
         env = LaneFollowingEnv("udem1", num_envs=2, obs="state", seed=0)
@@ -140,7 +141,7 @@ class TestDynamicsAndSignals:
             assert not nxt["terminated"].any()
             if nxt[keys.OUT_OF_BOUNDS][0]:
                 seen = True
-                torch.testing.assert_close(nxt[keys.ROBOT_POSE][0], start[0])
+                torch.testing.assert_close(nxt[lane_keys.ROBOT_POSE][0], start[0])
                 assert nxt["reward"][0].item() == -1000.0
                 break
             td = nxt
@@ -163,19 +164,19 @@ class TestDynamicsAndSignals:
         td = env.reset()
         for _ in range(5):
             td = step_with(env, td, [0.5, 0.1])["next"]
-        before = td[keys.ROBOT_POSE].clone()
+        before = td[lane_keys.ROBOT_POSE].clone()
         mask = torch.tensor([True, False, True, False]).unsqueeze(-1)
         td["_reset"] = mask
         after = env.reset(td)
-        same = (after[keys.ROBOT_POSE] == before).all(-1)
+        same = (after[lane_keys.ROBOT_POSE] == before).all(-1)
         assert same.tolist() == [False, True, False, True]
-        torch.testing.assert_close(after[keys.ROBOT_POSE][0], after[keys.START_POSE][0])
+        torch.testing.assert_close(after[lane_keys.ROBOT_POSE][0], after[lane_keys.START_POSE][0])
 
     def test_explicit_start_poses_and_validation(self):
         env = LaneFollowingEnv(num_envs=3, obs="state", seed=0)
         poses = env.sample_start_poses(3, torch.Generator().manual_seed(7))
         td = reset_at(env, poses)
-        torch.testing.assert_close(td[keys.ROBOT_POSE], poses)
+        torch.testing.assert_close(td[lane_keys.ROBOT_POSE], poses)
         again = env.sample_start_poses(3, torch.Generator().manual_seed(7))
         assert torch.equal(poses, again)
         assert env.map.valid_pose(poses[:, :2], poses[:, 2], factor=1.3).all()
@@ -189,17 +190,17 @@ class TestCamera:
     def test_shape_dtype_and_sky(self):
         env = LaneFollowingEnv(num_envs=2, camera_size=(30, 40), seed=0)
         pixels = env.reset()["pixels"]
-        assert pixels.shape == (2, 3, 30, 40) and pixels.dtype == torch.uint8
+        assert pixels.shape == (2, 30, 40, 3) and pixels.dtype == torch.uint8  # TorchRL's layout
         sky = torch.tensor([0.62, 0.72, 0.85]) * 255
-        assert (pixels[0, :, 0, 0].float() - sky).abs().max() <= 1  # top row: sky
-        assert (pixels[0, :, -1].float().mean(-1) - sky).abs().max() > 20  # bottom: ground
+        assert (pixels[0, 0, 0].float() - sky).abs().max() <= 1  # top row: sky
+        assert (pixels[0, -1].float().mean(0) - sky).abs().max() > 20  # bottom: ground
 
     def test_image_changes_with_pose_and_shows_lane_lines(self):
         env = LaneFollowingEnv(num_envs=2, seed=0)
         poses = torch.cat([route_pose(env, 1.0), route_pose(env, 1.0, 0.05, 0.3)])
         pixels = reset_at(env, poses)["pixels"].float()
         assert (pixels[0] - pixels[1]).abs().mean() > 5
-        r, g, b = pixels[0]
+        r, g, b = pixels[0].movedim(-1, 0)
         assert ((r > 200) & (g > 150) & (b < 80)).any()  # yellow centre line in view
         assert ((r > 200) & (g > 200) & (b > 200)).any()  # white edge line in view
 
@@ -224,9 +225,9 @@ class TestPurePursuitTeacher:
         rollout = env.rollout(512, drive(teacher), break_when_any_done=False)
         assert rollout["next", keys.OUT_OF_BOUNDS].sum() == 0
         assert rollout["next", keys.PENALTY].float().mean() < 0.01
-        laps = rollout["next", keys.LANE_PROGRESS][:, -1, 0] / env.map.route_length
+        laps = rollout["next", lane_keys.LANE_PROGRESS][:, -1, 0] / env.map.route_length
         assert laps.min() > 0.95  # one lap in 512 steps
-        assert rollout["next", keys.LANE_POSE][..., 0].abs().mean() < 0.02
+        assert rollout["next", lane_keys.LANE_POSE][..., 0].abs().mean() < 0.02
 
     def test_recovers_from_offsets(self):
         env = LaneFollowingEnv("udem1", num_envs=3, obs="state", seed=0)
@@ -243,7 +244,7 @@ class TestPurePursuitTeacher:
             120, drive(teacher), auto_reset=False, tensordict=reset_at(env, poses)
         )
         assert rollout["next", keys.OUT_OF_BOUNDS].sum() == 0
-        assert rollout["next", keys.LANE_ROUTE][:, -20:, 1].abs().max() < 0.02
+        assert rollout["next", lane_keys.LANE_ROUTE][:, -20:, 1].abs().max() < 0.02
 
     def test_gate(self):
         env = LaneFollowingEnv("udem1", num_envs=3, obs="state", seed=0)

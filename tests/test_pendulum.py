@@ -14,8 +14,9 @@ from torchrl_upms.envs.pendulum import (
     pendulum_should_intervene,
     pendulum_teacher_action,
 )
+from torchrl_upms.evaluation import evaluate
 from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer, evaluate
+from torchrl_upms.training import InteractiveTrainer
 
 
 def teacher_rollout(num_envs: int, seed: int, steps: int = 200):

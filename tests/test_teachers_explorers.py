@@ -8,13 +8,13 @@ from tensordict import TensorDict
 from torchrl.data import Bounded
 
 from torchrl_upms import (
-    AuthorsLaneExplorer,
     GatedTeacher,
     GaussianExplorer,
     UniformExplorer,
     keys,
     teacher_state_primer,
 )
+from torchrl_upms.envs.lane_teacher import AuthorsLaneExplorer
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 
 

@@ -6,13 +6,16 @@ from torchrl.envs import TransformedEnv
 
 from torchrl_upms import keys, teacher_state_primer
 from torchrl_upms.algorithms import algorithm_names, make_algorithm
-from torchrl_upms.collectors import RationalSamplingCollector
+from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.contracts import draw_start_poses
+from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.evaluation import evaluate
 from torchrl_upms.explorers import UniformExplorer
 from torchrl_upms.models import make_camera_learner, make_state_learner
-from torchrl_upms.training import InteractiveTrainer, evaluate
+from torchrl_upms.training import InteractiveTrainer
 
 
 def lane_env(num_envs=1, obs="state", seed=0):
@@ -105,9 +108,11 @@ class TestProtocol:
     def test_aggrevate_aggregates_only_teacher_steps(self, tmp_path):
         t = trainer(tmp_path, "aggrevate", episodes=3, horizon=64)
         collected = []
-        t._collector = RationalSamplingCollector(t.env, t.policy, horizon=64)
+        t._collector = InteractiveCollector(t.env, t.policy, horizon=64)
         for episode in range(3):
-            t._collector.run_episode(episode, t.dataset, on_batch=collected.append)
+            for batch in t._collector.episode(episode):
+                collected.append(batch)
+                t.dataset.extend(batch, episode)
         t.close()
         teacher_steps = sum(int((b[keys.MIX_SOURCE] == 0).sum()) for b in collected)
         assert len(t.dataset) == teacher_steps
@@ -131,6 +136,7 @@ class TestEndToEnd:
             horizon=48,
             num_envs=2,
             eval_env=LaneFollowingEnv(num_envs=2, obs="state", seed=5),
+            eval_metrics=LaneEvalMetrics(load_map("udem1")),
             eval_horizon=32,
         )
         rows = t.train()
@@ -196,12 +202,13 @@ class TestLearning:
         # output the teacher's speed, so that before training it drives but steers blindly.
         with torch.no_grad():
             t.learner.module[-1].bias[0] = 0.52
-        poses = t.start_poses(100_000, eval_env)
-        before = evaluate(t.learner, eval_env, horizon=256, start_poses=poses)
+        poses = draw_start_poses(eval_env, t.config.eval_seed)
+        laps = LaneEvalMetrics(eval_env.map)
+        before = evaluate(t.learner, eval_env, horizon=256, start_poses=poses, metrics=laps)
         assert before["eval_out_of_bounds"] >= 1
         t.train()
         t.close()
-        after = evaluate(t.learner, eval_env, horizon=256, start_poses=poses)
+        after = evaluate(t.learner, eval_env, horizon=256, start_poses=poses, metrics=laps)
         assert after["eval_out_of_bounds"] < before["eval_out_of_bounds"]
         assert after["eval_laps"] > 0.3
 
@@ -232,12 +239,12 @@ class TestBatchedEnvs:
     def test_serial_env_of_lane_envs(self, tmp_path):
         from torchrl.envs import SerialEnv
 
-        from torchrl_upms.collectors import find_start_pose_env
+        from torchrl_upms.contracts import find_start_pose_env
 
         envs = SerialEnv(2, lambda: LaneFollowingEnv(num_envs=1, obs="state", seed=1))
         assert find_start_pose_env(envs) is None  # no recursion into the workers
         assert find_start_pose_env(lane_env()) is not None
         learner = make_state_learner(STATE_DIM)
         result = evaluate(learner, envs, horizon=8)
-        assert result["eval_out_of_bounds"] is not None and result["eval_laps"] is None
+        assert result["eval_out_of_bounds"] is not None and "eval_laps" not in result
         envs.close()

@@ -8,10 +8,20 @@ from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.evaluation import evaluate
 from torchrl_upms.explorers import EXPLORERS, GaussianExplorer, UniformExplorer, make_explorer
 from torchrl_upms.losses import ImitationLoss
-from torchrl_upms.mixing import Decision, MixPolicyBase, RationalMixPolicy, confidence
-from torchrl_upms.mixing import TeacherQuery, rational_weights
-from torchrl_upms.teachers import GatedTeacher, TeacherBase, teacher_state_primer
-from torchrl_upms.teachers import with_teacher_state
+from torchrl_upms.mixing import (
+    Decision,
+    MixPolicyBase,
+    RationalMixPolicy,
+    TeacherQuery,
+    confidence,
+    rational_weights,
+)
+from torchrl_upms.teachers import (
+    GatedTeacher,
+    TeacherBase,
+    teacher_state_primer,
+    with_teacher_state,
+)
 from torchrl_upms.training import InteractiveTrainer
 from torchrl_upms.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
 

@@ -84,7 +84,8 @@ class InteractiveCollector:
         ...                            make_state_learner(7), teacher_first_episode=True)
         >>> collector = InteractiveCollector(env, policy, horizon=64)
         >>> batches = list(collector.episode(0))  # episode 0: the teacher drives
-        >>> [b.batch_size for b in batches], int(sum(b["teacher", "queried"].sum() for b in batches))
+        >>> queried = sum(int(b["teacher", "queried"].sum()) for b in batches)
+        >>> [b.batch_size for b in batches], queried
         ([torch.Size([4, 64])], 256)
         >>> collector.shutdown()
     """

@@ -53,6 +53,14 @@ class EpisodeTally:
         self.totals["reward"] = 0.0
         self._available = {"safety_violations": True, "penalties": True}
 
+    @classmethod
+    def over(cls, batches: Iterable[TensorDictBase]) -> dict[str, float | int | None]:
+        """The metrics of an episode's ``batches`` (e.g. ``collector.episode(i)``)."""
+        tally = cls()
+        for batch in batches:
+            tally.add(batch)
+        return tally.result()
+
     def add(self, batch: TensorDictBase) -> None:
         present = set(batch.keys(True, True))
         t = self.totals

@@ -14,11 +14,12 @@ width 6.67 units):
 * ``"out_of_bounds"`` ``[1]``: the step on which the car leaves the road (its centre more than
   the half width from the centre line), an event, not a state; the car drives on.
 
-:func:`make_car_racing_env` wraps it for TorchRL (``GymWrapper``), turns the frame
-channels-first and resizes it with torch to ``image_size``, and appends the teacher's state
-primer. :class:`CarRacingTeacher` is pure pursuit on ``("track", "ahead")`` with the speed
-set from the curvature ahead. It attends while the car is more than 2 units off the centre
-line, heading more than 0.35 rad off it, or slower than 10 units/s.
+:func:`make_car_racing_env` wraps it for TorchRL (``GymWrapper``), resizes the frame with
+torch to ``image_size`` (``[H, W, 3]`` uint8, TorchRL's layout), and appends the teacher's
+state primer. The teacher (:func:`make_car_racing_teacher`) is pure pursuit on
+``("track", "ahead")`` with the speed set from the curvature ahead. It attends while the car
+is more than 2 units off the centre line, heading more than 0.35 rad off it, or slower than
+10 units/s.
 """
 
 from __future__ import annotations
@@ -28,24 +29,25 @@ import math
 import gymnasium as gym
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform
 
 from torchrl_upms import keys
-from torchrl_upms.teachers import GatedTeacher, teacher_state_primer
+from torchrl_upms.envs.heading import wrap_angle
+from torchrl_upms.envs.lane_keys import LANE_POSE
+from torchrl_upms.teachers import GatedTeacher, with_teacher_state
 
 ENV_ID = "CarRacing-v3"
+TRACK_AHEAD: NestedKey = ("track", "ahead")  # [K, 2] centre-line points ahead, car frame
+TRACK_PROGRESS: NestedKey = ("track", "progress")  # [1] share of the lap's tiles visited
+CAR_SPEED: NestedKey = ("car", "speed")  # [1] units/s
 TRACK_HALF_WIDTH = 40 / 6.0  # CarRacing's TRACK_WIDTH: from the centre line to the edge
 POINTS_AHEAD = 20
 GATE_DISTANCE = 2.0  # units from the centre line: the teacher attends beyond it
 GATE_HEADING = 0.35  # rad of heading error: ... or beyond this
 GATE_SPEED = 10.0  # units/s: ... or slower than this (a stalled car is not safe either)
-
-
-def _wrap(angle: np.ndarray | torch.Tensor):
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 class PrivilegedCarRacing(gym.Wrapper):
@@ -96,7 +98,7 @@ class PrivilegedCarRacing(gym.Wrapper):
         rel = np.array([x, y]) - a
         lateral = float(rel[0] * direction[1] - rel[1] * direction[0])  # right of the line > 0
         track_heading = math.atan2(-direction[0], direction[1])  # in the car's angle convention
-        heading_error = float(_wrap(angle - track_heading))
+        heading_error = float(wrap_angle(angle - track_heading))
         index = (nearest + 1 + np.arange(self.points_ahead)) % n
         ahead = offsets[index]
         local = np.stack([ahead @ forward, ahead @ right], -1).astype(np.float32)
@@ -132,8 +134,9 @@ class PrivilegedCarRacing(gym.Wrapper):
         return self._privileged(frame), reward, terminated, truncated, info
 
 
-class ChannelsFirstResize(ObservationTransform):
-    """uint8 ``[*B, H, W, 3]`` frames -> uint8 ``[*B, 3, h, w]``, resized with torch.
+class ResizeFrames(ObservationTransform):
+    """uint8 frames ``[*B, H, W, 3]`` resized to ``[*B, h, w, 3]`` with torch (TorchRL's
+    ``Resize`` needs torchvision).
 
     Bilinear (antialiased) ``torch.nn.functional.interpolate``; no resize when the size is the
     frame's own.
@@ -144,15 +147,15 @@ class ChannelsFirstResize(ObservationTransform):
         self.size = (int(size[0]), int(size[1]))
 
     def _apply_transform(self, frame: torch.Tensor) -> torch.Tensor:
-        x = frame.movedim(-1, -3)
-        if tuple(x.shape[-2:]) == self.size:
-            return x.contiguous()
-        batch = x.shape[:-3]
-        x = x.reshape(-1, *x.shape[-3:]).float()
+        if tuple(frame.shape[-3:-1]) == self.size:
+            return frame
+        batch = frame.shape[:-3]
+        x = frame.reshape(-1, *frame.shape[-3:]).movedim(-1, -3).float()
         x = torch.nn.functional.interpolate(
             x, size=self.size, mode="bilinear", antialias=True, align_corners=False
         )
-        return x.round().clamp(0, 255).to(torch.uint8).reshape(*batch, 3, *self.size)
+        x = x.round().clamp(0, 255).to(torch.uint8).movedim(-3, -1).contiguous()
+        return x.reshape(*batch, *self.size, 3)
 
     def _reset(self, tensordict, tensordict_reset):
         return self._call(tensordict_reset)
@@ -161,7 +164,7 @@ class ChannelsFirstResize(ObservationTransform):
         spec = observation_spec[self.in_keys[0]]
         batch = spec.shape[:-3]
         observation_spec[self.in_keys[0]] = Bounded(
-            0, 255, shape=(*batch, 3, *self.size), dtype=torch.uint8, device=spec.device
+            0, 255, shape=(*batch, *self.size, 3), dtype=torch.uint8, device=spec.device
         )
         return observation_spec
 
@@ -173,7 +176,7 @@ def make_car_racing_env(
     points_ahead: int = POINTS_AHEAD,
     **kwargs,
 ) -> TransformedEnv:
-    """``CarRacing-v3`` with the privileged keys, frames ``[3, *image_size]`` uint8.
+    """``CarRacing-v3`` with the privileged keys, frames ``[*image_size, 3]`` uint8.
 
     A module-level factory (workers of the process and Ray backends can make it).
 
@@ -187,14 +190,13 @@ def make_car_racing_env(
         >>> env = make_car_racing_env()
         >>> td = env.reset()
         >>> td["pixels"].shape, td["track", "ahead"].shape
-        (torch.Size([3, 64, 64]), torch.Size([20, 2]))
+        (torch.Size([64, 64, 3]), torch.Size([20, 2]))
         >>> env.close()
     """
     base = gym.make(ENV_ID, max_episode_steps=max_episode_steps, **kwargs)
     env = TransformedEnv(GymWrapper(PrivilegedCarRacing(base, points_ahead)))
-    env.append_transform(ChannelsFirstResize(image_size))
-    env.append_transform(teacher_state_primer())
-    return env
+    env.append_transform(ResizeFrames(image_size))
+    return with_teacher_state(env)
 
 
 # ------------------------------------------------------------------------------ teacher
@@ -208,8 +210,8 @@ FULL_TURN = 1.2  # rad of heading change over the points ahead that means "sharp
 def car_racing_teacher_action(tensordict: TensorDictBase) -> torch.Tensor:
     """``[*B, 3]`` (steer, gas, brake): pure pursuit on ``("track", "ahead")``, speed from
     the curvature ahead."""
-    ahead = tensordict.get(keys.TRACK_AHEAD)  # [*B, K, 2]: forward, right
-    speed = tensordict.get(keys.CAR_SPEED)  # [*B, 1]
+    ahead = tensordict.get(TRACK_AHEAD)  # [*B, K, 2]: forward, right
+    speed = tensordict.get(CAR_SPEED)  # [*B, 1]
     dist = ahead.norm(dim=-1)  # [*B, K]
     lookahead = LOOKAHEAD[0] + LOOKAHEAD[1] * speed
     beyond = dist >= lookahead
@@ -221,7 +223,7 @@ def car_racing_teacher_action(tensordict: TensorDictBase) -> torch.Tensor:
     # Speed: slower the more the centre line turns over the points ahead.
     segments = ahead[..., 1:, :] - ahead[..., :-1, :]
     headings = torch.atan2(segments[..., 1], segments[..., 0])
-    turn = _wrap(headings - headings[..., :1]).abs().amax(-1, keepdim=True)
+    turn = wrap_angle(headings - headings[..., :1]).abs().amax(-1, keepdim=True)
     slow, fast = SPEED_RANGE
     target_speed = fast - (fast - slow) * (turn / FULL_TURN).clamp(0.0, 1.0)
     error = target_speed - speed
@@ -233,9 +235,9 @@ def car_racing_teacher_action(tensordict: TensorDictBase) -> torch.Tensor:
 def car_racing_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
     """Bool ``[*B, 1]``: more than 2 units off the centre line, heading 0.35 rad off, or
     slower than 10 units/s (so the teacher also starts the car and takes over a stalled one)."""
-    pose = tensordict.get(keys.LANE_POSE)
+    pose = tensordict.get(LANE_POSE)
     off_line = (pose[..., 0:1].abs() > GATE_DISTANCE) | (pose[..., 1:2].abs() > GATE_HEADING)
-    return off_line | (tensordict.get(keys.CAR_SPEED) < GATE_SPEED)
+    return off_line | (tensordict.get(CAR_SPEED) < GATE_SPEED)
 
 
 def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> GatedTeacher:
@@ -252,6 +254,6 @@ def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> Gat
         car_racing_teacher_action,
         car_racing_should_intervene,
         sticky=sticky,
-        in_keys=[keys.TRACK_AHEAD, keys.CAR_SPEED],
+        in_keys=[TRACK_AHEAD, CAR_SPEED],
         always=always,
     )

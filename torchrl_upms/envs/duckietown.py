@@ -1,8 +1,8 @@
 """The real Duckietown simulator as a TorchRL env with LaneFollowingEnv's keys.
 
-``DuckietownSimEnv`` is a :class:`~torchrl_upms.envs.lane_following.LaneFollowingEnv` whose
-dynamics, camera and reward come from ``gym_duckietown``'s ``DuckietownEnv`` (one simulator per
-env; stack several with ``SerialEnv``/``ParallelEnv``). Everything measured on the pose -
+``DuckietownSimEnv`` composes ``gym_duckietown``'s ``DuckietownEnv`` (dynamics, camera,
+reward; one simulator per env, stack several with ``SerialEnv``/``ParallelEnv``) with the
+lane signals LaneFollowingEnv uses. Everything measured on the pose -
 ``("lane", "pose")``, ``("lane", "route")``, ``"penalty"``, progress - uses the built-in map
 geometry, which matches the simulator's own lane geometry (see ``tests/test_maps.py``), so the
 keys mean exactly what they mean on LaneFollowingEnv. ``"out_of_bounds"`` is the simulator's
@@ -22,10 +22,18 @@ import math
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Unbounded
+from torchrl.envs import EnvBase
 
+from torchrl_upms import keys
 from torchrl_upms.envs.duckietown_compat import apply_numpy_shim
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.teachers import PurePursuitTeacher
+from torchrl_upms.envs.lane_following import RESPAWN_MODES, check_camera_size, done_spec
+from torchrl_upms.envs.lane_signals import LaneSignals
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.envs.maps import load_map
+from torchrl_upms.envs.start_poses import StartPoses, reset_rows
+from torchrl_upms.envs.topdown import render_topdown
 
 SIM_CAMERA = (120, 160)  # the simulator renders at this size; the learner sees camera_size
 YAW_GAIN = 4.0  # omega = 1 asks the simulator for angle 4 (its dynamics turn ~0.42 rad/s per unit)
@@ -35,23 +43,29 @@ SIM_YAW_PER_ANGLE = 0.42  # rad/s per unit of the simulator's angle command at v
 SIM_TEACHER_SPEED = 0.3  # v of the pure-pursuit teacher: 0 out-of-bounds from 5 starts (v = 0.5: 3)
 
 
-class DuckietownSimEnv(LaneFollowingEnv):
-    """One Duckietown simulator behind LaneFollowingEnv's interface (batch ``[1]``).
+class DuckietownSimEnv(EnvBase):
+    """One Duckietown simulator behind LaneFollowingEnv's keys (batch ``[1]``).
+
+    The simulator moves the robot and renders the camera; :class:`LaneSignals` (shared with
+    :class:`~torchrl_upms.envs.lane_following.LaneFollowingEnv`) measures the lane keys on
+    the simulator's pose, and :class:`StartPoses` schedules the starts: the env implements
+    :class:`~torchrl_upms.contracts.StartPoseEnv`.
 
     Args:
         map_name: a map both the simulator and :func:`~torchrl_upms.envs.maps.load_map` know
             (``"udem1"``, ``"loop_empty"``).
-        camera_size: ``(H, W)`` of ``"pixels"``, resized from the simulator's 120x160 with
-            ``torch.nn.functional.interpolate`` (area).
+        camera_size: ``(H, W)`` of ``"pixels"`` (uint8 ``[1, H, W, 3]``), resized from the
+            simulator's 120x160 with ``torch.nn.functional.interpolate`` (area).
         frame_skip: simulator steps per env step.
         yaw_gain: the simulator's ``angle`` command is ``omega * yaw_gain``: its dynamics turn
             only about 0.42 rad/s per unit of ``angle`` (measured), too little for udem1's
             tightest curve (radius 0.18 m) at a useful speed within ``[-1, 1]``.
         seed: the seed of the simulator and of the start-pose generator.
         respawn: ``"start"`` (the paper's protocol) or ``"none"``.
-        max_steps: truncate after that many steps.
         **sim_kwargs: passed to ``gym_duckietown.envs.DuckietownEnv``.
     """
+
+    batch_locked = True
 
     def __init__(
         self,
@@ -61,12 +75,12 @@ class DuckietownSimEnv(LaneFollowingEnv):
         frame_skip: int = 1,
         seed: int | None = None,
         respawn: str = "start",
-        max_steps: int | None = None,
         yaw_gain: float = YAW_GAIN,
         **sim_kwargs,
     ) -> None:
+        if respawn not in RESPAWN_MODES:
+            raise ValueError(f"respawn={respawn!r} is not one of {RESPAWN_MODES}.")
         apply_numpy_shim()
-        self.yaw_gain = float(yaw_gain)
         from gym_duckietown.envs import DuckietownEnv
 
         sim_kwargs.setdefault("domain_rand", False)
@@ -79,58 +93,105 @@ class DuckietownSimEnv(LaneFollowingEnv):
             max_steps=10**9,
             **sim_kwargs,
         )
+        super().__init__(device="cpu", batch_size=torch.Size([1]))
+        self.camera_size = check_camera_size(camera_size)
+        self.yaw_gain, self.respawn = float(yaw_gain), respawn
+        self.map = load_map(map_name)
+        self.signals = LaneSignals(self.map)
+        self.starts = StartPoses(self.signals, 1, self.device, seed)
         self._frame = np.zeros((*SIM_CAMERA, 3), dtype=np.uint8)
-        super().__init__(
-            map_name,
-            num_envs=1,
-            obs="camera",
-            camera_size=camera_size,
-            frame_rate=self.sim.frame_rate / frame_skip,
-            seed=seed,
-            respawn=respawn,
-            max_steps=max_steps,
-            texture_resolution=10.0,
-        )
+        self._start, self._progress, self._s = torch.zeros(1, 3), torch.zeros(1), torch.zeros(1)
+        obs = self.signals.observation_spec((1,), self.device)
+        obs[keys.PIXELS] = Bounded(0, 255, (1, *self.camera_size, 3), dtype=torch.uint8)
+        self.observation_spec = obs
+        self.action_spec = Bounded(-1.0, 1.0, shape=(1, 2))
+        self.reward_spec = Unbounded(shape=(1, 1))
+        self.done_spec = done_spec((1,), self.device)
 
-    # ------------------------------------------------------------ the simulator
-    def _place(self, idx: torch.Tensor, poses: torch.Tensor) -> None:
-        x, z, angle = (float(v) for v in poses[0])
+    # ------------------------------------------------------------ start poses
+    def sample_start_poses(self, num: int, generator: torch.Generator | None = None):
+        """``num`` start poses ``[num, 3]`` on the right lane (``generator``: own if None)."""
+        return self.starts.sample(num, generator)
+
+    def set_start_poses(self, poses: torch.Tensor | None) -> None:
+        """Schedules the start pose ``[1, 3]`` of every later reset (``None``: draw)."""
+        self.starts.schedule(poses)
+
+    def rng_state(self) -> torch.Tensor:
+        return self.starts.rng.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        self.starts.rng.set_state(state)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.starts.seed(seed)
+
+    # --------------------------------------------------------- the simulator
+    def _place(self, pose: torch.Tensor) -> None:
+        """Resets the simulator with the robot at ``pose`` ``[3]`` (world frame)."""
+        x, z, angle = (float(v) for v in pose)
         ts = self.map.tile_size
         i, j = math.floor(x / ts), math.floor(z / ts)
         self.sim.user_tile_start = (i, j)
         self.sim.start_pose = [[x - i * ts, 0.0, z - j * ts], angle]
         self._frame = self.sim.reset()
 
-    def _read_pose(self) -> None:
-        self._pos = torch.tensor(
-            [[self.sim.cur_pos[0], self.sim.cur_pos[2]]], dtype=torch.float32, device=self.device
-        )
-        self._angle = torch.tensor([self.sim.cur_angle], dtype=torch.float32, device=self.device)
+    def _pose(self) -> tuple[torch.Tensor, torch.Tensor]:
+        pos = torch.tensor([[self.sim.cur_pos[0], self.sim.cur_pos[2]]], dtype=torch.float32)
+        return pos, torch.tensor([self.sim.cur_angle], dtype=torch.float32)
 
-    def _advance(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        command = action[0].cpu().double().numpy() * np.array([1.0, self.yaw_gain])
-        frame, reward, done, info = self.sim.step(command)
-        self._frame = frame
-        self._sim_reward = float(reward)
-        self._read_pose()
+    def _observe(self, m) -> TensorDictBase:
+        out = TensorDict(self.signals.observe(m, self._start, self._progress), batch_size=[1])
+        return out.set(keys.PIXELS, self.render_camera())
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        idx, explicit = reset_rows(tensordict, 1, self.device)
+        if len(idx):
+            self._start = self.starts.for_reset(idx, explicit).reshape(1, 3)
+            self._place(self._start[0])
+            self._progress = torch.zeros(1)
+            self._s = self.map.route_projection(self._start[:, :2])["s"]
+        out = self._observe(self.signals.measure(*self._pose()))
+        for key in (keys.PENALTY, keys.OUT_OF_BOUNDS, keys.DONE, keys.TERMINATED, keys.TRUNCATED):
+            out.set(key, torch.zeros(1, 1, dtype=torch.bool))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(keys.ACTION).clamp(-1.0, 1.0)
+        command = action[0].double().numpy() * np.array([1.0, self.yaw_gain])
+        self._frame, reward, done, info = self.sim.step(command)
         invalid = bool(done) and "invalid" in str(info.get("Simulator", {}).get("msg", ""))
-        speed = torch.tensor([float(self.sim.speed)], device=self.device)
-        return speed, torch.tensor([invalid], device=self.device)
-
-    def _reward(self, speed, lane, out_of_bounds) -> torch.Tensor:
-        return torch.tensor([self._sim_reward], dtype=torch.float32, device=self.device)
-
-    def _respawn(self, back: torch.Tensor) -> None:
-        if bool(back[0]):
-            self._place(torch.tensor([0]), self._start)
-            self._read_pose()
+        out_of_bounds = torch.tensor([invalid])
+        m = self.signals.measure(*self._pose())
+        penalty = self.signals.penalty(m)
+        ds = self.signals.progress(self._s, m.route["s"])
+        self._progress = self._progress + torch.where(out_of_bounds, 0.0, ds)
+        self._s = m.route["s"]
+        terminated = out_of_bounds
+        if self.respawn == "start":
+            terminated = torch.zeros_like(out_of_bounds)
+            if invalid:
+                self._place(self._start[0])
+                m = self.signals.measure(*self._pose())  # observed at the restored pose
+                self._s = m.route["s"]
+        out = self._observe(m)
+        out.set(keys.REWARD, torch.tensor([[float(reward)]]))
+        out.set(keys.PENALTY, penalty.unsqueeze(-1))
+        out.set(keys.OUT_OF_BOUNDS, out_of_bounds.unsqueeze(-1))
+        for key in (keys.TERMINATED, keys.DONE):
+            out.set(key, terminated.unsqueeze(-1))
+        return out.set(keys.TRUNCATED, torch.zeros(1, 1, dtype=torch.bool))
 
     def render_camera(self) -> torch.Tensor:
-        """The simulator's camera frame resized to ``camera_size``: uint8 ``[1, 3, H, W]``."""
+        """The simulator's camera frame resized to ``camera_size``: uint8 ``[1, H, W, 3]``."""
         img = torch.from_numpy(np.ascontiguousarray(self._frame)).permute(2, 0, 1)
-        img = img.unsqueeze(0).float().to(self.device)
-        img = F.interpolate(img, size=self.camera_size, mode="area")
-        return img.round().clamp(0, 255).to(torch.uint8)
+        img = F.interpolate(img.unsqueeze(0).float(), size=self.camera_size, mode="area")
+        return img.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).contiguous()
+
+    def render(self, pixels_per_metre: float = 100.0) -> torch.Tensor:
+        """A top-down RGB uint8 frame ``[H, W, 3]`` of the map and the robot."""
+        pos, angle = self._pose()
+        return render_topdown(self.map, pos, angle, pixels_per_metre)
 
     def close(self, *args, **kwargs) -> None:
         self.sim.close()

@@ -17,7 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import GymEnv, GymWrapper, TransformedEnv
 
 from torchrl_upms import keys
-from torchrl_upms.teachers import GatedTeacher, teacher_state_primer
+from torchrl_upms.teachers import GatedTeacher, with_teacher_state
 
 ENV_ID = "Pendulum-v1"
 CATCH_ANGLE = 0.6  # rad: below it, PD; above it, energy pumping
@@ -93,4 +93,4 @@ def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
             vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
         )
         base = GymWrapper(vector, **kwargs)
-    return TransformedEnv(base, teacher_state_primer())
+    return with_teacher_state(base)

@@ -11,7 +11,7 @@ Examples:
     ...     torch.zeros(1, 2), torch.zeros(1), torch.tensor([[0.5, 0.0]]), dt=1.0
     ... )
     >>> pos, speed
-    (tensor([[0.6000, -0.0000]]), tensor([0.6000]))
+    (tensor([[0.6000, 0.0000]]), tensor([0.6000]))
 """
 
 from __future__ import annotations

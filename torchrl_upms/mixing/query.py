@@ -37,7 +37,8 @@ class TeacherQuery:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_upms.teachers import GatedTeacher
-        >>> teacher = GatedTeacher(lambda td: td["observation"] * 2, lambda td: td["observation"] > 0)
+        >>> obs = lambda td: td["observation"]
+        >>> teacher = GatedTeacher(lambda td: obs(td) * 2, lambda td: obs(td) > 0)
         >>> td = TensorDict({"observation": torch.tensor([[1.0], [2.0]])}, [2])
         >>> query = TeacherQuery(teacher, td, like=torch.zeros(2, 1))
         >>> query(torch.tensor([True, False])).flatten().tolist(), query.asked.tolist()
