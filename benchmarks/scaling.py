@@ -24,8 +24,10 @@ import time
 import torch
 
 from torchrl_upms.algorithms import make_algorithm
+from torchrl_upms.config import BackendConfig
+from torchrl_upms.metrics import EpisodeTally
 from torchrl_upms.collectors import InteractiveCollector
-from torchrl_upms.envs.make import make_primed_env, make_teacher
+from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.explorers import UniformExplorer
 from torchrl_upms.local_ray import start_local_ray
@@ -44,7 +46,7 @@ def main() -> None:
 
     cases = {
         "LaneFollowingEnv (camera 60x80)": (
-            lambda n: functools.partial(make_primed_env, "lane", num_envs=n, seed=0),
+            lambda n: functools.partial(make_env, "lane", num_envs=n, seed=0),
             lambda: make_teacher("lane", "udem1"),
             lambda: make_camera_learner(num_samples=25),
             args.lane_envs,
@@ -90,9 +92,7 @@ def main() -> None:
                 env_fn if remote else local,
                 policy,
                 horizon=horizon,
-                backend=backend,
-                num_collectors=workers if remote else None,
-                backend_options=options,
+                backend=BackendConfig(backend, num_collectors=workers, options=options),
                 seed=0 if remote else None,
                 local_env=local if remote else None,
             )
@@ -100,11 +100,11 @@ def main() -> None:
                 collector.collector.update_policy_weights_()
             setup = time.perf_counter() - started
             try:
-                collector.run_episode(1)  # warm-up
+                EpisodeTally.over(collector.episode(1))  # warm-up
                 frames = 0
                 started = time.perf_counter()
                 for _ in range(args.episodes):
-                    frames += collector.run_episode(1)["frames"]
+                    frames += EpisodeTally.over(collector.episode(1))["frames"]
                 fps = frames / (time.perf_counter() - started)
             finally:
                 started = time.perf_counter()

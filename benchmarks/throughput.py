@@ -65,13 +65,13 @@ cases = [
         "CNN, dropout in the head (trunk once)",
         make_camera_learner(mc="head"),
         "pixels",
-        lambda n: torch.randint(0, 255, (n, 3, 60, 80), dtype=torch.uint8),
+        lambda n: torch.randint(0, 255, (n, 60, 80, 3), dtype=torch.uint8),
     ),
     (
         "CNN, dropout everywhere (full net x 25)",
         make_camera_learner(mc="full"),
         "pixels",
-        lambda n: torch.randint(0, 255, (n, 3, 60, 80), dtype=torch.uint8),
+        lambda n: torch.randint(0, 255, (n, 60, 80, 3), dtype=torch.uint8),
     ),
 ]
 with torch.no_grad():

@@ -25,7 +25,7 @@ td = env.reset(TensorDict({lane_keys.START_POSE: poses}, [4]))
 
 fig, axes = plt.subplots(1, 4, figsize=(16, 3.2))
 for ax, img, at in zip(axes, td["pixels"], s.tolist(), strict=True):
-    ax.imshow(img.permute(1, 2, 0).numpy())
+    ax.imshow(img.numpy())
     ax.set_title(f"camera, {at:.1f} m along the route")
     ax.axis("off")
 fig.tight_layout()

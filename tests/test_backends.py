@@ -102,6 +102,7 @@ class TestProcessBackend:
         finally:
             trainer.close()
 
+    @pytest.mark.slow
     def test_same_seed_same_result(self, tmp_path):
         def run() -> list[dict]:
             torch.manual_seed(5)  # the learner's init
@@ -125,6 +126,7 @@ class TestProcessBackend:
 
         assert run() == run()
 
+    @pytest.mark.slow
     def test_resume_keeps_every_aggregated_row(self, tmp_path):
         def trainer(episodes: int) -> InteractiveTrainer:
             return InteractiveTrainer(

@@ -195,6 +195,7 @@ class TestResume:
 
 
 class TestLearning:
+    @pytest.mark.slow
     def test_upms_ne_sl_learner_leaves_the_road_less(self, tmp_path):
         eval_env = LaneFollowingEnv("udem1", num_envs=8, obs="state", seed=3)
         t = trainer(tmp_path, "upms-ne-sl", episodes=4, horizon=256, num_envs=2)

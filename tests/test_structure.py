@@ -1,0 +1,272 @@
+"""The core's contracts and parts: protocols, no import circle, config, loss, evaluation,
+checkpoints, batching, ensembles, loggers and devices, ending with trainer runs."""
+
+import ast
+import math
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.record.loggers import Logger
+
+import torchrl_upms
+from torchrl_upms import (
+    BackendConfig,
+    EnsembleUncertainty,
+    GatedTeacher,
+    InteractiveTrainer,
+    RationalMixPolicy,
+    TrainerConfig,
+    evaluate,
+    keys,
+)
+from torchrl_upms.contracts import LazyTeacher, TakeoverTeacher, find_start_pose_env
+from torchrl_upms.envs import LaneFollowingEnv, PurePursuitTeacher, with_teacher_state
+from torchrl_upms.envs.lane_signals import STATE_DIM
+from torchrl_upms.losses import ImitationLoss
+from torchrl_upms.mixing import TakeoverPolicy
+from torchrl_upms.models import make_state_learner
+
+PACKAGE = Path(torchrl_upms.__file__).parent
+
+
+def module_imports() -> dict[str, set[str]]:
+    """Module-level ``torchrl_upms`` imports of every module of the package."""
+    graph = {}
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        deps = set()
+        for node in ast.parse(path.read_text()).body:  # top level only: lazy imports are fine
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("torchrl_upms"):
+                deps.update((node.module, f"{node.module}.{a.name}") for a in node.names)
+        graph[name] = deps
+    # "from package import submodule" depends on the submodule, else on the module named.
+    return {
+        name: {sub if sub in graph else mod for mod, sub in deps} - {name}
+        for name, deps in graph.items()
+    }
+
+
+def lane_trainer(tmp_path, algorithm="upms-ne-sl", learner=None, **kwargs):
+    torch.manual_seed(0)
+    env = with_teacher_state(LaneFollowingEnv(num_envs=2, obs="state", seed=0))
+    settings = {"episodes": 2, "horizon": 32, "epochs": 1, "log_dir": str(tmp_path), **kwargs}
+    return InteractiveTrainer(
+        env,
+        PurePursuitTeacher(env.base_env.map),
+        learner or make_state_learner(STATE_DIM),
+        algorithm,
+        progress=False,
+        **settings,
+    )
+
+
+class RecordingLogger(Logger):
+    def __init__(self):
+        super().__init__(exp_name="rec", log_dir="unused")
+        self.scalars = []
+
+    def _create_experiment(self):
+        return None
+
+    def log_scalar(self, name, value, step=None):
+        self.scalars.append((name, value, step))
+
+    def log_video(self, *args, **kwargs): ...
+    def log_hparams(self, *args, **kwargs): ...
+    def log_histogram(self, *args, **kwargs): ...
+    def log_str(self, *args, **kwargs): ...
+
+
+class TestContracts:
+    def test_gated_teacher_meets_both_teacher_protocols(self):
+        teacher = PurePursuitTeacher()
+        assert isinstance(teacher, LazyTeacher) and isinstance(teacher, TakeoverTeacher)
+
+    def test_start_pose_env_is_found_under_transforms(self):
+        env = with_teacher_state(LaneFollowingEnv(num_envs=1, obs="state", seed=0))
+        assert find_start_pose_env(env) is env.base_env
+
+    @pytest.mark.parametrize("gate", [True, False])
+    def test_takeover_asks_any_teacher_with_a_gate(self, gate):
+        class Button(torch.nn.Module):  # not a GatedTeacher: only the gate() contract
+            in_keys = ["observation"]
+            out_keys = [keys.TEACHER_ACTION, keys.TEACHER_UNCERTAINTY]
+
+            def gate(self, td):
+                return torch.full((*td.batch_size, 1), gate)
+
+            def forward(self, td):
+                td.set(keys.TEACHER_ACTION, torch.ones(*td.batch_size, 2))
+                return td.set(keys.TEACHER_UNCERTAINTY, torch.zeros(*td.batch_size, 1))
+
+        policy = TakeoverPolicy(Button(), make_state_learner(3))
+        policy.set_episode(1)
+        td = policy(TensorDict({"observation": torch.randn(4, 3)}, [4]))
+        assert (td[keys.MIX_SOURCE] == (0 if gate else 1)).all()
+
+
+class TestImports:
+    def test_no_import_circle(self):
+        graph = module_imports()
+        state: dict[str, int] = {}
+
+        def visit(name, path):
+            state[name] = 1
+            for dep in graph[name]:
+                if state.get(dep) == 1:
+                    pytest.fail(f"import circle: {' -> '.join([*path, dep])}")
+                if dep not in state:
+                    visit(dep, [*path, dep])
+            state[name] = 2
+
+        for name in graph:
+            if name not in state:
+                visit(name, [name])
+
+    def test_core_imports_no_env(self):
+        core = [n for n in module_imports() if ".envs" not in n and n != "torchrl_upms"]
+        for name in core:
+            assert not any(".envs" in d for d in module_imports()[name]), name
+
+
+class TestConfig:
+    @pytest.mark.parametrize(
+        "kwargs,match",
+        [
+            ({"episodes": 0}, "episodes must be >= 1, got 0"),
+            ({"horizon": -1}, "horizon must be >= 1"),
+            ({"batch_size": 0}, "batch_size must be >= 1"),
+            ({"epochs": -1}, "epochs must be >= 0"),
+            ({"storage": "disk"}, "storage='disk'"),
+        ],
+    )
+    def test_bad_values_are_named(self, kwargs, match):
+        with pytest.raises(ValueError, match=match):
+            TrainerConfig(**kwargs)
+
+    def test_unknown_trainer_setting_is_named(self, tmp_path):
+        with pytest.raises(TypeError, match="episodez"):
+            lane_trainer(tmp_path, episodez=3)
+
+    def test_epochs_zero_trains_nothing(self, tmp_path):
+        trainer = lane_trainer(tmp_path, epochs=0)
+        before = [p.clone() for p in trainer.learner.parameters()]
+        rows = trainer.train()
+        trainer.close()
+        assert all(r["loss"] is None for r in rows)
+        assert all(
+            torch.equal(a, b) for a, b in zip(before, trainer.learner.parameters(), strict=True)
+        )
+
+
+class TestLossAndEvaluation:
+    def test_ensemble_prediction_broadcasts_the_label(self):
+        nets = [nn.Linear(3, 2) for _ in range(4)]
+        learner = EnsembleUncertainty(nets)
+        batch = TensorDict({"observation": torch.randn(5, 3), "label": torch.randn(5, 2)}, [5])
+        loss = ImitationLoss(learner)(batch)["loss_imitation"]
+        expected = torch.stack(
+            [(n(batch["observation"]) - batch["label"]).pow(2).mean() for n in nets]
+        ).mean()
+        torch.testing.assert_close(loss, expected)
+
+    def test_loss_keys_are_configurable(self):
+        loss = ImitationLoss(make_state_learner(3))
+        loss.set_keys(label="expert")
+        batch = TensorDict({"observation": torch.randn(2, 3), "expert": torch.zeros(2, 2)}, [2])
+        assert loss(batch)["loss_imitation"] >= 0
+
+    def test_horizon_zero_and_negative(self):
+        env = LaneFollowingEnv(num_envs=1, obs="state", seed=0)
+        out = evaluate(make_state_learner(STATE_DIM), env, horizon=0)
+        assert out["eval_return"] is None and out["eval_out_of_bounds"] is None
+        with pytest.raises(ValueError, match="horizon=-1"):
+            evaluate(make_state_learner(STATE_DIM), env, horizon=-1)
+
+
+class TestPolicyOptions:
+    def test_validate_false_skips_the_checks(self):
+        teacher = GatedTeacher(
+            lambda td: td["observation"][..., :2], lambda td: td["x"] > 0, sticky=False
+        )
+        learner = make_state_learner(3)
+        td = TensorDict({"observation": torch.randn(3, 3), "x": torch.ones(3, 1)}, [3])
+        nan_learner = lambda td: learner(td).set(  # noqa: E731
+            keys.LEARNER_UNCERTAINTY, torch.full((3, 1), math.nan)
+        )
+        wrapped = type("NanLearner", (torch.nn.Module,), {"forward": lambda s, t: nan_learner(t)})
+        module = wrapped()
+        module.in_keys, module.out_keys = ["observation"], learner.out_keys
+        with pytest.raises(ValueError, match="NaN"):
+            RationalMixPolicy(teacher, module, validate=True)(td.clone())
+        out = RationalMixPolicy(teacher, module, validate=False)(td.clone())
+        assert out[keys.MIX_SOURCE].shape == (3, 1)
+
+    def test_primer_resets_true_to_false(self):
+        env = with_teacher_state(LaneFollowingEnv(num_envs=2, obs="state", seed=0))
+        td = env.reset()
+        td.set("action", torch.zeros(2, 2))
+        td.set(keys.next_key(keys.TEACHER_IN_CONTROL), torch.ones(2, 1, dtype=torch.bool))
+        td = env.step(td)
+        assert td["next", "teacher", "in_control"].all()
+        assert not env.reset()[keys.TEACHER_IN_CONTROL].any()
+
+
+class TestTrainerRuns:
+    def test_episodes_split_across_batches_give_the_same_counts(self, tmp_path):
+        one = lane_trainer(tmp_path / "a").train()
+        split = lane_trainer(tmp_path / "b", backend=BackendConfig(max_frames_per_batch=16))
+        assert split.num_envs == 2
+        rows = split.train()
+        split.close()
+        steps = split._collector.steps_per_batch if split._collector else 8
+        assert steps == 8  # 2 envs x 8 steps = 16 frames: 4 batches per episode
+        for a, b in zip(one, rows, strict=True):
+            assert a["interventions"] == b["interventions"] and a["frames"] == b["frames"] == 64
+
+    def test_ensemble_learner_with_ensemble_dagger(self, tmp_path):
+        torch.manual_seed(0)
+        nets = [
+            nn.Sequential(nn.Linear(STATE_DIM, 32), nn.Tanh(), nn.Linear(32, 2)) for _ in range(3)
+        ]
+        trainer = lane_trainer(tmp_path, "ensemble-dagger", learner=EnsembleUncertainty(nets))
+        rows = trainer.train()
+        trainer.close()
+        assert rows[0]["interventions"] == 64 and rows[1]["interventions"] == 64  # asks always
+        assert math.isfinite(rows[1]["loss"]) and len(trainer.dataset) == 128
+
+    def test_custom_logger_gets_every_episode(self, tmp_path):
+        logger = RecordingLogger()
+        trainer = lane_trainer(tmp_path, logger=logger, checkpoint_dir=str(tmp_path / "ck"))
+        trainer.train()
+        trainer.close()
+        steps = {step for name, _, step in logger.scalars if name == "interventions"}
+        assert steps == {0, 1}
+
+    def test_resume_from_an_interrupted_swap(self, tmp_path):
+        ckpt = tmp_path / "ck"
+        trainer = lane_trainer(tmp_path, episodes=2, checkpoint_dir=str(ckpt))
+        trainer.train()
+        trainer.close()
+        # A crash between the swap's two renames leaves only checkpoint.old (and a tmp).
+        os.replace(ckpt / "checkpoint", ckpt / "checkpoint.old")
+        shutil.copytree(ckpt / "checkpoint.old", ckpt / "checkpoint.tmp")
+        resumed = lane_trainer(tmp_path, episodes=3, checkpoint_dir=str(ckpt))
+        rows = resumed.train(resume=True)
+        resumed.close()
+        assert [r["episode"] for r in rows] == [0, 1, 2]  # episodes 0-1 restored, not rerun
+
+    @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+    def test_env_and_policy_on_cuda(self):
+        env = with_teacher_state(LaneFollowingEnv(num_envs=2, obs="state", seed=0, device="cuda"))
+        teacher = PurePursuitTeacher(env.base_env.map)
+        policy = RationalMixPolicy(teacher, make_state_learner(STATE_DIM).to("cuda"))
+        td = policy(env.reset())
+        assert td[keys.ACTION].device.type == "cuda"
+        assert td[keys.TEACHER_QUERIED].device.type == "cuda"
