@@ -1,4 +1,4 @@
-"""The baselines' mixing rules (ALGORITHMS.md, Baselines), on :class:`MixPolicyBase`.
+"""The baselines' mixing rules (DAgger and kin, as run for the paper's Table I).
 
 Each class is one rule: who acts on each row. Everything else (lazy teacher queries, the
 explorer, the keys written) is the shared machinery of
