@@ -32,7 +32,7 @@ from torchrl_upms.envs.lane_following import RESPAWN_MODES, check_camera_size, d
 from torchrl_upms.envs.lane_signals import LaneSignals
 from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.envs.maps import load_map
-from torchrl_upms.envs.start_poses import StartPoses, reset_rows
+from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
 from torchrl_upms.envs.topdown import render_topdown
 
 SIM_CAMERA = (120, 160)  # the simulator renders at this size; the learner sees camera_size
@@ -43,7 +43,7 @@ SIM_YAW_PER_ANGLE = 0.42  # rad/s per unit of the simulator's angle command at v
 SIM_TEACHER_SPEED = 0.3  # v of the pure-pursuit teacher: 0 out-of-bounds from 5 starts (v = 0.5: 3)
 
 
-class DuckietownSimEnv(EnvBase):
+class DuckietownSimEnv(StartPosesMixin, EnvBase):
     """One Duckietown simulator behind LaneFollowingEnv's keys (batch ``[1]``).
 
     The simulator moves the robot and renders the camera; :class:`LaneSignals` (shared with
@@ -107,24 +107,6 @@ class DuckietownSimEnv(EnvBase):
         self.action_spec = Bounded(-1.0, 1.0, shape=(1, 2))
         self.reward_spec = Unbounded(shape=(1, 1))
         self.done_spec = done_spec((1,), self.device)
-
-    # ------------------------------------------------------------ start poses
-    def sample_start_poses(self, num: int, generator: torch.Generator | None = None):
-        """``num`` start poses ``[num, 3]`` on the right lane (``generator``: own if None)."""
-        return self.starts.sample(num, generator)
-
-    def set_start_poses(self, poses: torch.Tensor | None) -> None:
-        """Schedules the start pose ``[1, 3]`` of every later reset (``None``: draw)."""
-        self.starts.schedule(poses)
-
-    def rng_state(self) -> torch.Tensor:
-        return self.starts.rng.get_state()
-
-    def set_rng_state(self, state: torch.Tensor) -> None:
-        self.starts.rng.set_state(state)
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.starts.seed(seed)
 
     # --------------------------------------------------------- the simulator
     def _place(self, pose: torch.Tensor) -> None:

@@ -30,7 +30,7 @@ from torchrl_upms.envs.camera import TEXTURE_RESOLUTION, GroundCamera
 from torchrl_upms.envs.lane_signals import STATE_DIM, LaneSignals
 from torchrl_upms.envs.maps import TileMap, load_map
 from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE, differential_drive
-from torchrl_upms.envs.start_poses import StartPoses, reset_rows
+from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
 from torchrl_upms.envs.topdown import render_topdown
 
 OBS_MODES = ("camera", "state")
@@ -60,7 +60,7 @@ def done_spec(batch: tuple[int, ...], device) -> Composite:
     )
 
 
-class LaneFollowingEnv(EnvBase):
+class LaneFollowingEnv(StartPosesMixin, EnvBase):
     """Batched Duckietown-like lane following, rendered and simulated in torch.
 
     Args:
@@ -157,26 +157,6 @@ class LaneFollowingEnv(EnvBase):
         self.action_spec = Bounded(-1.0, 1.0, shape=(*b, 2), device=dev)
         self.reward_spec = Unbounded(shape=(*b, 1), device=dev)
         self.done_spec = done_spec(b, dev)
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.starts.seed(seed)
-
-    # ------------------------------------------------------------ start poses
-    def sample_start_poses(self, num: int, generator: torch.Generator | None = None):
-        """``num`` start poses ``[num, 3]`` on the right lane (``generator``: own if None)."""
-        return self.starts.sample(num, generator)
-
-    def set_start_poses(self, poses: torch.Tensor | None) -> None:
-        """Schedules the start poses ``[num_envs, 3]`` of every later reset (``None``: draw)."""
-        self.starts.schedule(poses)
-
-    def rng_state(self) -> torch.Tensor:
-        """The state of the env's generator (start poses, randomisation)."""
-        return self.starts.rng.get_state()
-
-    def set_rng_state(self, state: torch.Tensor) -> None:
-        """Restores :meth:`rng_state`."""
-        self.starts.rng.set_state(state)
 
     # ------------------------------------------------------------ reset, step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -89,3 +89,30 @@ class StartPoses:
         if self.scheduled is not None:
             return self.scheduled[idx]
         return self.sample(len(idx))
+
+
+class StartPosesMixin:
+    """:class:`~torchrl_upms.contracts.StartPoseEnv` for an env holding a :class:`StartPoses`
+    as ``self.starts`` (the lane envs): the four methods delegate to it, and TorchRL's
+    ``set_seed`` seeds it."""
+
+    starts: StartPoses
+
+    def sample_start_poses(self, num: int, generator: torch.Generator | None = None):
+        """``num`` start poses ``[num, 3]`` on the right lane (``generator``: own if None)."""
+        return self.starts.sample(num, generator)
+
+    def set_start_poses(self, poses: torch.Tensor | None) -> None:
+        """Schedules the start poses ``[num_envs, 3]`` of every later reset (``None``: draw)."""
+        self.starts.schedule(poses)
+
+    def rng_state(self) -> torch.Tensor:
+        """The state of the env's generator (start poses, randomisation)."""
+        return self.starts.rng.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        """Restores :meth:`rng_state`."""
+        self.starts.rng.set_state(state)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.starts.seed(seed)
