@@ -33,7 +33,7 @@ import yaml
 
 from torchrl_upms.envs.bezier import bezier_closest_t_lut, bezier_lut, bezier_point, bezier_tangent
 from torchrl_upms.envs.heading import heading_vector, right_vector, tangent_right
-from torchrl_upms.envs.route import Route, RouteProjection
+from torchrl_upms.envs.route import FieldsByName, Route, RouteProjection
 from torchrl_upms.envs.texture import render_texture
 from torchrl_upms.envs.tiles import (
     CAMERA_FORWARD,
@@ -68,7 +68,7 @@ BUILTIN_MAPS = ("loop_empty", "udem1")  # the YAML files in maps_data/
 
 
 @dataclass(frozen=True, eq=False)
-class LanePose:
+class LanePose(FieldsByName):
     """The simulator's lane pose of ``N`` robots; off-lane rows hold zeros.
 
     Fields can also be read by name, ``pose["dist"]``.
@@ -88,12 +88,6 @@ class LanePose:
     angle_rad: torch.Tensor
     point: torch.Tensor
     tangent: torch.Tensor
-
-    def __getitem__(self, name: str) -> torch.Tensor:
-        """The field ``name``: ``pose["dist"]`` is ``pose.dist``."""
-        if name not in self.__dataclass_fields__:
-            raise KeyError(name)
-        return getattr(self, name)
 
 
 class TileMap:

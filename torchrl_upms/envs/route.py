@@ -68,8 +68,18 @@ def _right_lane_chain(
     raise ValueError(f"The route of {name!r} does not close.")
 
 
+class FieldsByName:
+    """Read a dataclass's fields by name too: ``result["s"]`` is ``result.s`` (the
+    documented dict-like interface of the geometry results)."""
+
+    def __getitem__(self, name: str) -> torch.Tensor:
+        if name not in self.__dataclass_fields__:
+            raise KeyError(name)
+        return getattr(self, name)
+
+
 @dataclass(frozen=True, eq=False)
-class RouteProjection:
+class RouteProjection(FieldsByName):
     """Points projected onto a route; each field has one row per point.
 
     Fields can also be read by name, ``projection["s"]``.
@@ -87,12 +97,6 @@ class RouteProjection:
     offset: torch.Tensor
     point: torch.Tensor
     tangent: torch.Tensor
-
-    def __getitem__(self, name: str) -> torch.Tensor:
-        """The field ``name``: ``projection["s"]`` is ``projection.s``."""
-        if name not in self.__dataclass_fields__:
-            raise KeyError(name)
-        return getattr(self, name)
 
 
 @dataclass(frozen=True, eq=False)
