@@ -8,6 +8,11 @@ Writes OUT/metrics.csv, OUT/table.md (mean +- std across seeds) and OUT/fig3.png
 
     python benchmarks/table1.py --env lane --seeds 3
     python benchmarks/table1.py --env duckietown --seeds 3      # the duckietown extra
+    python benchmarks/table1.py --env duckietown --teacher simulated-human   # a late teacher
+
+``--teacher simulated-human`` gives the scripted teacher a person's flaws
+(:class:`~torchrl_upms.human.HumanFlaws`: ``--reaction-delay``, ``--motor-delay``,
+``--action-noise``, ``--lapses-per-minute``, ``--lapse-duration``).
 """
 
 from __future__ import annotations
@@ -17,12 +22,12 @@ import time
 from pathlib import Path
 
 import torch
-from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
-from torchrl_upms import teacher_state_primer
 from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
+from torchrl_upms.config import add_flags, from_flags
 from torchrl_upms.envs.make import make_env, make_teacher
+from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.metrics import (
     plot_fig3,
     read_metrics_csv,
@@ -48,6 +53,8 @@ parser.add_argument(
     help="robots in the final evaluation (default: 4 on lane, 1 simulator)",
 )
 parser.add_argument("--threads", type=int, default=None)
+parser.add_argument("--teacher", default="script", choices=["script", "simulated-human"])
+add_flags(parser, HumanFlaws)
 parser.add_argument("--out", default=None, help="default: runs/table1_ENV")
 args = parser.parse_args()
 
@@ -58,6 +65,7 @@ if args.algorithms == "all":  # in Table I's order, then any others
     names = [n for n in TABLE_ORDER if n in names] + [n for n in names if n not in TABLE_ORDER]
 out = Path(args.out or f"runs/table1_{args.env}")
 eval_envs = args.eval_envs or (4 if args.env == "lane" else 1)
+flaws = from_flags(HumanFlaws, args)
 
 
 pairs = [(name, seed) for name in names for seed in range(args.seeds)]
@@ -68,10 +76,20 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         continue
     started = time.time()
     torch.manual_seed(seed)
-    env = TransformedEnv(make_env(args.env, args.map, seed=seed), teacher_state_primer())
+    env = make_env(args.env, args.map, seed=seed)
+    teacher = make_teacher(args.env, args.map)
+    if args.teacher == "simulated-human":
+        teacher = SimulatedHuman.from_flaws(
+            teacher,
+            flaws,
+            frame_rate=env_frame_rate(env),
+            action_spec=env.action_spec,
+            seed=seed,
+        )
+        env.append_transform(teacher.make_tensordict_primer())
     trainer = InteractiveTrainer(
         env,
-        make_teacher(args.env, args.map),
+        teacher,
         make_camera_learner(),
         name,
         episodes=args.episodes,

@@ -121,7 +121,7 @@ def add_flags(parser: argparse.ArgumentParser, config_cls: type, skip: tuple = (
         meta = f.metadata
         if f.name in skip or meta.get("flag", True) is False or "dict" in str(f.type):
             continue
-        kind = str if "str" in str(f.type) else int
+        kind = str if "str" in str(f.type) else float if "float" in str(f.type) else int
         parser.add_argument(
             "--" + f.name.replace("_", "-"),
             type=kind,

@@ -94,6 +94,7 @@ class DuckietownSimEnv(StartPosesMixin, EnvBase):
             **sim_kwargs,
         )
         super().__init__(device="cpu", batch_size=torch.Size([1]))
+        self.frame_rate = float(self.sim.frame_rate) / frame_skip  # env steps per second
         self.camera_size = check_camera_size(camera_size)
         self.yaw_gain, self.respawn = float(yaw_gain), respawn
         self.map = load_map(map_name)

@@ -127,6 +127,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         self.map = map_name if isinstance(map_name, TileMap) else load_map(map_name)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs, self.obs_mode, self.respawn = num_envs, obs, respawn
+        self.frame_rate = float(frame_rate)
         self.dt = 1.0 / frame_rate
         self.domain_rand = domain_rand
         self.max_speed, self.max_yaw_rate = float(max_speed), float(max_yaw_rate)
