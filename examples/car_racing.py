@@ -11,6 +11,7 @@ beside the teacher's. Writes OUT/metrics.csv. Needs the ``box2d`` extra.
 
     python examples/car_racing.py                             # UPMS, 10 episodes x 1000 steps
     python examples/car_racing.py --algorithm upms,dagger --episodes 5
+    python examples/car_racing.py --teacher human            # drive it yourself
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from torchrl_upms.algorithms import algorithm_names, parse_algorithms
 from torchrl_upms.config import BackendConfig, TrainerConfig, add_flags, from_flags
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
 from torchrl_upms.evaluation import evaluate
+from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
+from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.models import make_camera_learner
@@ -49,7 +52,9 @@ def main() -> None:
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     add_flags(parser, BackendConfig)
     parser.set_defaults(horizon=1000, epochs=5, batch_size=64)
+    add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
+    check_teacher_flags(parser, args)
 
     algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:
@@ -82,26 +87,41 @@ def main() -> None:
     )
 
     # ------------------------------------------------------------------------ runs
+    teaching = Teaching.from_flags(args, out)  # the script, a person, or a simulated person
     rows: list[dict] = []
     summary: list[tuple] = []
     started = time.time()
     for name in algorithms:
         torch.manual_seed(args.seed)
         learner = make_camera_learner(image_size, action_dim=3)
+        env, teacher = env_factory, make_car_racing_teacher(sticky=True)
+        if teaching.kind != "script":  # the env here: a person's view and pace, or its state
+            env = env_factory()
+            env.set_seed(args.seed)
+            env, teacher = teaching.setup(
+                env,
+                teacher,
+                CommandMapping.car_racing(),  # steer: left / right; up: gas; down: brake
+                run=f"{name}-seed{args.seed}",
+                seed=args.seed,
+                horizon=args.horizon,
+            )
         trainer = InteractiveTrainer(
-            env_factory,  # made (and seeded with --seed) by the trainer, or by each worker
-            make_car_racing_teacher(sticky=True),
+            env,  # a factory is made (and seeded with --seed) by the trainer, or by each worker
+            teacher,
             learner,
             name,
             optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
             explorer="gaussian",
-            backend=from_flags(BackendConfig, args, options=ray_options),
+            backend=teaching.backend() or from_flags(BackendConfig, args, options=ray_options),
             config=from_flags(TrainerConfig, args, log_dir=str(out / "logs"), progress=True),
         )
+        teaching.attach(trainer)  # a person's ESC stops the run; training shows in the view
         try:
             run = trainer.train()
         finally:
             trainer.close()
+            teaching.finish_run()
         learner_score = score(trainer.learner)
         run[-1].update(learner_score)
         rows += run
@@ -115,6 +135,10 @@ def main() -> None:
             f"{frames} steps, {violations} safety violations; learner alone "
             f"{learner_score['eval_return']:7.1f} vs teacher {teacher_score['eval_return']:7.1f}"
         )
+        if teaching.stopped:  # ESC: this run is saved; the next ones are not started
+            break
+
+    teaching.close()
 
     # ------------------------------------------------------------------------ outputs
     write_metrics_csv(rows, out / "metrics.csv")

@@ -8,6 +8,7 @@ writes OUT/metrics.csv and OUT/fig3.png.
 
     python examples/lane_following.py                         # UPMS, camera, udem1, 10 x 512
     python examples/lane_following.py --algorithm all --obs state --episodes 5
+    python examples/lane_following.py --teacher human --input keyboard   # teach it yourself
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from torchrl_upms.envs import (
 )
 from torchrl_upms.envs.lane_signals import STATE_DIM
 from torchrl_upms.explorers import EXPLORERS, make_explorer
+from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
+from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.metrics import (
     per_episode_table,
     plot_fig3,
@@ -66,11 +69,13 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--explorer", default="uniform", choices=[*EXPLORERS, *LANE_EXPLORERS])
     parser.add_argument("--out", default="runs/lane_following")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
+    add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
     for name in ("seeds", "num_envs", "eval_envs", "threads"):
         value = getattr(args, name)
         if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    check_teacher_flags(parser, args)
     return args
 
 
@@ -88,6 +93,7 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     lane_metrics = LaneEvalMetrics(load_map(args.map))
+    teaching = Teaching.from_flags(args, out)  # the script, a person, or a simulated person
 
     rows: list[dict] = []
     started = time.time()
@@ -100,19 +106,27 @@ def main() -> None:
             eval_env = make_env(
                 args.env, args.map, num_envs=args.eval_envs, obs=args.obs, seed=seed + 10_000
             )
+            run = f"{name}-seed{seed}"
+            script = make_teacher(args.env, args.map)
+            # A person steers (v, omega): no key is the teacher's cruise speed.
+            mapping = CommandMapping.lane(cruise=script.speed)
+            env, teacher = teaching.setup(
+                env, script, mapping, run=run, seed=seed, horizon=args.horizon
+            )
             config = from_flags(
                 TrainerConfig,
                 args,
                 seed=seed,
-                checkpoint_dir=str(out / "checkpoints" / f"{name}-seed{seed}"),
+                checkpoint_dir=str(out / "checkpoints" / run),
                 log_dir=str(out / "logs"),
             )
             trainer = InteractiveTrainer(
                 env,
-                make_teacher(args.env, args.map),
+                teacher,
                 make_learner(args),
                 name,
                 config,
+                backend=teaching.backend(),
                 explorer=make_explorer(args.explorer, env.action_spec, LANE_EXPLORERS),
                 eval_env=eval_env,
                 eval_metrics=lane_metrics,
@@ -120,10 +134,17 @@ def main() -> None:
             trainer.register_episode_hook(
                 lambda row: tqdm.write(per_episode_table(row, row["episode"]))
             )
+            teaching.attach(trainer)  # a person's ESC stops the run; training shows in the view
             try:
                 rows += trainer.train(resume=args.resume)
             finally:
                 trainer.close()
+                teaching.finish_run()
+            if teaching.stopped:  # ESC: this run's checkpoint is written; stop here
+                break
+        if teaching.stopped:
+            break
+    teaching.close()
 
     write_metrics_csv(rows, out / "metrics.csv")
     plot_fig3(rows, out / "fig3.png")

@@ -12,6 +12,7 @@ OUT/metrics.csv.
     python examples/pendulum.py                               # UPMS, 10 episodes x 200 steps
     python examples/pendulum.py --algorithm all --episodes 5
     python examples/pendulum.py --backend process --num-collectors 2
+    python examples/pendulum.py --teacher human --num-envs 1 # swing it up yourself
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from torchrl_upms.algorithms import algorithm_names, parse_algorithms
 from torchrl_upms.config import BackendConfig, TrainerConfig, add_flags, from_flags
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.evaluation import evaluate
+from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
+from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.local_ray import start_local_ray
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.models import make_state_learner
@@ -50,7 +53,9 @@ def main() -> None:
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     add_flags(parser, BackendConfig)
     parser.set_defaults(horizon=200, batch_size=64)
+    add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
+    check_teacher_flags(parser, args)
 
     algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:
@@ -76,28 +81,45 @@ def main() -> None:
     )["eval_return"]
 
     # ------------------------------------------------------------------------ runs
+    teaching = Teaching.from_flags(args, out)  # the script, a person, or a simulated person
     rows: list[dict] = []
     summary: list[tuple[str, int, int, int, float]] = []
     started = time.time()
     for name in algorithms:
         torch.manual_seed(args.seed)
         learner = make_state_learner(3, action_dim=1, hidden=(128, 128))
+        env, teacher = env_factory, make_pendulum_teacher(sticky=True)
+        if teaching.kind != "script":  # the env here: a person's view and pace, or its state
+            human = args.teacher == "human"  # one pendulum, drawn for the view
+            drawn = {"render_mode": "rgb_array"} if human else {}
+            env = make_pendulum_env(num_envs=1 if human else args.num_envs, **drawn)
+            env.set_seed(args.seed)
+            env, teacher = teaching.setup(
+                env,
+                teacher,
+                CommandMapping.for_box(env.action_spec),  # right: positive torque
+                run=f"{name}-seed{args.seed}",
+                seed=args.seed,
+                horizon=args.horizon,
+            )
         trainer = InteractiveTrainer(
-            env_factory,  # made (and seeded with --seed) by the trainer, or by each worker
-            make_pendulum_teacher(sticky=True),
+            env,  # a factory is made (and seeded with --seed) by the trainer, or by each worker
+            teacher,
             learner,
             name,
             # The paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits the torque law
             # (swing-up and catch, with a switch between them) far better with Adam.
             optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
             explorer="gaussian",
-            backend=from_flags(BackendConfig, args, options=ray_options),
+            backend=teaching.backend() or from_flags(BackendConfig, args, options=ray_options),
             config=from_flags(TrainerConfig, args, log_dir=str(out / "logs"), progress=False),
         )
+        teaching.attach(trainer)  # a person's ESC stops the run; training shows in the view
         try:
             run = trainer.train()
         finally:
             trainer.close()
+            teaching.finish_run()
         learner_score = evaluate(trainer.learner, eval_env, horizon=args.horizon, seed=eval_seed)[
             "eval_return"
         ]
@@ -111,6 +133,10 @@ def main() -> None:
             f"{name:>16}: {queries:5d} expert queries, teacher executed {executed:5d} of "
             f"{frames} steps; learner alone {learner_score:8.1f} vs teacher {teacher_score:8.1f}"
         )
+        if teaching.stopped:  # ESC: this run is saved; the next ones are not started
+            break
+
+    teaching.close()
 
     # ------------------------------------------------------------------------ outputs
     write_metrics_csv(rows, out / "metrics.csv")

@@ -106,11 +106,24 @@ class InteractiveTrainer:
         self.dataset = AggregatedDataset.from_config(learner.in_keys, rows, self.algorithm, config)
         self.metrics: list[dict[str, Any]] = []
         self.episode_hooks: list[Callable[[dict], None]] = []
+        self.training_hooks: list[Callable[[int, int], None]] = []
+        self.stop_requested = False
         self._collector: InteractiveCollector | None = None
 
     def register_episode_hook(self, hook: Callable[[dict], None]) -> None:
         """Calls ``hook(row)`` with every episode's metrics (e.g. to print a table)."""
         self.episode_hooks.append(hook)
+
+    def register_training_hook(self, hook: Callable[[int, int], None]) -> None:
+        """Calls ``hook(done, total)`` after every minibatch of a training phase (``total``
+        minibatches in the phase), e.g. for a progress screen."""
+        self.training_hooks.append(hook)
+
+    def request_stop(self) -> None:
+        """Ends the run cleanly: the current episode stops after its current batch, its rows
+        are aggregated and trained on, the checkpoint is written and :meth:`train` returns.
+        Safe to call from a callback (a human teacher's quit key)."""
+        self.stop_requested = True
 
     def start_poses(self, episode: int) -> torch.Tensor | None:
         """The start poses of ``episode`` (None if the env takes none, or with workers)."""
@@ -120,6 +133,7 @@ class InteractiveTrainer:
     # ----------------------------------------------------------------- train
     def train(self, resume: bool = False) -> list[dict[str, Any]]:
         """Runs the remaining episodes; returns one metrics row per episode (all of them)."""
+        self.stop_requested = False
         torch.manual_seed(self.config.seed)
         if self._collector is None:  # workers make their envs and are seeded from config.seed
             env, seed, local = (self._env_factory, self.config.seed, self.env)
@@ -138,6 +152,8 @@ class InteractiveTrainer:
             log_row(self.logger, row, episode)
             for hook in self.episode_hooks:
                 hook(row)
+            if self.stop_requested:
+                break
         return self.metrics
 
     def _run_episode(self, episode: int) -> dict[str, Any]:
@@ -145,6 +161,8 @@ class InteractiveTrainer:
         for batch in self._collector.episode(episode, self.start_poses(episode)):
             tally.add(batch)
             added += self.dataset.extend(batch, episode)
+            if self.stop_requested:  # the episode ends here (a shorter last episode)
+                break
         row = {"algorithm": self.algorithm.name, "seed": self.config.seed, "episode": episode}
         row.update(tally.result(), rows_added=added, num_envs=self.num_envs)
         row.update(dataset_size=len(self.dataset), loss=self.fit())
@@ -157,12 +175,16 @@ class InteractiveTrainer:
         """Trains the learner on every aggregated row for ``epochs`` epochs; the mean loss."""
         self.learner.train()
         total, count = 0.0, 0
-        for batch in self.dataset.epochs(self.config.epochs, self.config.batch_size):
+        epochs, size = self.config.epochs, self.config.batch_size
+        phase = epochs * -(-len(self.dataset) // size)  # minibatches in this phase
+        for done, batch in enumerate(self.dataset.epochs(epochs, size), 1):
             loss = self.loss(batch)["loss_imitation"]
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
             total, count = total + float(loss.detach()) * len(batch), count + len(batch)
+            for hook in self.training_hooks:
+                hook(done, phase)
         return total / count if count else None
 
     # ------------------------------------------------------------ checkpoint

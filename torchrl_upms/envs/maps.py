@@ -230,9 +230,14 @@ class TileMap:
 
         Asphalt on drivable tiles, white edge lines, dashed yellow centre lines, red stop lines
         at junction entries; floor, grass and bare asphalt elsewhere (see
-        :func:`~torchrl_upms.envs.texture.render_texture`).
+        :func:`~torchrl_upms.envs.texture.render_texture`). Painted once per resolution
+        (a live view draws it every step); a copy is returned.
         """
-        return render_texture(self, pixels_per_metre)
+        cache = self.__dict__.setdefault("_textures", {})
+        key = float(pixels_per_metre)
+        if key not in cache:
+            cache[key] = render_texture(self, key)
+        return cache[key].clone()
 
 
 def parse_map_yaml(text: str, source: str = "<map>") -> tuple[list[list[str]], float]:

@@ -13,6 +13,8 @@ from tensordict import NestedKey
 HUMAN_ACTION: NestedKey = ("teacher", "human", "action")
 # Where the (simulated) human wants control on this row, bool [*B, 1] (its gate() reads it).
 HUMAN_GATE: NestedKey = ("teacher", "human", "gate")
+# The row a person drives in a batched env, bool [*B, 1] (HumanTeacher with env_index).
+HUMAN_ROW: NestedKey = ("teacher", "human", "row")
 # A simulated human's carried state (declared by SimulatedHuman.make_tensordict_primer()).
 GATE_HISTORY: NestedKey = ("teacher", "human", "gate_history")  # bool [*B, D]: oldest first
 ACTION_HISTORY: NestedKey = ("teacher", "human", "action_history")  # [*B, D, A]

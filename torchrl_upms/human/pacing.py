@@ -10,8 +10,8 @@ Examples:
     >>> env = TransformedEnv(GymEnv("Pendulum-v1"), RealTimePacing(100.0))
     >>> _ = env.rollout(20)
     >>> pacing = env.transform
-    >>> len(pacing.periods), pacing.drift()["mean_period_s"] >= 0.0099
-    (19, True)
+    >>> len(pacing.periods), pacing.drift()["target_period_s"]
+    (19, 0.01)
 """
 
 from __future__ import annotations

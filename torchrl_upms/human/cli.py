@@ -1,0 +1,161 @@
+"""The examples' ``--teacher`` flags: a script, a person, or a simulated person.
+
+    parser = argparse.ArgumentParser()
+    add_teacher_flags(parser)
+    args = parser.parse_args()
+    teaching = Teaching.from_flags(args, out)
+    env, teacher = teaching.setup(env, script_teacher, CommandMapping.lane(), run="upms-seed0")
+    trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=teaching.backend())
+    teaching.attach(trainer)
+    trainer.train(resume=args.resume)
+    teaching.finish_run()
+
+``--teacher human`` reads ``--input keyboard|gamepad|replay`` (``--replay`` the recording, or
+the ``inputs/`` folder of a run), takes over in ``--takeover hold|toggle`` mode and records
+every poll to ``OUT/inputs/RUN.jsonl``; ``--teacher simulated-human`` reads the
+:class:`~torchrl_upms.human.simulated.HumanFlaws` flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from torchrl.envs import EnvBase
+
+from torchrl_upms.config import BackendConfig, add_flags, from_flags
+from torchrl_upms.human.input import InputDevice, ScriptedInput
+from torchrl_upms.human.mapping import CommandMapping
+from torchrl_upms.human.pacing import env_frame_rate
+from torchrl_upms.human.session import INPUTS, TeachingSession, make_input
+from torchrl_upms.human.simulated import HumanFlaws, SimulatedHuman
+from torchrl_upms.human.teacher import TAKEOVER_MODES
+
+TEACHERS = ("script", "human", "simulated-human")
+
+
+def add_teacher_flags(parser: argparse.ArgumentParser) -> None:
+    """``--teacher``, the human's flags and the simulated human's."""
+    group = parser.add_argument_group("teacher")
+    group.add_argument("--teacher", default="script", choices=TEACHERS)
+    group.add_argument("--input", default="keyboard", choices=INPUTS, help="--teacher human")
+    group.add_argument(
+        "--replay", default=None, help="--input replay: a recording, or a run's inputs/ folder"
+    )
+    group.add_argument("--takeover", default="hold", choices=TAKEOVER_MODES)
+    group.add_argument("--no-view", action="store_true", help="--teacher human: no window")
+    group.add_argument("--screenshot", default=None, help="save the live view there (PNG)")
+    add_flags(group, HumanFlaws)
+
+
+def check_teacher_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Errors out (``parser.error``) on flags that cannot work together."""
+    if args.teacher != "human":
+        return
+    if getattr(args, "num_envs", 1) != 1:
+        parser.error(f"--teacher human drives one robot: --num-envs 1, got {args.num_envs}")
+    if args.input == "replay" and args.replay is None:
+        parser.error("--input replay needs --replay (a recording, or a run's inputs/ folder)")
+    if args.input != "replay" and args.replay is not None:
+        parser.error("--replay is read with --input replay only")
+    if getattr(args, "backend", "direct") != "direct":
+        parser.error("--teacher human runs in this process: --backend direct")
+
+
+class Teaching:
+    """What ``--teacher`` asks for, for every run of an example.
+
+    Args:
+        args: the parsed flags (:func:`add_teacher_flags`).
+        out: the example's output folder (recordings go to ``out / "inputs"``).
+    """
+
+    def __init__(self, args: argparse.Namespace, out: Path) -> None:
+        self.args, self.out = args, Path(out)
+        self.kind = args.teacher
+        self.flaws = from_flags(HumanFlaws, args)
+        self.device: InputDevice | None = None
+        self.session: TeachingSession | None = None
+        self.stopped = False
+        self.live = self.kind == "human" and args.input != "replay"
+
+    @classmethod
+    def from_flags(cls, args: argparse.Namespace, out: Path) -> Teaching:
+        return cls(args, out)
+
+    def recording(self, run: str) -> Path:
+        """Where the run's input stream is recorded."""
+        return self.out / "inputs" / f"{run}.jsonl"
+
+    def _device(self, run: str) -> InputDevice:
+        if self.args.input == "replay":
+            source = Path(self.args.replay)
+            return ScriptedInput.from_file(source / f"{run}.jsonl" if source.is_dir() else source)
+        if self.device is None:  # one keyboard or gamepad (and one window) for every run
+            self.device = make_input(self.args.input)
+        return self.device
+
+    def setup(
+        self,
+        env: EnvBase,
+        script,
+        mapping: CommandMapping,
+        *,
+        run: str,
+        seed: int = 0,
+        horizon: int | None = None,
+    ):
+        """The env (with what the teacher needs appended) and the teacher of one run."""
+        if self.kind == "script":
+            return env, script
+        if self.kind == "simulated-human":
+            rate = env_frame_rate(env)
+            if rate is None:
+                raise ValueError(
+                    f"{type(env).__name__} tells no frame rate for the human's delays."
+                )
+            teacher = SimulatedHuman.from_flaws(
+                script, self.flaws, frame_rate=rate, action_spec=env.action_spec, seed=seed
+            )
+            env.append_transform(teacher.make_tensordict_primer())
+            return env, teacher
+        view = self.live and not self.args.no_view
+        self.session = TeachingSession(
+            self._device(run),
+            mapping,
+            record_to=None if self.args.input == "replay" else self.recording(run),
+            takeover=self.args.takeover,
+            view=view,
+            pace=self.live,
+            horizon=horizon,
+            screenshot=self.args.screenshot,
+        )
+        return self.session.attach_env(env), self.session.teacher
+
+    def backend(self) -> BackendConfig | None:
+        """A person's runs step one env per batch, so ESC ends the episode at that step."""
+        return BackendConfig(max_frames_per_batch=1) if self.kind == "human" else None
+
+    def attach(self, trainer) -> None:
+        if self.session is not None:
+            self.session.attach_trainer(trainer)
+
+    def finish_run(self) -> None:
+        """After a run: closes its recording; :attr:`stopped` tells if the person quit."""
+        if self.session is not None:
+            self.stopped = self.session.teacher.quit_requested
+            self.session.close()
+            if self.session.pacing is not None and self.session.pacing.periods:
+                drift = self.session.pacing.drift()
+                print(
+                    f"real time: {drift['steps']} steps, mean period "
+                    f"{1000 * drift['mean_period_s']:.1f} ms (target "
+                    f"{1000 * drift['target_period_s']:.1f}), {100 * drift['late_share']:.0f}% late"
+                )
+
+    def close(self) -> None:
+        """Closes the window (saving the screenshot) and the device."""
+        if self.session is not None and self.session.view is not None:
+            self.session.view.close_window()
+        if self.device is not None:
+            self.device.close()
