@@ -102,15 +102,15 @@ class GamepadInput:
 
     def poll(self) -> InputState:
         pygame, layout = self.pygame, self.layout
-        for event in pygame.event.get((pygame.JOYBUTTONDOWN, pygame.KEYDOWN, pygame.QUIT)):
+        for event in pygame.event.get():  # unfiltered: a filtered get groups events by type
             if event.type == pygame.QUIT:
                 self.quit = True
             elif event.type == pygame.KEYDOWN:
                 self.paused ^= event.key == pygame.K_p
                 self.quit |= event.key == pygame.K_ESCAPE
-            elif event.button == layout.pause_button:
+            elif event.type == pygame.JOYBUTTONDOWN and event.button == layout.pause_button:
                 self.paused = not self.paused
-            elif event.button == layout.quit_button:
+            elif event.type == pygame.JOYBUTTONDOWN and event.button == layout.quit_button:
                 self.quit = True
         js = self.joystick
         axes = [js.get_axis(i) for i in range(js.get_numaxes())]

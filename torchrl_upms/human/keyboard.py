@@ -69,7 +69,7 @@ class KeyboardInput:
 
     def poll(self) -> InputState:
         pygame, presses = self.pygame, 0
-        for event in pygame.event.get((pygame.KEYDOWN, pygame.KEYUP, pygame.QUIT)):
+        for event in pygame.event.get():  # unfiltered: a filtered get groups events by type
             if event.type == pygame.QUIT:
                 self.quit = True
             elif event.type == pygame.KEYDOWN:
@@ -80,7 +80,7 @@ class KeyboardInput:
                     self.paused = not self.paused
                 elif event.key == self.quit_key:
                     self.quit = True
-            else:
+            elif event.type == pygame.KEYUP:
                 self.held.discard(event.key)
         command = [0.0, 0.0]
         for key in self.held:
