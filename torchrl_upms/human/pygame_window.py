@@ -17,6 +17,9 @@ def import_pygame():
     """``pygame``, or an ImportError naming the extra to install."""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # no sound is used; silences ALSA
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    # A plain software framebuffer: SDL's GL-accelerated one takes a GLX context, which breaks
+    # an EGL renderer in the same process (the Duckietown simulator: X_GLXMakeCurrent BadAccess).
+    os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
     try:
         import pygame
     except ImportError as err:

@@ -188,8 +188,12 @@ class LiveView(Transform):
         """Draws one step's frame and status."""
         pygame = self.pygame
         self.screen.fill(BACKGROUND)
-        self._blit_frame(as_frame(self._row(tensordict, keys.PIXELS)), 0)
-        self._blit_frame(self._second_frame(), PANEL[0])
+        camera = as_frame(self._row(tensordict, keys.PIXELS))
+        if camera is None:  # no camera (a state env): its rendering takes the first panel
+            self._blit_frame(self._second_frame(), 0)
+        else:
+            self._blit_frame(camera, 0)
+            self._blit_frame(self._second_frame(), PANEL[0])
         source = self._row(tensordict, keys.MIX_SOURCE)
         y0 = PANEL[1] + 6
         if source is not None:
