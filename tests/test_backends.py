@@ -33,7 +33,7 @@ def deterministic_learner(seed: int = 0) -> MCDropoutUncertainty:
     """No dropout: the learner's action is a pure function of its weights."""
     torch.manual_seed(seed)
     net = nn.Sequential(nn.Linear(3, 32), nn.Tanh(), nn.Linear(32, 1))
-    return MCDropoutUncertainty(net, num_samples=2)
+    return MCDropoutUncertainty(net, num_samples=2, require_dropout=False)
 
 
 def make_policy(learner, name: str = "upms-ne"):

@@ -254,7 +254,9 @@ class TestTrainerRuns:
         trainer = lane_trainer(tmp_path, episodes=2, checkpoint_dir=str(ckpt))
         trainer.train()
         trainer.close()
-        # A crash between the swap's two renames leaves only checkpoint.old (and a tmp).
+        # A crash between the swap's two renames leaves checkpoint.old (the last complete one)
+        # and a complete checkpoint.tmp (here: a copy of it), and no checkpoint.
+        shutil.rmtree(ckpt / "checkpoint.old")
         os.replace(ckpt / "checkpoint", ckpt / "checkpoint.old")
         shutil.copytree(ckpt / "checkpoint.old", ckpt / "checkpoint.tmp")
         resumed = lane_trainer(tmp_path, episodes=3, checkpoint_dir=str(ckpt))

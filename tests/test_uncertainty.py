@@ -29,7 +29,7 @@ def obs_td(n: int = 16, n_in: int = 4, batch=None) -> TensorDict:
 
 class TestMCDropout:
     def test_zero_variance_without_dropout(self):
-        td = MCDropoutUncertainty(mlp(0.0))(obs_td())
+        td = MCDropoutUncertainty(mlp(0.0), require_dropout=False)(obs_td())
         assert td[keys.LEARNER_UNCERTAINTY].abs().max() < 1e-10
 
     @pytest.mark.parametrize("p", [0.1, 0.5])

@@ -193,6 +193,13 @@ class AggregatedDataset:
         self.buffer.extend(rows.cpu())
         return len(rows)
 
+    def nbytes(self) -> int:
+        """The bytes of the storage's tensors (what :meth:`dump` writes, at most)."""
+        if not len(self):
+            return 0
+        storage = self.buffer.storage._storage
+        return sum(v.numel() * v.element_size() for v in storage.values(True, True))
+
     def all(self) -> TensorDictBase:
         """Every stored row, in insertion order."""
         return self.buffer.storage[torch.arange(len(self))]

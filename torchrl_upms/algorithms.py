@@ -124,7 +124,13 @@ def parse_algorithms(spec: str) -> list[str]:
         >>> len(parse_algorithms("all")) >= 10
         True
     """
-    names = algorithm_names() if spec == "all" else [n.strip() for n in spec.split(",") if n]
+    names = algorithm_names() if spec == "all" else [n.strip() for n in spec.split(",")]
+    names = [n for n in names if n]
+    if not names:
+        raise ValueError(
+            f"No algorithm in {spec!r}: give a name, a comma-separated list or 'all' "
+            f"(known: {', '.join(algorithm_names())})."
+        )
     for name in names:
         make_algorithm(name)  # fails early, listing the known names, on a typo
     return names

@@ -121,6 +121,8 @@ class MCDropoutUncertainty(_UncertaintyBase):
         reduction: ``"mean"`` (the paper), ``"max"`` or ``"sum"`` over action dims.
         trunk: an optional deterministic feature extractor run once per row.
         action_spec: optional spec of the action, exposed in :attr:`spec`.
+        require_dropout: raise a ``ValueError`` when ``module`` has no dropout with ``p > 0``
+            (every sample would be the same, ``U_L = 0`` forever); False allows it on purpose.
 
     Examples:
         >>> import torch
@@ -148,9 +150,19 @@ class MCDropoutUncertainty(_UncertaintyBase):
         reduction: Literal["mean", "max", "sum"] = "mean",
         trunk: nn.Module | None = None,
         action_spec: TensorSpec | None = None,
+        require_dropout: bool = True,
     ) -> None:
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}.")
+        dropouts = [m for m in module.modules() if isinstance(m, nn.modules.dropout._DropoutNd)]
+        if require_dropout and not any(m.p > 0 for m in dropouts):
+            raise ValueError(
+                f"MCDropoutUncertainty needs dropout (p > 0) in `module`; "
+                f"{type(module).__name__} has {'none' if not dropouts else 'only p = 0'}, so "
+                "every sample would be the same and U_L = 0 forever. Add nn.Dropout layers "
+                "(e.g. models.mlp_head(..., dropout=0.1)), use EnsembleUncertainty, or pass "
+                "require_dropout=False for a deterministic learner (U_L = 0) on purpose."
+            )
         super().__init__(in_keys, prefix, reduction, action_spec)
         self.module = module
         self.trunk = trunk

@@ -32,6 +32,7 @@ from torchrl_upms.envs.lane_following import RESPAWN_MODES, check_camera_size, d
 from torchrl_upms.envs.lane_signals import LaneSignals
 from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.envs.maps import load_map
+from torchrl_upms.envs.robot import checked_action
 from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
 from torchrl_upms.envs.topdown import render_topdown
 
@@ -140,7 +141,7 @@ class DuckietownSimEnv(StartPosesMixin, EnvBase):
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION).clamp(-1.0, 1.0)
+        action = checked_action(tensordict.get(keys.ACTION))
         command = action[0].double().numpy() * np.array([1.0, self.yaw_gain])
         self._frame, reward, done, info = self.sim.step(command)
         invalid = bool(done) and "invalid" in str(info.get("Simulator", {}).get("msg", ""))

@@ -29,7 +29,7 @@ from torchrl_upms import keys
 from torchrl_upms.envs.camera import TEXTURE_RESOLUTION, GroundCamera
 from torchrl_upms.envs.lane_signals import STATE_DIM, LaneSignals
 from torchrl_upms.envs.maps import TileMap, load_map
-from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE, differential_drive
+from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE, checked_action, differential_drive
 from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
 from torchrl_upms.envs.topdown import render_topdown
 
@@ -180,7 +180,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION).to(self.device).clamp(-1.0, 1.0)
+        action = checked_action(tensordict.get(keys.ACTION).to(self.device))
         scales = {"dt": self.dt, "max_speed": self.max_speed, "max_yaw_rate": self.max_yaw_rate}
         self._pos, self._angle, speed = differential_drive(self._pos, self._angle, action, **scales)
         out_of_bounds = ~self.map.valid_pose(self._pos, self._angle)

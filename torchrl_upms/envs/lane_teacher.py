@@ -88,6 +88,8 @@ class PurePursuitTeacher(GatedTeacher):
         value = tensordict.get(key, None)
         if value is None:
             raise KeyError(f"PurePursuitTeacher reads {key!r}, which is missing.")
+        if bool(torch.isnan(value).any()):  # NaN > threshold is False: "no need to step in"
+            raise ValueError(f"PurePursuitTeacher: {key!r} contains NaN; the gate cannot tell.")
         return value
 
     def deviation(self, tensordict: TensorDictBase) -> torch.Tensor:

@@ -46,3 +46,13 @@ def differential_drive(
     mid = angle + w * dt / 2
     pos = pos + (v * dt).unsqueeze(-1) * heading_vector(mid)
     return pos, wrap_angle(angle + w * dt), v
+
+
+def checked_action(action: torch.Tensor) -> torch.Tensor:
+    """``action`` clipped to ``[-1, 1]``, or a ``ValueError`` naming the robots whose action is
+    NaN (clipping would carry NaN into the pose, and the robot would read as off the road)."""
+    nan = torch.isnan(action)
+    if bool(nan.any()):
+        rows = nan.reshape(-1, action.shape[-1]).any(-1).nonzero().flatten()
+        raise ValueError(f"'action' is NaN for robots {rows.tolist()}.")
+    return action.clamp(-1.0, 1.0)

@@ -10,6 +10,9 @@ acts, and writes the executed ``"action"`` with every ``("mix", ...)`` key on ev
 
 from __future__ import annotations
 
+import contextlib
+import math
+import numbers
 from dataclasses import dataclass
 from typing import Literal
 
@@ -52,25 +55,60 @@ class Decision:
     impossible: torch.Tensor  # bool
 
 
-def confidence(u: torch.Tensor, k: float = DEFAULT_K) -> torch.Tensor:
+def check_k(k: float) -> float:
+    """``k`` as a float, or a ``ValueError``: it must be a number > 0 (``inf``: a hard gate)."""
+    if isinstance(k, bool) or not isinstance(k, numbers.Real) or not k > 0:  # NaN fails too
+        raise ValueError(f"k must be a number > 0 (inf: a hard 0 / 1 gate), got {k!r}.")
+    return float(k)
+
+
+def check_values(u: torch.Tensor, name: str = "the uncertainty") -> None:
+    """Raises a ``ValueError`` naming ``name`` if ``u`` holds NaN or negative values."""
+    if not bool((u >= 0).all()):
+        if bool(torch.isnan(u).any()):
+            raise ValueError(f"{name} contains NaN; uncertainties must be >= 0 (inf allowed).")
+        raise ValueError(
+            f"{name} contains negative values (min {u.min().item():.4g}); uncertainties must "
+            "be >= 0."
+        )
+
+
+def confidence(u: torch.Tensor, k: float = DEFAULT_K, *, validate: bool = True) -> torch.Tensor:
     """The confidence ``f(U) = 1 - tanh(k * U)`` of an uncertainty ``U >= 0``.
 
     Computed as ``2 * sigmoid(-2 k U)``, which equals ``1 - tanh(k U)`` but keeps full
     relative precision for large ``U`` (so ratios of small confidences stay exact), and gives
-    ``f(0) = 1`` and ``f(inf) = 0``.
+    ``f(0) = 1`` and ``f(inf) = 0``. ``k = inf`` is the hard gate ``f(0) = 1``, else 0.
 
     Args:
         u: uncertainties, any shape, ``>= 0`` (``inf`` allowed).
-        k: the safety coefficient (saturation / threshold; 30 in the paper).
+        k: the safety coefficient (saturation / threshold; 30 in the paper), ``> 0``.
+        validate: check ``u`` (NaN or negative values raise); callers that checked it already
+            pass False.
+
+    Raises:
+        ValueError: ``k`` is not > 0, or ``u`` holds NaN or negative values.
 
     Examples:
         >>> confidence(torch.tensor([0.0, 0.01, float("inf")]))
         tensor([1.0000, 0.7087, 0.0000])
+        >>> confidence(torch.tensor([0.0, 1e-9]), k=float("inf"))
+        tensor([1., 0.])
+        >>> confidence(torch.tensor([-0.5]))
+        Traceback (most recent call last):
+        ...
+        ValueError: the uncertainty contains negative values (min -0.5); uncertainties must be >= 0.
     """
+    k = check_k(k)
     u = torch.as_tensor(u)
     if not u.is_floating_point():
         u = u.float()
-    return 2.0 * torch.sigmoid(-2.0 * k * u)
+    if validate:
+        check_values(u)
+    scaled = u * k
+    if k == math.inf:  # inf * 0 is NaN: U = 0 is full confidence at any k
+        scaled = torch.where(u == 0, torch.zeros_like(u), scaled)
+    return 2.0 * torch.sigmoid(-2.0 * scaled)
 
 
 def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
@@ -91,14 +129,43 @@ def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tenso
         raise ValueError(
             f"{key!r} must have shape [*batch, 1] = {list(expected)}, got {list(u.shape)}."
         )
-    if not bool((u >= 0).all()):
-        if bool(torch.isnan(u).any()):
-            raise ValueError(f"{key!r} contains NaN; uncertainties must be >= 0 (inf allowed).")
-        raise ValueError(
-            f"{key!r} contains negative values (min {u.min().item():.4g}); uncertainties must "
-            "be >= 0."
-        )
+    check_values(u, repr(key))
     return u
+
+
+ACTION_KEYS = {
+    keys.SOURCE_TEACHER: keys.TEACHER_ACTION,
+    keys.SOURCE_LEARNER: keys.LEARNER_ACTION,
+    keys.SOURCE_EXPLORER: keys.EXPLORER_ACTION,
+}
+
+
+def check_action(action: torch.Tensor, source: torch.Tensor) -> None:
+    """Raises a ``ValueError`` naming the key and rows if an action to execute is NaN."""
+    bad = torch.isnan(action).reshape(*source.shape[:-1], -1).any(-1)
+    if bool(bad.any()):
+        rows = bad.reshape(-1).nonzero().flatten()
+        who = int(source.reshape(-1)[rows[0]])
+        raise ValueError(
+            f"The action to execute is NaN on {len(rows)} rows (first: flat row "
+            f"{int(rows[0])}), where it comes from {ACTION_KEYS[who]!r}: the "
+            f"{('teacher', 'learner', 'explorer')[who]} gave NaN."
+        )
+
+
+@contextlib.contextmanager
+def named_batch_errors(role: str, module, batch: torch.Size):
+    """Turns tensordict's bare "batch dimension mismatch" inside ``module`` into an error that
+    names the module and the batch it was given."""
+    try:
+        yield
+    except RuntimeError as err:
+        if "batch dimension mismatch" not in str(err):
+            raise
+        raise ValueError(
+            f"The {role} ({type(module).__name__}) wrote a value whose leading dimensions are "
+            f"not the batch {list(batch)}: {err}"
+        ) from err
 
 
 def is_deterministic() -> bool:
@@ -257,11 +324,13 @@ class MixPolicyBase(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._sync_schedule()
         batch = tensordict.batch_size
-        if self.lazy_teacher:
-            self.teacher.uncertainty_step(tensordict)
-        else:
-            self.teacher(tensordict)
-        self.learner(tensordict)
+        with named_batch_errors("teacher", self.teacher, batch):
+            if self.lazy_teacher:
+                self.teacher.uncertainty_step(tensordict)
+            else:
+                self.teacher(tensordict)
+        with named_batch_errors("learner", self.learner, batch):
+            self.learner(tensordict)
         if self.validate:
             u_t = check_uncertainty(tensordict, keys.TEACHER_UNCERTAINTY)
             u_l = check_uncertainty(tensordict, keys.LEARNER_UNCERTAINTY)
@@ -271,6 +340,11 @@ class MixPolicyBase(TensorDictModuleBase):
         learner_action = tensordict.get(keys.LEARNER_ACTION, None)
         if learner_action is None:
             raise KeyError(f"The learner did not write {keys.LEARNER_ACTION!r}.")
+        if self.validate and tuple(learner_action.shape[: len(batch)]) != tuple(batch):
+            raise ValueError(
+                f"{keys.LEARNER_ACTION!r} has shape {list(learner_action.shape)}; the batch is "
+                f"{list(batch)}, so it must be [{', '.join(map(str, batch))}, action_dim]."
+            )
         query = TeacherQuery(self.teacher, tensordict, like=learner_action)
         if self.teacher_only:
             decision, wanted = teacher_only(u_t), torch.ones_like(u_t, dtype=torch.bool)
@@ -283,6 +357,8 @@ class MixPolicyBase(TensorDictModuleBase):
         explores = source == keys.SOURCE_EXPLORER
         if bool(explores.any()):
             action = torch.where(explores, self._explore(tensordict, explores, action), action)
+        if self.validate:
+            check_action(action, source)
         tensordict.set(keys.TEACHER_ACTION, teacher_action.clone())
         tensordict.set(keys.TEACHER_QUERIED, query.asked.reshape(*batch, 1).clone())
         tensordict.set(keys.MIX_ALPHA_TEACHER, decision.alpha_teacher)

@@ -21,8 +21,8 @@ def _decision(source: torch.Tensor, p_teacher: torch.Tensor, u_t, u_l) -> Decisi
     return Decision(
         source=source,
         p_teacher=p_teacher.to(torch.float32),
-        alpha_teacher=confidence(u_t),
-        alpha_learner=confidence(u_l),
+        alpha_teacher=confidence(u_t, validate=False),  # forward() checked them
+        alpha_learner=confidence(u_l, validate=False),
         impossible=torch.zeros_like(source, dtype=torch.bool),
     )
 

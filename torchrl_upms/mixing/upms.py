@@ -10,6 +10,7 @@ control to ``E'``: the teacher with probability ``alpha_T``, else the explorer.
 
 from __future__ import annotations
 
+import numbers
 from typing import Literal
 
 import torch
@@ -23,6 +24,8 @@ from torchrl_upms.mixing.base import (
     DEFAULT_K,
     Decision,
     MixPolicyBase,
+    check_k,
+    check_values,
     confidence,
     is_deterministic,
 )
@@ -33,24 +36,38 @@ EXPLORE_WEIGHTS = ("chosen", "confidence")
 DEFAULT_EPS = 1e-6
 
 
+def check_eps(eps: float) -> float:
+    """``eps`` as a float, or a ``ValueError``: a threshold on ``alpha_T + alpha_L`` in
+    ``[0, 2]`` (NaN would make no row impossible, whatever ``on_impossible`` says)."""
+    if isinstance(eps, bool) or not isinstance(eps, numbers.Real) or not 0 <= eps <= 2:
+        raise ValueError(f"eps must be a number in [0, 2] (alpha_T + alpha_L <= eps), got {eps!r}.")
+    return float(eps)
+
+
 def rational_weights(
     u_teacher: torch.Tensor,
     u_learner: torch.Tensor,
     k: float = DEFAULT_K,
     eps: float = DEFAULT_EPS,
+    *,
+    validate: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """UA-RPM weights, elementwise over any (broadcastable) batch shape.
 
     Args:
         u_teacher: the teacher's uncertainty ``U_T >= 0``.
         u_learner: the learner's uncertainty ``U_L >= 0``.
-        k: the safety coefficient.
-        eps: ``alpha_T + alpha_L <= eps`` is *impossible*.
+        k: the safety coefficient, ``> 0`` (``inf``: a hard gate, see :func:`confidence`).
+        eps: ``alpha_T + alpha_L <= eps`` is *impossible*; in ``[0, 2]``.
+        validate: check the uncertainties (NaN or negative values raise).
 
     Returns:
         ``(alpha_teacher, alpha_learner, p_teacher, impossible)``. ``p_teacher =
         alpha_T / (alpha_T + alpha_L)`` where possible (so ``p_teacher + p_learner = 1``);
         where impossible it is 0.5 (no information) and the caller's rule decides.
+
+    Raises:
+        ValueError: NaN or negative uncertainties, ``k`` not > 0, ``eps`` not in ``[0, 2]``.
 
     Examples:
         >>> a_t, a_l, p_t, imp = rational_weights(
@@ -61,8 +78,12 @@ def rational_weights(
         >>> rational_weights(torch.tensor(float("inf")), torch.tensor(float("inf")))[3]
         tensor(True)
     """
-    alpha_t = confidence(u_teacher, k)
-    alpha_l = confidence(u_learner, k)
+    check_eps(eps)
+    if validate:
+        check_values(torch.as_tensor(u_teacher), "u_teacher")
+        check_values(torch.as_tensor(u_learner), "u_learner")
+    alpha_t = confidence(u_teacher, k, validate=False)
+    alpha_l = confidence(u_learner, k, validate=False)
     alpha_t, alpha_l = torch.broadcast_tensors(alpha_t, alpha_l)
     total = alpha_t + alpha_l
     impossible = total <= eps
@@ -153,8 +174,7 @@ class RationalMixPolicy(MixPolicyBase):
             raise ValueError(f"on_impossible={on_impossible!r} is not one of {ON_IMPOSSIBLE}.")
         if explore_weight not in EXPLORE_WEIGHTS:
             raise ValueError(f"explore_weight={explore_weight!r} is not one of {EXPLORE_WEIGHTS}.")
-        if not k > 0:
-            raise ValueError(f"k must be > 0, got {k!r}.")
+        k, eps = check_k(k), check_eps(eps)
         super().__init__(
             teacher,
             learner,
@@ -176,7 +196,13 @@ class RationalMixPolicy(MixPolicyBase):
         u_l: torch.Tensor,
         query: TeacherQuery,
     ) -> Decision:
-        alpha_t, alpha_l, p_teacher, impossible = rational_weights(u_t, u_l, self.k, self.eps)
+        alpha_t, alpha_l, p_teacher, impossible = rational_weights(
+            u_t,
+            u_l,
+            self.k,
+            self.eps,
+            validate=False,  # forward() checked them
+        )
         deterministic = is_deterministic()
         if deterministic:
             teacher_acts = alpha_t >= alpha_l

@@ -1,0 +1,155 @@
+"""Bad input gets a clear error naming the value at fault, before work is done where it can."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from torchrl_upms import RationalMixPolicy, confidence, keys, rational_weights
+from torchrl_upms.algorithms import parse_algorithms
+from torchrl_upms.config import BackendConfig, TrainerConfig
+from torchrl_upms.envs import make_env, make_teacher
+from torchrl_upms.models import make_state_learner
+from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.uncertainty import MCDropoutUncertainty
+
+NAN, INF = float("nan"), float("inf")
+
+
+def eager(action_fn, u_fn, prefix):
+    """A module writing ``(prefix, "action")`` and ``(prefix, "uncertainty")``."""
+    return TensorDictModule(
+        lambda o: (action_fn(o), u_fn(o)),
+        in_keys=["observation"],
+        out_keys=[(prefix, "action"), (prefix, "uncertainty")],
+    )
+
+
+def batch(n=3):
+    return TensorDict({"observation": torch.randn(n, 2)}, [n])
+
+
+class TestUncertaintyValues:
+    @pytest.mark.parametrize(
+        "u, match",
+        [([NAN], "NaN"), ([-0.1], "negative"), ([-INF], "negative"), ([0.0, NAN], "NaN")],
+    )
+    def test_confidence(self, u, match):
+        with pytest.raises(ValueError, match=match):
+            confidence(torch.tensor(u))
+
+    @pytest.mark.parametrize("which", ["u_teacher", "u_learner"])
+    def test_rational_weights_names_the_side(self, which):
+        good, bad = torch.zeros(2), torch.tensor([0.0, NAN])
+        args = (bad, good) if which == "u_teacher" else (good, bad)
+        with pytest.raises(ValueError, match=which):
+            rational_weights(*args)
+
+    @pytest.mark.parametrize("k", [0, -1.0, NAN, True, "30"])
+    def test_k(self, k):
+        with pytest.raises(ValueError, match="k must be"):
+            confidence(torch.zeros(1), k=k)
+        with pytest.raises(ValueError, match="k must be"):
+            RationalMixPolicy(make_teacher(), make_state_learner(7), k=k)
+
+    @pytest.mark.parametrize("eps", [NAN, -1e-3, 2.5, INF])
+    def test_eps(self, eps):
+        with pytest.raises(ValueError, match="eps must be"):
+            rational_weights(torch.zeros(1), torch.zeros(1), eps=eps)
+        with pytest.raises(ValueError, match="eps must be"):
+            RationalMixPolicy(make_teacher(), make_state_learner(7), eps=eps)
+
+    def test_k_inf_is_a_hard_gate(self):
+        alpha = confidence(torch.tensor([0.0, 1e-12, 1.0, INF]), k=INF)
+        assert alpha.tolist() == [1.0, 0.0, 0.0, 0.0]
+        a_t, a_l, p_t, imp = rational_weights(
+            torch.tensor([0.0, INF]), torch.tensor([1e-3, 0.0]), k=INF
+        )
+        assert p_t.tolist() == [1.0, 0.0] and not imp.any()  # an attending teacher keeps control
+
+    def test_k_inf_policy_gives_the_attending_teacher_control(self):
+        teacher = eager(lambda o: -o, lambda o: torch.zeros(*o.shape[:-1], 1), "teacher")
+        learner = eager(lambda o: o, lambda o: torch.full((*o.shape[:-1], 1), 1e-4), "learner")
+        td = RationalMixPolicy(teacher, learner, k=INF)(batch(64))
+        assert torch.all(td[keys.MIX_SOURCE] == keys.SOURCE_TEACHER)
+        assert not torch.isnan(td[keys.MIX_ALPHA_LEARNER]).any()
+
+
+class TestActions:
+    def test_nan_learner_action_is_not_executed(self):
+        teacher = eager(lambda o: -o, lambda o: torch.full((*o.shape[:-1], 1), INF), "teacher")
+        learner = eager(lambda o: o * NAN, lambda o: torch.zeros(*o.shape[:-1], 1), "learner")
+        with pytest.raises(ValueError, match=r"\('learner', 'action'\)"):
+            RationalMixPolicy(teacher, learner)(batch())
+
+    def test_nan_teacher_action_is_not_executed(self):
+        teacher = eager(lambda o: o * NAN, lambda o: torch.zeros(*o.shape[:-1], 1), "teacher")
+        learner = eager(lambda o: o, lambda o: torch.full((*o.shape[:-1], 1), INF), "learner")
+        with pytest.raises(ValueError, match=r"\('teacher', 'action'\)"):
+            RationalMixPolicy(teacher, learner)(batch())
+
+    def test_wrong_batch_from_a_module_names_it(self):
+        teacher = eager(lambda o: -o, lambda o: torch.zeros(*o.shape[:-1], 1), "teacher")
+        learner = eager(
+            lambda o: torch.zeros(5, 2), lambda o: torch.zeros(*o.shape[:-1], 1), "learner"
+        )
+        with pytest.raises(ValueError, match=r"The learner \(TensorDictModule\).*batch \[3\]"):
+            RationalMixPolicy(teacher, learner)(batch())
+
+    @pytest.mark.parametrize("kind", ["lane"])
+    def test_nan_action_into_the_env(self, kind):
+        env = make_env(kind, "loop_empty", num_envs=2, obs="state", seed=0)
+        td = env.reset().set("action", torch.tensor([[0.5, 0.0], [NAN, 0.1]]))
+        with pytest.raises(ValueError, match=r"NaN for robots \[1\]"):
+            env.step(td)
+
+    def test_nan_pose_is_not_read_as_no_intervention(self):
+        env = make_env("lane", "loop_empty", num_envs=2, obs="state", seed=0)
+        td = env.reset()
+        td.set(("robot", "pose"), torch.full((2, 3), NAN))
+        with pytest.raises(ValueError, match=r"\('robot', 'pose'\) contains NaN"):
+            make_teacher("lane", "loop_empty").uncertainty_step(td)
+
+
+class TestArguments:
+    def test_mc_dropout_needs_dropout(self):
+        with pytest.raises(ValueError, match="needs dropout"):
+            MCDropoutUncertainty(torch.nn.Linear(3, 2))
+        with pytest.raises(ValueError, match="only p = 0"):
+            MCDropoutUncertainty(torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.Dropout(0.0)))
+
+    @pytest.mark.parametrize("spec", ["", ",", " , "])
+    def test_no_algorithm(self, spec):
+        with pytest.raises(ValueError, match="No algorithm"):
+            parse_algorithms(spec)
+
+    @pytest.mark.parametrize(
+        "field, value",
+        [("episodes", 0), ("horizon", -1), ("batch_size", 0), ("epochs", -1), ("eval_every", 0)],
+    )
+    def test_trainer_config_names_the_field(self, field, value):
+        with pytest.raises(ValueError, match=f"TrainerConfig.{field} must be"):
+            TrainerConfig(**{field: value})
+
+    def test_num_collectors(self):
+        with pytest.raises(ValueError, match="num_collectors must be >= 1"):
+            BackendConfig(backend="process", num_collectors=0)
+
+    def test_epochs_zero_collects_without_training(self, tmp_path):
+        """epochs=0 is a setting (collect only), not an error."""
+        env = make_env("lane", "loop_empty", num_envs=2, obs="state", seed=0)
+        learner = make_state_learner(7)
+        before = [p.clone() for p in learner.parameters()]
+        trainer = InteractiveTrainer(
+            env, make_teacher("lane", "loop_empty"), learner, "upms-ne", episodes=2, horizon=16,
+            epochs=0, log_dir=str(tmp_path), progress=False,
+        )  # fmt: skip
+        rows = trainer.train()
+        trainer.close()
+        assert [r["loss"] for r in rows] == [None, None] and rows[1]["dataset_size"] > 0
+        assert all(torch.equal(a, b) for a, b in zip(before, learner.parameters(), strict=True))
+
+    def test_both_absent_is_impossible_and_uninformative(self):
+        assert math.isclose(rational_weights(torch.tensor(INF), torch.tensor(INF))[2].item(), 0.5)
