@@ -25,7 +25,13 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, parse_algorithms
-from torchrl_upms.config import BackendConfig, TrainerConfig, add_flags, from_flags
+from torchrl_upms.config import (
+    BackendConfig,
+    TrainerConfig,
+    add_flags,
+    from_flags,
+    require_positive,
+)
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
 from torchrl_upms.evaluation import evaluate
 from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
@@ -54,7 +60,12 @@ def main() -> None:
     parser.set_defaults(horizon=1000, epochs=5, batch_size=64)
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
+    require_positive(parser, args, "eval_episodes", "threads")
     check_teacher_flags(parser, args)
+    try:
+        parse_algorithms(args.algorithm)  # an unknown or empty name: exit 2, the names listed
+    except ValueError as err:
+        parser.error(str(err))
 
     algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:

@@ -21,7 +21,7 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_upms.algorithms import algorithm_names, make_algorithm, parse_algorithms
-from torchrl_upms.config import TrainerConfig, add_flags, from_flags
+from torchrl_upms.config import TrainerConfig, add_flags, from_flags, require_positive
 from torchrl_upms.envs import (
     ENV_KINDS,
     LANE_EXPLORERS,
@@ -71,11 +71,12 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
-    for name in ("seeds", "num_envs", "eval_envs", "threads"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
+    try:
+        parse_algorithms(args.algorithm)  # an unknown or empty name: exit 2, the names listed
+    except ValueError as err:
+        parser.error(str(err))
     return args
 
 

@@ -26,7 +26,13 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, parse_algorithms
-from torchrl_upms.config import BackendConfig, TrainerConfig, add_flags, from_flags
+from torchrl_upms.config import (
+    BackendConfig,
+    TrainerConfig,
+    add_flags,
+    from_flags,
+    require_positive,
+)
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.evaluation import evaluate
 from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
@@ -55,7 +61,12 @@ def main() -> None:
     parser.set_defaults(horizon=200, batch_size=64)
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
+    require_positive(parser, args, "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
+    try:
+        parse_algorithms(args.algorithm)  # an unknown or empty name: exit 2, the names listed
+    except ValueError as err:
+        parser.error(str(err))
 
     algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:

@@ -153,3 +153,33 @@ class TestArguments:
 
     def test_both_absent_is_impossible_and_uninformative(self):
         assert math.isclose(rational_weights(torch.tensor(INF), torch.tensor(INF))[2].item(), 0.5)
+
+
+class TestCommandLine:
+    @pytest.mark.parametrize(
+        "example, flags, message",
+        [
+            ("lane_following.py", ["--algorithm", ""], "No algorithm in ''"),
+            ("lane_following.py", ["--seeds", "0"], "--seeds must be >= 1, got 0"),
+            ("lane_following.py", ["--teacher", "human", "--num-envs", "2"], "one robot"),
+            ("pendulum.py", ["--threads", "0"], "--threads must be >= 1, got 0"),
+            ("car_racing.py", ["--algorithm", "dagger2"], "Unknown algorithm 'dagger2'"),
+        ],
+    )
+    def test_bad_flags_exit_2_before_any_work(self, tmp_path, example, flags, message):
+        import subprocess
+        import sys
+        from pathlib import Path
+
+        out = tmp_path / "out"
+        out.mkdir()
+        (out / "metrics.csv").write_text("kept\n")
+        script = Path(__file__).resolve().parents[1] / "examples" / example
+        done = subprocess.run(
+            [sys.executable, str(script), *flags, "--out", str(out)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode == 2 and message in done.stderr
+        assert (out / "metrics.csv").read_text() == "kept\n"  # nothing was overwritten
