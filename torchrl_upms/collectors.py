@@ -17,6 +17,7 @@ worker, which is how a worker's DAgger beta or teacher-only first episode follow
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -29,6 +30,7 @@ from torchrl.envs import EnvBase
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.contracts import find_start_pose_env
 from torchrl_upms.mixing.base import MixPolicyBase
+from torchrl_upms.workers import watch_workers
 
 
 def chunk_steps(horizon: int, num_envs: int, max_frames: int) -> int:
@@ -159,13 +161,24 @@ class InteractiveCollector:
                 )
             self._start_env.set_start_poses(start_poses)
         if self.backend.remote:
-            self.collector.update_policy_weights_()
-        self._reset_envs()
+            with self._watch(f"before episode {episode} (sending the weights)"):
+                self.collector.update_policy_weights_()
+        with self._watch(f"at the reset of episode {episode}"):
+            self._reset_envs()
         for _ in range(self.horizon // self.steps_per_batch):
-            batch = self.collector.next()
+            with self._watch(f"during episode {episode}"):
+                batch = self.collector.next()
             if batch is None:
                 raise RuntimeError(f"The {self.backend.backend!r} collector stopped mid-episode.")
             yield batch
+
+    def _watch(self, when: str):
+        """Process workers are watched while the collector waits on them (no wait on a dead
+        one: :func:`~torchrl_upms.workers.watch_workers`)."""
+        procs = (
+            getattr(self.collector, "procs", None) if self.backend.backend == "process" else None
+        )
+        return watch_workers(procs, when) if procs else contextlib.nullcontext()
 
     def _reset_envs(self) -> None:
         if self.backend.backend == "ray":  # RayCollector has no reset(): reset each actor's
