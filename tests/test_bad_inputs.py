@@ -183,3 +183,37 @@ class TestCommandLine:
         )
         assert done.returncode == 2 and message in done.stderr
         assert (out / "metrics.csv").read_text() == "kept\n"  # nothing was overwritten
+
+
+class TestLoggers:
+    @pytest.mark.parametrize("kind", ["csv", "tensorboard"])
+    def test_every_episode_is_logged(self, tmp_path, kind):
+        if kind == "tensorboard":
+            pytest.importorskip("tensorboard")
+        env = make_env("lane", "loop_empty", num_envs=1, obs="state", seed=0)
+        config = TrainerConfig(
+            episodes=2, horizon=8, epochs=1, log_dir=str(tmp_path), logger=kind, progress=False
+        )
+        teacher, learner = make_teacher("lane", "loop_empty"), make_state_learner(7)
+        trainer = InteractiveTrainer(env, teacher, learner, "upms-ne", config)
+        trainer.train()
+        trainer.close()
+        written = [p for p in tmp_path.rglob("*") if p.is_file()]
+        if kind == "csv":
+            scalars = next(p for p in written if p.name == "interventions.csv")
+            assert len(scalars.read_text().splitlines()) == 2  # one line per episode
+        else:
+            assert any("tfevents" in p.name for p in written)
+
+    def test_unknown_and_missing_loggers(self):
+        import importlib.util
+
+        from torchrl_upms.loggers import make_logger
+
+        with pytest.raises(ValueError, match="TrainerConfig.logger='neptune'"):
+            TrainerConfig(logger="neptune")
+        missing = [k for k in ("wandb", "mlflow") if importlib.util.find_spec(k) is None]
+        if not missing:
+            pytest.skip("wandb and mlflow are both installed")
+        with pytest.raises(ImportError, match=f"pip install {missing[0]}"):
+            make_logger(missing[0], "runs", "x")

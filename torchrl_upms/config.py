@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 BACKENDS = ("direct", "process", "ray")
+LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")  # torchrl's loggers (torchrl_upms.loggers)
 STORAGES = ("memory", "memmap")
 MAX_FRAMES_PER_BATCH = 16384
 EVAL_SEED_OFFSET = 100_000  # held-out evaluation starts: far from the training seeds
@@ -55,7 +56,10 @@ class TrainerConfig:
     eval_every: int = _flag(1, "evaluate after every N-th episode and after the last one")
     storage: str = _flag("memory", "aggregated rows in 'memory' or on disk ('memmap')")
     checkpoint_dir: str | None = _flag(None, "write a checkpoint there after every episode")
-    log_dir: str = _flag("runs", "where the default CSV logger writes")
+    log_dir: str = _flag("runs", "where the logger writes")
+    logger: str = _flag(
+        "csv", "the logger: csv, tensorboard, wandb (offline) or mlflow", choices=LOGGERS
+    )
     progress: bool = _flag(True, "show a progress bar (tqdm)", flag=False)
 
     def __post_init__(self) -> None:
@@ -64,6 +68,8 @@ class TrainerConfig:
         _at_least(self, "eval_every", 1)
         if self.eval_horizon is not None:
             _at_least(self, "eval_horizon", 1)
+        if self.logger not in LOGGERS:
+            raise ValueError(f"TrainerConfig.logger={self.logger!r} is not one of {LOGGERS}.")
         if self.storage not in STORAGES:
             raise ValueError(f"TrainerConfig.storage={self.storage!r} is not one of {STORAGES}.")
 

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
-from torchrl.record.loggers import CSVLogger, Logger
+from torchrl.record.loggers import Logger
 
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.algorithms import Algorithm, make_algorithm
@@ -26,6 +26,7 @@ from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, wit
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses, find_start_pose_env
 from torchrl_upms.evaluation import Evaluation
 from torchrl_upms.explorers import make_explorer
+from torchrl_upms.loggers import make_logger
 from torchrl_upms.losses import ImitationLoss
 from torchrl_upms.metrics import EpisodeTally, log_row
 
@@ -44,7 +45,8 @@ class InteractiveTrainer:
             workers, ``env`` must be a factory in an importable module. Training, aggregation
             and metrics stay in this process; the weights reach the workers every episode.
         optimizer: defaults to ``Adagrad(learner.parameters(), lr=1e-3)``.
-        logger: a torchrl ``Logger``; defaults to a ``CSVLogger`` under ``config.log_dir``.
+        logger: a torchrl ``Logger``; defaults to ``config.logger`` (CSV) under
+            ``config.log_dir`` (:func:`~torchrl_upms.loggers.make_logger`).
         explorer: a name of :data:`~torchrl_upms.explorers.EXPLORERS` or a module.
         eval_env: if given, the learner alone is evaluated on it from held-out starts
             (:class:`~torchrl_upms.evaluation.Evaluation`, seed ``start_pose_seed + 100000``).
@@ -97,7 +99,7 @@ class InteractiveTrainer:
         self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
         self.loss = ImitationLoss(learner)
         name = f"{self.algorithm.name}-seed{config.seed}"
-        self.logger = logger or CSVLogger(exp_name=name, log_dir=str(config.log_dir))
+        self.logger = logger or make_logger(config.logger, config.log_dir, name)
         spec = self.env.action_spec
         self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
         self.policy = self.algorithm.make_policy(teacher, learner, self.explorer)
