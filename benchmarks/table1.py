@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 
 from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
 from torchrl_upms.config import add_flags, from_flags
+from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.metrics import (
@@ -98,6 +99,7 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         seed=seed,
         eval_env=make_env(args.env, args.map, num_envs=eval_envs, seed=seed + 10_000),
         eval_every=args.episodes,
+        eval_metrics=LaneEvalMetrics(load_map(args.map)),  # laps and lane error
         checkpoint_dir=run_dir / "checkpoint",
         log_dir=run_dir / "logs",
         progress=False,
