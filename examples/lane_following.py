@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 
 from torchrl_upms.algorithms import algorithm_names, make_algorithm, parse_algorithms
 from torchrl_upms.config import TrainerConfig, add_flags, from_flags, require_positive
+from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import (
     ENV_KINDS,
     LANE_EXPLORERS,
@@ -43,6 +44,7 @@ from torchrl_upms.metrics import (
 )
 from torchrl_upms.models import MC_MODES, make_camera_learner, make_state_learner
 from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.video import record_evaluation
 
 
 def parse_args() -> argparse.Namespace:
@@ -69,6 +71,12 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--explorer", default="uniform", choices=[*EXPLORERS, *LANE_EXPLORERS])
     parser.add_argument("--out", default="runs/lane_following")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="record the final learner alone (camera | top-down) to OUT/videos/RUN.mp4 "
+        "(the video extra)",
+    )
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     args = parser.parse_args()
     require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
@@ -141,6 +149,16 @@ def main() -> None:
             finally:
                 trainer.close()
                 teaching.finish_run()
+            if args.video:  # the final learner alone, from the evaluation's held-out starts
+                video_env = make_env(args.env, args.map, num_envs=args.eval_envs, obs=args.obs)
+                path = record_evaluation(
+                    trainer.learner,
+                    video_env,
+                    out / "videos" / f"{run}.mp4",
+                    horizon=config.eval_horizon or config.horizon,
+                    start_poses=draw_start_poses(video_env, config.eval_seed),
+                )
+                print(f"wrote {path}")
             if teaching.stopped:  # ESC: this run's checkpoint is written; stop here
                 break
         if teaching.stopped:
