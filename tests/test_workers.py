@@ -75,26 +75,21 @@ class TestDeadWorkers:
         finally:
             col.shutdown()
 
-    def test_killed_while_collecting(self):
-        col = collector(horizon=4000)  # ~1000 batches: long enough to be killed in the middle
+    @pytest.mark.parametrize(
+        "phase, horizon, reset_seconds, worker",
+        [
+            ("while collecting", 4000, 0.0, 0),  # ~1000 batches: killed in the middle
+            ("at reset", 8, 3.0, 1),  # killed inside a 3 s reset
+        ],
+    )
+    def test_killed_during_the_episode(self, phase, horizon, reset_seconds, worker):
+        col = collector(horizon=horizon, reset_seconds=reset_seconds)
         try:
-            victim = col.collector.procs[0]
+            victim = col.collector.procs[worker]
             timer = kill_later(victim.pid, 1.0)
             err, took = run_until_error(col, 0)
             timer.join()
-            assert f"worker 0 (pid {victim.pid}) was killed by SIGKILL" in str(err)
-            assert took < 31
-        finally:
-            col.shutdown()
-
-    def test_killed_at_reset(self):
-        col = collector(horizon=8, reset_seconds=3.0)
-        try:
-            victim = col.collector.procs[1]
-            timer = kill_later(victim.pid, 1.0)  # inside the 3 s reset of episode 0
-            err, took = run_until_error(col, 0)
-            timer.join()
-            assert f"worker 1 (pid {victim.pid}) was killed by SIGKILL" in str(err)
+            assert f"worker {worker} (pid {victim.pid}) was killed by SIGKILL" in str(err)
             assert took < 31
         finally:
             col.shutdown()
