@@ -17,6 +17,10 @@ While the device reports ``pause``, the step waits (polling, ``on_pause`` called
 One person drives one robot: a batched env needs ``env_index`` (the robot they drive); the
 other rows have ``U_T = inf`` and their actions come from ``others`` (e.g. the scripted
 teacher), if given.
+
+TorchRL's collector calls the policy once when it is built (to learn its outputs): that call
+polls the device too, so a run's recording starts with one poll before episode 0's steps,
+and a replay consumes it the same way.
 """
 
 from __future__ import annotations
