@@ -211,3 +211,10 @@ class TestKillDuringSave:
         rows = run(ckpt, 3, resume=True, obs="camera")
         full = run(tmp_path / "full" / "ck", 3, obs="camera")
         assert counts(rows) == counts(full)
+
+
+def test_a_checkpoint_from_before_manifests_still_resumes(tmp_path):
+    path = write_checkpoint(tmp_path / "c", {"episode": 4})
+    (path / MANIFEST).unlink()  # as an older version wrote it
+    with pytest.warns(UserWarning, match="older version"):
+        assert checkpoint_to_resume(path) == path

@@ -190,6 +190,14 @@ def checkpoint_to_resume(path: str | Path) -> Path | None:
     for candidate in candidates:
         if not candidate.is_dir():
             continue
+        legacy = not candidate.name.endswith(".tmp") and not (candidate / MANIFEST).exists()
+        if legacy and (candidate / STATE_FILE).is_file():  # written before manifests existed
+            warnings.warn(
+                f"{candidate} has no {MANIFEST} (written by an older version): resuming from "
+                "it unverified.",
+                stacklevel=2,
+            )
+            return candidate
         issues = verify_checkpoint(candidate)
         if not issues:
             if problems:
