@@ -423,6 +423,33 @@ class TestSimulatedHuman:
         with pytest.raises(KeyError, match="make_tensordict_primer"):
             h.uncertainty_step(TensorDict({"observation": torch.ones(1, 1)}, [1]))
 
+    def test_a_resumed_run_draws_the_same_noise(self, tmp_path):
+        """The noise generator is checkpointed: resumed == uninterrupted, label for label."""
+
+        def trainer(ckpt, episodes):
+            torch.manual_seed(0)
+            env = make_env("lane", "udem1", num_envs=2, obs="state", seed=0)
+            human = SimulatedHuman(
+                make_teacher("lane", "udem1"), action_dim=2, noise_std=0.2, seed=3,
+                action_spec=env.action_spec,
+            )  # fmt: skip
+            return InteractiveTrainer(
+                env, human, make_state_learner(7), "supervised", episodes=episodes, horizon=16,
+                epochs=1, checkpoint_dir=str(ckpt), log_dir=str(tmp_path / "logs"),
+                progress=False,
+            )  # fmt: skip
+
+        full = trainer(tmp_path / "full", 3)
+        full.train()
+        full.close()
+        first = trainer(tmp_path / "cut", 2)
+        first.train()
+        first.close()
+        resumed = trainer(tmp_path / "cut", 3)
+        resumed.train(resume=True)
+        resumed.close()
+        assert torch.equal(resumed.dataset.all()["label"], full.dataset.all()["label"])
+
     def test_late_takeover_through_the_trainer(self, tmp_path):
         """hg-dagger with the lane teacher, and the same teacher 9 steps late: the late one
         takes over later, so the learner drifts further (more penalty steps, never fewer)."""

@@ -298,6 +298,11 @@ class Checkpointer:
             raise FileNotFoundError(f"No checkpoint at {self.path} (nor {self.path}.old).")
         state = read_checkpoint(path)
         for name, part in self.parts.items():
+            if name not in state["parts"]:  # a part added since that checkpoint was written
+                warnings.warn(
+                    f"{path} holds no {name!r}; it keeps its current state.", stacklevel=2
+                )
+                continue
             part.load_state_dict(state["parts"][name])
         for name, part in self.dumped.items():
             part.load(path / name)

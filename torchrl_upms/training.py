@@ -196,6 +196,8 @@ class InteractiveTrainer:
         envs = [None if self.backend.remote else self.env, self.eval_env]  # workers keep theirs
         rngs = RngStates([p for p in map(find_start_pose_env, envs) if p is not None])
         parts = {"learner": self.learner, "optimizer": self.optimizer, "rngs": rngs}
+        if isinstance(self.teacher, torch.nn.Module):  # a teacher with state (its generator)
+            parts["teacher"] = self.teacher
         path = Path(self.config.checkpoint_dir) / "checkpoint"
         return Checkpointer(path, parts, {"dataset": self.dataset})
 

@@ -183,6 +183,14 @@ class SimulatedHuman(TeacherBase):
         self.in_keys = in_keys
         self.action_in_keys = [HUMAN_ACTION]
 
+    def get_extra_state(self) -> dict:
+        """The noise and lapse generator's state: a checkpoint restores it (``state_dict``),
+        so a resumed run draws what the uninterrupted one would have."""
+        return {"generator": self.generator.get_state()}
+
+    def set_extra_state(self, state: dict) -> None:
+        self.generator.set_state(state["generator"])
+
     def _state_keys(self) -> list:
         state = [GATE_HISTORY] if self.delay_steps else []
         state += [ACTION_HISTORY] if self.action_delay_steps else []
