@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import inspect
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -129,8 +130,6 @@ class LiveView(Transform):
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
-        import time
-
         started = time.perf_counter()
         self.step += 1
         if self.policy is not None:
