@@ -120,6 +120,13 @@ class TestArguments:
         with pytest.raises(ValueError, match="only p = 0"):
             MCDropoutUncertainty(torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.Dropout(0.0)))
 
+    @pytest.mark.parametrize("camera", [False, True])
+    def test_the_factories_allow_dropout_zero_on_purpose(self, camera):
+        from torchrl_upms.models import make_camera_learner
+
+        learner = make_camera_learner(dropout=0.0) if camera else make_state_learner(7, dropout=0.0)
+        assert learner.num_samples >= 1  # a deterministic learner (U_L = 0), asked for
+
     @pytest.mark.parametrize("spec", ["", ",", " , "])
     def test_no_algorithm(self, spec):
         with pytest.raises(ValueError, match="No algorithm"):

@@ -127,9 +127,14 @@ def make_camera_learner(
     with torch.no_grad():
         features = trunk(torch.zeros(1, *camera_size, 3)).shape[-1]
     head = mlp_head(features, (64, 32), action_dim, dropout)
+    deterministic = {"require_dropout": dropout > 0}  # dropout=0 asked for: U_L = 0 on purpose
     if mc == "head":
-        return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], trunk=trunk)
-    return MCDropoutUncertainty(nn.Sequential(trunk, head), num_samples, in_keys=[in_key])
+        return MCDropoutUncertainty(
+            head, num_samples, in_keys=[in_key], trunk=trunk, **deterministic
+        )
+    return MCDropoutUncertainty(
+        nn.Sequential(trunk, head), num_samples, in_keys=[in_key], **deterministic
+    )
 
 
 def make_state_learner(
@@ -151,4 +156,4 @@ def make_state_learner(
         torch.Size([3, 2])
     """
     head = mlp_head(obs_dim, hidden, action_dim, dropout)
-    return MCDropoutUncertainty(head, num_samples, in_keys=[in_key])
+    return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], require_dropout=dropout > 0)
