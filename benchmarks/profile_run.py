@@ -17,9 +17,11 @@ import cProfile
 import pstats
 import tempfile
 import time
+from collections import defaultdict
 
 import torch
 
+from torchrl_upms.collectors import InteractiveCollector
 from torchrl_upms.envs import LaneEvalMetrics, load_map, make_env, make_teacher
 from torchrl_upms.models import make_camera_learner
 from torchrl_upms.training import InteractiveTrainer
@@ -50,11 +52,50 @@ trainer = InteractiveTrainer(
     log_dir=f"{out}/logs",
     progress=False,
 )
+# Wall time per phase (wrappers), and cProfile inside the collection phase alone, so that the
+# learner's and the env's time there is not mixed with the evaluation's calls of them.
+wall_of: dict[str, float] = defaultdict(float)
+
+
+def timed(name: str, fn):
+    def wrapper(*args_, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args_, **kwargs)
+        finally:
+            wall_of[name] += time.perf_counter() - t
+
+    return wrapper
+
+
 profiler = cProfile.Profile()
+episode = InteractiveCollector.episode
+
+
+def profiled_episode(self, *args_, **kwargs):
+    batches = episode(self, *args_, **kwargs)
+    while True:
+        t = time.perf_counter()
+        profiler.enable()
+        try:
+            batch = next(batches)
+        except StopIteration:
+            return
+        finally:
+            profiler.disable()
+            wall_of["collection"] += time.perf_counter() - t
+        yield batch
+
+
+InteractiveCollector.episode = profiled_episode
+trainer.fit = timed("training phase (fit)", trainer.fit)
+trainer.save_checkpoint = timed("checkpoint", trainer.save_checkpoint)
+trainer.dataset.extend = timed("aggregation (dataset.extend)", trainer.dataset.extend)
+evaluation = trainer.evaluation
+trainer.evaluation = timed("evaluation", evaluation)
+trainer.evaluation.due = evaluation.due
 started = time.perf_counter()
-profiler.enable()
 trainer.train()
-profiler.disable()
 wall = time.perf_counter() - started
 trainer.close()
 
@@ -65,40 +106,49 @@ for (filename, _, name), (_, _, _, cumtime, _) in stats.stats.items():
     cum[key] = max(cum.get(key, 0.0), cumtime)
 
 
-def phase(file_part: str, name: str) -> float:
+def inside(file_part: str, name: str) -> float:
+    """cProfile's cumulative seconds of a function during collection (profiler clock)."""
     return max((t for (f, n), t in cum.items() if file_part in f and n == name), default=0.0)
 
 
 steps = args.episodes * args.horizon
-phases = [
-    ("collection (collector batches)", phase("collectors.py", "episode")),
-    ("  mixing policy forward", phase("mixing/base.py", "forward")),
-    ("    learner (MC dropout, 25 samples)", phase("uncertainty.py", "forward")),
-    ("    teacher uncertainty step", phase("teachers.py", "uncertainty_step")),
-    ("    teacher action step (asked rows)", phase("teachers.py", "action_step")),
-    ("    the rule (decide)", phase("mixing/upms.py", "decide") or phase("baselines.py", "decide")),
-    ("  env step (LaneFollowingEnv._step)", phase("envs/lane_following.py", "_step")),
-    ("    camera render", phase("envs/camera.py", "render")),
-    ("aggregation (dataset.extend)", phase("aggregation.py", "extend")),
-    ("training phase (fit)", phase("training.py", "fit")),
-    ("evaluation", phase("evaluation.py", "__call__")),
-    ("checkpoint", phase("checkpoint.py", "save")),
+total_profiled = stats.total_tt
+scale = wall_of["collection"] / total_profiled if total_profiled else 1.0  # to wall seconds
+parts = [
+    ("mixing policy forward", inside("mixing/base.py", "forward")),
+    ("  learner (MC dropout, 25 samples)", inside("uncertainty.py", "forward")),
+    ("  teacher uncertainty step", inside("teachers.py", "uncertainty_step")),
+    ("  teacher action step (asked rows)", inside("teachers.py", "action_step")),
+    ("  the rule (decide)", inside("mixing/upms.py", "decide") or inside("baselines.py", "decide")),
+    ("env step (LaneFollowingEnv._step)", inside("envs/lane_following.py", "_step")),
+    ("  camera render", inside("envs/camera.py", "render")),
 ]
-policy, env_step = phases[1][1], phases[6][1]
 print(
     f"{args.algorithm}, camera, udem1, {args.episodes} x {args.horizon} steps, 1 robot, "
-    f"{torch.get_num_threads()} threads; {wall:.1f} s under cProfile"
+    f"{torch.get_num_threads()} threads: {wall:.1f} s wall"
 )
-print("| phase | s | % of the run | us per collected step |")
+print("| phase (wall) | s | % of the run | us per collected step |")
 print("|---|---|---|---|")
-for label, seconds in phases:
-    print(
-        f"| {label} | {seconds:.2f} | {100 * seconds / wall:.0f}% | {1e6 * seconds / steps:.0f} |"
-    )
-overhead = phases[0][1] - policy - env_step
-print(
-    f"| collector's own handling (collection - policy - env) | {overhead:.2f} | "
-    f"{100 * overhead / wall:.0f}% | {1e6 * overhead / steps:.0f} |"
-)
+for name in (
+    "collection",
+    "aggregation (dataset.extend)",
+    "training phase (fit)",
+    "evaluation",
+    "checkpoint",
+):
+    seconds = wall_of[name]
+    print(f"| {name} | {seconds:.2f} | {100 * seconds / wall:.0f}% | {1e6 * seconds / steps:.0f} |")
+rest = wall - sum(wall_of.values())
+print(f"| the rest (episode loop, tally, logging) | {rest:.2f} | {100 * rest / wall:.0f}% | |")
+print("\nInside collection (cProfile, scaled to its wall time):\n")
+print("| part | s | % of collection | us per step |")
+print("|---|---|---|---|")
+for label, seconds in parts:
+    seconds *= scale
+    share = 100 * seconds / wall_of["collection"]
+    print(f"| {label} | {seconds:.2f} | {share:.0f}% | {1e6 * seconds / steps:.0f} |")
+own = wall_of["collection"] - scale * (parts[0][1] + parts[5][1])
+share = 100 * own / wall_of["collection"]
+print(f"| TorchRL's collector around them | {own:.2f} | {share:.0f}% | {1e6 * own / steps:.0f} |")
 if args.top:
     stats.sort_stats("tottime").print_stats(args.top)
