@@ -16,6 +16,7 @@ from torchrl.data import Bounded, Unbounded
 from torchrl_upms import keys
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.envs import make_env, make_teacher
+from torchrl_upms.human.flaws import HumanFlaws, delay_in_steps
 from torchrl_upms.human.gamepad import NO_GAMEPAD, GamepadInput, GamepadLayout
 from torchrl_upms.human.input import InputRecorder, InputState, ScriptedInput
 from torchrl_upms.human.keyboard import KeyboardInput
@@ -23,7 +24,7 @@ from torchrl_upms.human.mapping import AxisBinding, CommandMapping, dead_zone
 from torchrl_upms.human.pacing import RealTimePacing, env_frame_rate
 from torchrl_upms.human.pygame_window import import_pygame
 from torchrl_upms.human.session import TeachingSession, make_input
-from torchrl_upms.human.simulated import HumanFlaws, SimulatedHuman, delay_in_steps
+from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import HumanTeacher
 from torchrl_upms.human.view import LiveView
 from torchrl_upms.models import make_state_learner
@@ -344,7 +345,7 @@ def script_teacher():
 class TestSimulatedHuman:
     def run(self, human, gates, steps):
         td = TensorDict({"observation": torch.zeros(1, 1)}, [1])
-        spec = human.make_tensordict_primer() if human._state_keys() else None
+        spec = human.make_tensordict_primer() if human.memory.keys() else None
         if spec is not None:
             for key, leaf in spec.primers.items(True, True):
                 td.set(key, leaf.zero((1,)))

@@ -13,11 +13,12 @@
 pygame is imported when a window or a device is opened, so this package imports without it.
 """
 
+from torchrl_upms.human.flaws import HumanFlaws, delay_in_steps
 from torchrl_upms.human.input import InputDevice, InputRecorder, InputState, ScriptedInput
 from torchrl_upms.human.mapping import AxisBinding, CommandMapping
 from torchrl_upms.human.pacing import RealTimePacing, env_frame_rate
 from torchrl_upms.human.session import TeachingSession
-from torchrl_upms.human.simulated import HumanFlaws, SimulatedHuman, delay_in_steps
+from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import HumanTeacher
 
 __all__ = [

@@ -13,7 +13,7 @@
 ``--teacher human`` reads ``--input keyboard|gamepad|replay`` (``--replay`` the recording, or
 the ``inputs/`` folder of a run), takes over in ``--takeover hold|toggle`` mode and records
 every poll to ``OUT/inputs/RUN.jsonl``; ``--teacher simulated-human`` reads the
-:class:`~torchrl_upms.human.simulated.HumanFlaws` flags.
+:class:`~torchrl_upms.human.flaws.HumanFlaws` flags.
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ from pathlib import Path
 from torchrl.envs import EnvBase
 
 from torchrl_upms.config import BackendConfig, add_flags, from_flags
+from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.input import InputDevice, ScriptedInput
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.human.pacing import env_frame_rate
 from torchrl_upms.human.session import INPUTS, TeachingSession, make_input
-from torchrl_upms.human.simulated import HumanFlaws, SimulatedHuman
+from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import TAKEOVER_MODES
 
 TEACHERS = ("script", "human", "simulated-human")

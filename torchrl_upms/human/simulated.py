@@ -19,75 +19,29 @@ step, e.g. :class:`~torchrl_upms.teachers.GatedTeacher`) three of them:
   ``lapse_prob``; for ``lapse_steps`` steps it neither takes over nor attends (``U_T = inf``).
 
 The history lives in the tensordict, carried by TorchRL from step to step like a recurrent
-state (:meth:`SimulatedHuman.make_tensordict_primer`, reset at every reset: a fresh episode
-starts with a human who has seen nothing yet), so it works in process and Ray workers too.
+state (:class:`~torchrl_upms.human.memory.HumanMemory`, declared by
+:meth:`SimulatedHuman.make_tensordict_primer`), so it works in process and Ray workers too.
 Noise and lapses are drawn from the wrapper's own seeded generator: the same seed gives the
 same run.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Binary, Bounded, TensorSpec, Unbounded
+from torchrl.data import Bounded, TensorSpec
 from torchrl.envs import TensorDictPrimer
 
 from torchrl_upms import keys
 from torchrl_upms.contracts import LazyTeacher, TakeoverTeacher
+from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.human_keys import (
-    ACTION_HISTORY,
-    GATE_HISTORY,
     HUMAN_ACTION,
     HUMAN_GATE,
-    LAPSE_LEFT,
 )
+from torchrl_upms.human.memory import HumanMemory
 from torchrl_upms.mixing.query import select_rows
 from torchrl_upms.teachers import TeacherBase
-
-
-def delay_in_steps(seconds: float, frame_rate: float) -> int:
-    """A reaction delay in seconds as whole env steps at ``frame_rate`` (rounded).
-
-    Examples:
-        >>> delay_in_steps(0.3, 30.0), delay_in_steps(0.0, 30.0)
-        (9, 0)
-    """
-    if not seconds >= 0 or seconds == float("inf"):
-        raise ValueError(
-            f"The reaction delay must be a finite number of seconds >= 0, got {seconds}."
-        )
-    if not frame_rate > 0 or frame_rate == float("inf"):
-        raise ValueError(f"frame_rate must be a finite number > 0, got {frame_rate}.")
-    return int(round(seconds * frame_rate))
-
-
-@dataclass
-class HumanFlaws:
-    """A simulated person's flaws in wall-clock units (converted at the env's frame rate).
-
-    The defaults are a plausible attentive driver: 0.3 s to react to a drift, steering that
-    lags 0.1 s, a small tremor, one second of looking away about once a minute.
-    """
-
-    reaction_delay: float = field(default=0.3, metadata={"help": "s to notice and take over"})
-    motor_delay: float = field(default=0.1, metadata={"help": "s of lag of the steering"})
-    action_noise: float = field(default=0.05, metadata={"help": "action noise std, action units"})
-    lapses_per_minute: float = field(default=1.0, metadata={"help": "attention lapses a minute"})
-    lapse_duration: float = field(default=1.0, metadata={"help": "s each lapse lasts"})
-
-    def __post_init__(self) -> None:
-        for name in (
-            "reaction_delay",
-            "motor_delay",
-            "action_noise",
-            "lapses_per_minute",
-            "lapse_duration",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0 <= value < float("inf")):
-                raise ValueError(f"HumanFlaws.{name} must be finite and >= 0, got {value!r}.")
 
 
 class SimulatedHuman(TeacherBase):
@@ -98,7 +52,7 @@ class SimulatedHuman(TeacherBase):
             when present), e.g. :class:`~torchrl_upms.envs.PurePursuitTeacher`.
         action_dim: the action's size.
         delay_steps: the reaction delay of the takeover decision, env steps
-            (:func:`delay_in_steps` converts seconds).
+            (:func:`~torchrl_upms.human.flaws.delay_in_steps` converts seconds).
         action_delay_steps: the delay of the commanded action, env steps.
         noise_std: Gaussian action noise, action units.
         lapse_prob: per-step probability that a lapse starts.
@@ -107,7 +61,8 @@ class SimulatedHuman(TeacherBase):
         seed: seeds the noise and lapse generator.
 
     The env needs :meth:`make_tensordict_primer` (``env.append_transform(...)``) when
-    ``delay_steps > 0`` or ``lapse_prob > 0``, and, for the sticky hold,
+    ``delay_steps``, ``action_delay_steps`` or ``lapse_prob`` is above 0 (the carried
+    :class:`~torchrl_upms.human.memory.HumanMemory`), and, for the sticky hold,
     :func:`~torchrl_upms.teachers.teacher_state_primer` (every env of the library has it).
 
     Examples:
@@ -175,9 +130,10 @@ class SimulatedHuman(TeacherBase):
             self.low, self.high = action_spec.space.low, action_spec.space.high
         self.generator = torch.Generator().manual_seed(int(seed))
         self._script_keys = getattr(teacher, "action_in_keys", None)
-        in_keys = list(getattr(teacher, "in_keys", []))
-        for key in self._state_keys():
-            in_keys.append(key)
+        self.memory = HumanMemory(
+            action_dim, delay_steps, action_delay_steps, lapse_prob, lapse_steps
+        )
+        in_keys = list(getattr(teacher, "in_keys", [])) + self.memory.keys()
         if self.sticky and keys.TEACHER_IN_CONTROL not in in_keys:
             in_keys.append(keys.TEACHER_IN_CONTROL)
         self.in_keys = in_keys
@@ -191,13 +147,9 @@ class SimulatedHuman(TeacherBase):
     def set_extra_state(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
 
-    def _state_keys(self) -> list:
-        state = [GATE_HISTORY] if self.delay_steps else []
-        state += [ACTION_HISTORY] if self.action_delay_steps else []
-        return state + ([LAPSE_LEFT] if self.lapse_prob > 0 else [])
-
     def make_tensordict_primer(self) -> TensorDictPrimer:
-        """The transform declaring (and resetting to zeros) the carried history.
+        """The transform declaring (and resetting to zeros) the carried history
+        (:meth:`~torchrl_upms.human.memory.HumanMemory.primer`).
 
         Examples:
             >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -209,26 +161,7 @@ class SimulatedHuman(TeacherBase):
             >>> env.reset()["teacher", "human", "action_history"].shape
             torch.Size([3, 1])
         """
-        d, m, a = self.delay_steps, self.action_delay_steps, self.action_dim
-        specs = {}
-        if d:
-            specs[GATE_HISTORY] = Binary(n=d, shape=(d,), dtype=torch.bool)
-        if m:
-            specs[ACTION_HISTORY] = Unbounded(shape=(m, a), dtype=torch.float32)
-        if self.lapse_prob > 0:
-            specs[LAPSE_LEFT] = Unbounded(shape=(1,), dtype=torch.int64)
-        if not specs:
-            raise ValueError("This SimulatedHuman carries no state (no delay, no lapses).")
-        return TensorDictPrimer(specs, default_value=0, expand_specs=True)
-
-    def _read(self, tensordict: TensorDictBase, key) -> torch.Tensor:
-        value = tensordict.get(key, None)
-        if value is None:
-            raise KeyError(
-                f"SimulatedHuman reads {key!r}, which is missing: append "
-                "`human.make_tensordict_primer()` to the env."
-            )
-        return value
+        return self.memory.primer()
 
     def _script_now(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The script's gate ``[*B, 1]`` and action ``[*B, A]`` on this step's rows."""
@@ -241,23 +174,9 @@ class SimulatedHuman(TeacherBase):
     def uncertainty_step(self, tensordict: TensorDictBase) -> TensorDictBase:
         batch = tensordict.batch_size
         gate, action = self._script_now(tensordict)
-        if self.delay_steps:  # oldest first: the one seen now is the first
-            gates = self._read(tensordict, GATE_HISTORY)
-            tensordict.set(keys.next_key(GATE_HISTORY), torch.cat([gates[..., 1:], gate], -1))
-            gate = gates[..., :1]
-        if self.action_delay_steps:
-            actions = self._read(tensordict, ACTION_HISTORY)
-            later = torch.cat([actions[..., 1:, :], action.unsqueeze(-2)], -2)
-            tensordict.set(keys.next_key(ACTION_HISTORY), later)
-            action = actions[..., 0, :]
-        if self.lapse_prob > 0:
-            left = self._read(tensordict, LAPSE_LEFT)
-            starts = torch.rand(left.shape, generator=self.generator) < self.lapse_prob
-            left = torch.where((left == 0) & starts.to(left.device), self.lapse_steps, left)
-            lapsed = left > 0
-            tensordict.set(keys.next_key(LAPSE_LEFT), (left - 1).clamp_min(0))
-        else:
-            lapsed = torch.zeros_like(gate)
+        gate = self.memory.delayed_gate(tensordict, gate)
+        action = self.memory.delayed_action(tensordict, action)
+        lapsed = self.memory.lapsed(tensordict, gate, self.generator)
         if self.noise_std > 0:
             noise = torch.randn(action.shape, generator=self.generator).to(action.device)
             action = action + self.noise_std * noise
@@ -265,9 +184,8 @@ class SimulatedHuman(TeacherBase):
             action = action.clamp(self.low.to(action), self.high.to(action))
         attend = gate
         if self.sticky:
-            attend = (
-                attend | self._read(tensordict, keys.TEACHER_IN_CONTROL).reshape(*batch, 1).bool()
-            )
+            in_control = self.memory.read(tensordict, keys.TEACHER_IN_CONTROL)
+            attend = attend | in_control.reshape(*batch, 1).bool()
         gate, attend = gate & ~lapsed, attend & ~lapsed
         tensordict.set(HUMAN_ACTION, action)
         tensordict.set(HUMAN_GATE, gate)
@@ -283,7 +201,7 @@ class SimulatedHuman(TeacherBase):
         return gate
 
     def action_step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set(keys.TEACHER_ACTION, self._read(tensordict, HUMAN_ACTION))
+        tensordict.set(keys.TEACHER_ACTION, self.memory.read(tensordict, HUMAN_ACTION))
         return tensordict
 
     @classmethod
@@ -308,16 +226,10 @@ class SimulatedHuman(TeacherBase):
             >>> human.delay_steps, human.action_delay_steps, human.lapse_steps
             (9, 3, 30)
         """
-        lapse_steps = delay_in_steps(flaws.lapse_duration, frame_rate)
-        lapse_prob = flaws.lapses_per_minute / (60.0 * frame_rate) if lapse_steps else 0.0
         return cls(
             teacher,
             action_dim=int(action_spec.shape[-1]),
-            delay_steps=delay_in_steps(flaws.reaction_delay, frame_rate),
-            action_delay_steps=delay_in_steps(flaws.motor_delay, frame_rate),
-            noise_std=flaws.action_noise,
-            lapse_prob=min(lapse_prob, 1.0),
-            lapse_steps=lapse_steps,
             action_spec=action_spec,
             seed=seed,
+            **flaws.in_steps(frame_rate),
         )
