@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from torchrl_upms.algorithms import algorithm_names, make_algorithm, parse_algorithms
+from torchrl_upms.algorithms import algorithm_names, algorithms_flag, make_algorithm
 from torchrl_upms.config import TrainerConfig, add_flags, from_flags, require_positive
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import (
@@ -81,10 +81,8 @@ def parse_args() -> argparse.Namespace:
     args = parser.parse_args()
     require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
-    try:
-        parse_algorithms(args.algorithm)  # an unknown or empty name: exit 2, the names listed
-    except ValueError as err:
-        parser.error(str(err))
+    # An unknown or empty name: exit 2, the known names listed.
+    args.algorithms = algorithms_flag(parser, args.algorithm)
     return args
 
 
@@ -96,13 +94,13 @@ def make_learner(args: argparse.Namespace):
 
 def main() -> None:
     args = parse_args()
-    algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
+    algorithms = args.algorithms
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     lane_metrics = LaneEvalMetrics(load_map(args.map))
-    teaching = Teaching.from_flags(args, out)  # the script, a person, or a simulated person
+    teaching = Teaching(args, out)  # the script, a person, or a simulated person
 
     rows: list[dict] = []
     started = time.time()

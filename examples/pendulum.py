@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 
 from torchrl_upms import keys
-from torchrl_upms.algorithms import algorithm_names, parse_algorithms
+from torchrl_upms.algorithms import algorithm_names, algorithms_flag
 from torchrl_upms.config import (
     BackendConfig,
     TrainerConfig,
@@ -63,12 +63,9 @@ def main() -> None:
     args = parser.parse_args()
     require_positive(parser, args, "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
-    try:
-        parse_algorithms(args.algorithm)  # an unknown or empty name: exit 2, the names listed
-    except ValueError as err:
-        parser.error(str(err))
+    # An unknown or empty name: exit 2, the known names listed.
+    algorithms = algorithms_flag(parser, args.algorithm)
 
-    algorithms = parse_algorithms(args.algorithm)  # fails early, listing the names, on a typo
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -92,7 +89,7 @@ def main() -> None:
     )["eval_return"]
 
     # ------------------------------------------------------------------------ runs
-    teaching = Teaching.from_flags(args, out)  # the script, a person, or a simulated person
+    teaching = Teaching(args, out)  # the script, a person, or a simulated person
     rows: list[dict] = []
     summary: list[tuple[str, int, int, int, float]] = []
     started = time.time()

@@ -3,7 +3,7 @@
     parser = argparse.ArgumentParser()
     add_teacher_flags(parser)
     args = parser.parse_args()
-    teaching = Teaching.from_flags(args, out)
+    teaching = Teaching(args, out)
     env, teacher = teaching.setup(env, script_teacher, CommandMapping.lane(), run="upms-seed0")
     trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=teaching.backend())
     teaching.attach(trainer)
@@ -79,10 +79,6 @@ class Teaching:
         self.session: TeachingSession | None = None
         self.stopped = False
         self.live = self.kind == "human" and args.input != "replay"
-
-    @classmethod
-    def from_flags(cls, args: argparse.Namespace, out: Path) -> Teaching:
-        return cls(args, out)
 
     def recording(self, run: str) -> Path:
         """Where the run's input stream is recorded."""
