@@ -102,6 +102,34 @@ class TestProcessBackend:
         finally:
             trainer.close()
 
+    def test_rule_models_reach_workers(self, tmp_path):
+        """SafeDAgger's classifier lives in the policy: each episode's weight sync carries it."""
+        trainer = InteractiveTrainer(
+            make_pendulum_env,
+            make_pendulum_teacher(sticky=True),
+            deterministic_learner(),
+            "safe-dagger",
+            episodes=2,
+            horizon=HORIZON,
+            epochs=1,
+            backend=BackendConfig("process", num_collectors=2),
+            log_dir=tmp_path,
+            progress=False,
+        )
+        try:
+            trainer.train()
+            net = trainer.policy.classifier.net
+            for bias, source in ((5.0, keys.SOURCE_TEACHER), (-5.0, keys.SOURCE_LEARNER)):
+                with torch.no_grad():
+                    for p in net.parameters():
+                        p.zero_()
+                    net[-1].bias.fill_(bias)  # c(s) = sigmoid(bias) everywhere
+                batches = list(trainer._collector.episode(5))
+                sources = torch.cat([b.get(keys.MIX_SOURCE).flatten() for b in batches])
+                assert bool((sources == source).all()), (bias, sources.unique())
+        finally:
+            trainer.close()
+
     @pytest.mark.slow
     def test_same_seed_same_result(self, tmp_path):
         def run() -> list[dict]:

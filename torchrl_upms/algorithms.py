@@ -24,17 +24,22 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
 
 from torchrl_upms.aggregation import LabelRule
 from torchrl_upms.mixing import (
     AggreVaTePolicy,
     BetaMixPolicy,
+    CalibratedRationalMixPolicy,
     DropoutDAggerPolicy,
     EnsembleDAggerPolicy,
+    LazyDAggerPolicy,
     MixPolicyBase,
     RationalMixPolicy,
+    SafeDAggerPolicy,
     TakeoverPolicy,
     TeacherPolicy,
+    ThriftyDAggerPolicy,
 )
 
 # Overrides that change the label rule rather than the policy's parameters.
@@ -63,24 +68,46 @@ class Algorithm:
     explorer: bool = False
     description: str = ""
 
+    @property
+    def has_models(self) -> bool:
+        """Whether the rule owns models sized from the env's specs (trained after every
+        episode: :class:`~torchrl_upms.episode_models.EpisodeModel`)."""
+        return "observation_spec" in init_params(self.policy_cls)
+
     def make_policy(
         self,
         teacher: TensorDictModuleBase,
         learner: TensorDictModuleBase,
         explorer: TensorDictModuleBase | None = None,
+        *,
+        observation_spec: TensorSpec | None = None,
+        action_spec: TensorSpec | None = None,
         **kwargs,
     ) -> MixPolicyBase:
         """Builds the rule's policy; ``explorer`` is required (and used) when :attr:`explorer`
-        is set, and ignored otherwise."""
+        is set, and ignored otherwise. The env's unbatched ``observation_spec`` and
+        ``action_spec`` reach the rules with models (:attr:`has_models`; they need them) and
+        are ignored by the others."""
         if self.explorer and explorer is None:
             raise ValueError(f"Algorithm {self.name!r} needs an explorer.")
         params = {**PROTOCOL, **self.params, **kwargs}
         if self.explorer:
             params["explorer"] = explorer
+        if self.has_models:
+            params.update(observation_spec=observation_spec, action_spec=action_spec)
         return self.policy_cls(teacher, learner, **params)
 
 
 REGISTRY: dict[str, Algorithm] = {}
+
+
+def init_params(cls: type) -> set[str]:
+    """The keyword parameters of ``cls`` and of every base's ``__init__``."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" in vars(klass):
+            names |= set(inspect.signature(klass.__init__).parameters)
+    return names - {"self", "teacher", "learner", "explorer", "kwargs"}
 
 
 def register(algorithm: Algorithm) -> Algorithm:
@@ -103,6 +130,14 @@ TABLE_ORDER = (
     "upms-ne",
     "upms-sl",
     "upms-ne-sl",
+)
+# The rules beyond the paper's table: the modern baselines and the calibrated UPMS.
+EXTENDED_ORDER = (
+    "safe-dagger",
+    "lazy-dagger",
+    "thrifty-dagger",
+    "upms-cal",
+    "upms-cal-graded",
 )
 
 
@@ -164,11 +199,7 @@ def make_algorithm(name: str, **overrides) -> Algorithm:
     if overrides.pop("label_every_step", False):
         params["query"] = "every"
         labels = replace(labels, teacher="queried")
-    allowed = set()
-    for cls in algo.policy_cls.__mro__:
-        if "__init__" in vars(cls):
-            allowed |= set(inspect.signature(cls.__init__).parameters)
-    allowed -= {"self", "teacher", "learner", "explorer", "kwargs"}
+    allowed = init_params(algo.policy_cls) - {"observation_spec", "action_spec"}
     unknown = sorted(set(overrides) - allowed)
     if unknown:
         raise ValueError(
@@ -239,5 +270,43 @@ register(
         RationalMixPolicy,
         labels=LabelRule(self_label=True),
         description="UA-RPM + self-labels",
+    )
+)
+register(
+    Algorithm(
+        "safe-dagger",
+        SafeDAggerPolicy,
+        description="teacher acts where a classifier predicts |a_L - a*| > tau (0.1)",
+    )
+)
+register(
+    Algorithm(
+        "lazy-dagger",
+        LazyDAggerPolicy,
+        labels=LabelRule(teacher="acting"),
+        description="SafeDAgger's classifier with hysteresis (0.5 / 0.25) and noise injection",
+    )
+)
+register(
+    Algorithm(
+        "thrifty-dagger",
+        ThriftyDAggerPolicy,
+        labels=LabelRule(teacher="acting"),
+        description="novelty or risk (a safety critic) call the teacher; alpha_h = 0.1",
+    )
+)
+register(
+    Algorithm(
+        "upms-cal",
+        CalibratedRationalMixPolicy,
+        description="UA-RPM with k, eps calibrated to the learner's U_L every episode (q = 0.9)",
+    )
+)
+register(
+    Algorithm(
+        "upms-cal-graded",
+        CalibratedRationalMixPolicy,
+        params={"graded": True},
+        description="upms-cal with a graded teacher uncertainty (falls with the deviation)",
     )
 )

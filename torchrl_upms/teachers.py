@@ -24,6 +24,33 @@ from torchrl.envs import EnvBase, TensorDictPrimer, TransformedEnv
 from torchrl_upms import keys
 
 
+def graded_uncertainty(ratio: torch.Tensor, scale: float) -> torch.Tensor:
+    """A teacher uncertainty falling continuously as the state nears the gate.
+
+    ``U_T = scale * (1 / ratio - 1)`` for ``ratio < 1`` (``ratio``: how far toward the gate, see
+    :meth:`GatedTeacher.gate_ratio`), 0 from the gate on, ``inf`` at the ideal state: the
+    library's continuous option beside the binary 0 / inf gate; ``U_T = scale`` at half the
+    gate's distance.
+
+    Examples:
+        >>> graded_uncertainty(torch.tensor([0.0, 0.5, 1.0, 2.0]), scale=0.01)
+        tensor([   inf, 0.0100, 0.0000, 0.0000])
+    """
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale!r}.")
+    ratio = torch.as_tensor(ratio, dtype=torch.float32)
+    if bool(torch.isnan(ratio).any()) or bool((ratio < 0).any()):
+        raise ValueError("the gate ratio must be >= 0 and not NaN.")
+    return (scale * (1.0 / ratio - 1.0)).clamp_min(0.0)
+
+
+def has_gate_ratio(teacher) -> bool:
+    """Whether ``teacher`` can tell how far each state is toward its gate (``gate_ratio``)."""
+    if isinstance(teacher, GatedTeacher):
+        return teacher.ratio is not None
+    return callable(getattr(teacher, "gate_ratio", None))
+
+
 def teacher_state_primer() -> TensorDictPrimer:
     """A transform that carries ``("teacher", "in_control")`` from step to step.
 
@@ -100,6 +127,9 @@ class GatedTeacher(TeacherBase):
             Defaults to ``act.in_keys`` when ``act`` is a module, else every entry.
         always: attend on every row, whatever ``should_intervene`` says (supervised
             learning); the sticky hold is then moot and off.
+        ratio: an optional callable ``tensordict -> [*B, 1]``: how far the state is toward the
+            gate (``>= 1`` where ``should_intervene`` fires, 0 at the ideal state), read by a
+            graded teacher uncertainty (:func:`graded_uncertainty`, :meth:`gate_ratio`).
 
     Examples:
         >>> import torch
@@ -122,10 +152,12 @@ class GatedTeacher(TeacherBase):
         sticky: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         always: bool = False,
+        ratio: Callable[[TensorDictBase], torch.Tensor] | None = None,
     ) -> None:
         super().__init__()
         self.act = act
         self.should_intervene = should_intervene
+        self.ratio = ratio
         self.always = bool(always)
         sticky = sticky and not self.always
         self.sticky = sticky
@@ -147,6 +179,12 @@ class GatedTeacher(TeacherBase):
         return torch.as_tensor(self.should_intervene(tensordict), dtype=torch.bool).reshape(
             *batch, 1
         )
+
+    def gate_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``[*B, 1]``: how far toward the gate each state is (1 at the gate); needs ``ratio``."""
+        if self.ratio is None:
+            raise ValueError(f"{type(self).__name__} was built without ratio=: no gate_ratio.")
+        return torch.as_tensor(self.ratio(tensordict)).reshape(*tensordict.batch_size, 1)
 
     def attending(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Bool ``[*B, 1]``: where the teacher attends (``U_T = 0``)."""

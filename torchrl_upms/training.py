@@ -4,7 +4,9 @@ Per episode ``i``: every env restarts at start poses drawn with seed ``start_pos
 (the same for every algorithm); the mixing policy drives ``horizon`` steps; every batch is
 aggregated by the algorithm's label rule and tallied; then the learner trains on the whole
 aggregated set (:class:`~torchrl_upms.losses.ImitationLoss`, AdaGrad at 1e-3, ``epochs`` x
-``batch_size``). A checkpoint is written, then the metrics are logged.
+``batch_size``), and the rule's own models (:class:`~torchrl_upms.episode_models.EpisodeModel`:
+SafeDAgger's classifier, ThriftyDAgger's critic, the calibration of UPMS) see every batch and
+are fitted after it. A checkpoint is written, then the metrics are logged.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from torchrl_upms.checkpoint import Checkpointer, RngStates
 from torchrl_upms.collectors import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses, find_start_pose_env
+from torchrl_upms.episode_models import episode_models
 from torchrl_upms.evaluation import Evaluation
 from torchrl_upms.explorers import make_explorer
 from torchrl_upms.loggers import make_logger
@@ -102,7 +105,16 @@ class InteractiveTrainer:
         self.logger = logger or make_logger(config.logger, config.log_dir, name)
         spec = self.env.action_spec
         self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
-        self.policy = self.algorithm.make_policy(teacher, learner, self.explorer)
+        self.policy = self.algorithm.make_policy(
+            teacher,
+            learner,
+            self.explorer,
+            observation_spec=self.env.observation_spec_unbatched,
+            action_spec=self.env.full_action_spec_unbatched[self.env.action_key],
+        )
+        # The rule's own models (a classifier, a critic, a calibration): fitted after the
+        # learner every episode, checkpointed with it.
+        self.models = episode_models(self.policy)
         self.num_envs = max(1, self.env.batch_size.numel()) * backend.workers
         rows = config.episodes * config.horizon * self.num_envs
         self.dataset = AggregatedDataset.from_config(learner.in_keys, rows, self.algorithm, config)
@@ -163,11 +175,15 @@ class InteractiveTrainer:
         for batch in self._collector.episode(episode, self.start_poses(episode)):
             tally.add(batch)
             added += self.dataset.extend(batch, episode)
+            for model in self.models.values():
+                model.observe(batch)
             if self.stop_requested:  # the episode ends here (a shorter last episode)
                 break
         row = {"algorithm": self.algorithm.name, "seed": self.config.seed, "episode": episode}
         row.update(tally.result(), rows_added=added, num_envs=self.num_envs)
         row.update(dataset_size=len(self.dataset), loss=self.fit())
+        for model in self.models.values():
+            row.update(model.fit(self.dataset, self.learner))
         if self.evaluation is not None:
             if self.evaluation.due(episode, last=episode == self.config.episodes - 1):
                 row.update(self.evaluation(self.learner))
@@ -198,6 +214,10 @@ class InteractiveTrainer:
         parts = {"learner": self.learner, "optimizer": self.optimizer, "rngs": rngs}
         if isinstance(self.teacher, torch.nn.Module):  # a teacher with state (its generator)
             parts["teacher"] = self.teacher
+        if self.models:
+            parts["models"] = torch.nn.ModuleDict(
+                {k.replace(".", "/"): m for k, m in self.models.items()}
+            )
         path = Path(self.config.checkpoint_dir) / "checkpoint"
         return Checkpointer(path, parts, {"dataset": self.dataset})
 

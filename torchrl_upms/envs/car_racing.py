@@ -240,6 +240,14 @@ def car_racing_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
     return off_line | (tensordict.get(CAR_SPEED) < GATE_SPEED)
 
 
+def car_racing_gate_ratio(tensordict: TensorDictBase) -> torch.Tensor:
+    """``[*B, 1]``: how far toward the gate (1 at the distance, heading or speed limit)."""
+    pose = tensordict.get(LANE_POSE)
+    speed = tensordict.get(CAR_SPEED)
+    off = torch.maximum(pose[..., 0:1].abs() / GATE_DISTANCE, pose[..., 1:2].abs() / GATE_HEADING)
+    return torch.maximum(off, GATE_SPEED / speed.clamp_min(1e-6))
+
+
 def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> GatedTeacher:
     """The privileged CarRacing teacher, gated (or ``always`` attending).
 
@@ -256,4 +264,5 @@ def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> Gat
         sticky=sticky,
         in_keys=[TRACK_AHEAD, CAR_SPEED],
         always=always,
+        ratio=car_racing_gate_ratio,
     )

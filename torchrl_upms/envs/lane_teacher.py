@@ -81,6 +81,7 @@ class PurePursuitTeacher(GatedTeacher):
             sticky=sticky,
             in_keys=[ROBOT_POSE, LANE_ROUTE],
             always=always,
+            ratio=self.deviation_ratio,
         )
 
     @staticmethod
@@ -99,6 +100,10 @@ class PurePursuitTeacher(GatedTeacher):
         point, _ = self.map.route_point(s.reshape(-1))
         xz = pose[..., :2].reshape(-1, 2)
         return (xz - point.to(xz)).abs().sum(-1).reshape(*pose.shape[:-1], 1)
+
+    def deviation_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The deviation in units of the gate's threshold (1 at the gate)."""
+        return self.deviation(tensordict) / self.threshold
 
     def should_intervene(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Bool ``[*B, 1]``: the deviation exceeds the threshold (``always`` is the gate's)."""

@@ -48,6 +48,12 @@ def pendulum_should_intervene(tensordict: TensorDictBase) -> torch.Tensor:
     return (theta.abs() > GATE_ANGLE) | (speed.abs() > GATE_SPEED)
 
 
+def pendulum_gate_ratio(tensordict: TensorDictBase) -> torch.Tensor:
+    """``[*B, 1]``: how far toward the gate (1 at ``GATE_ANGLE`` or ``GATE_SPEED``)."""
+    theta, speed = _angle_speed(tensordict.get(keys.OBSERVATION))
+    return torch.maximum(theta.abs() / GATE_ANGLE, speed.abs() / GATE_SPEED)
+
+
 def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
     """A :class:`~torchrl_upms.teachers.GatedTeacher` for ``Pendulum-v1``.
 
@@ -63,6 +69,7 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
         pendulum_should_intervene,
         sticky=sticky,
         in_keys=[keys.OBSERVATION],
+        ratio=pendulum_gate_ratio,
     )
 
 

@@ -4,7 +4,12 @@
   :class:`Decision`, :func:`confidence`;
 * :mod:`~torchrl_upms.mixing.upms`: :func:`rational_weights` and :class:`RationalMixPolicy`
   (UPMS);
-* :mod:`~torchrl_upms.mixing.baselines`: DAgger and kin on the same machinery.
+* :mod:`~torchrl_upms.mixing.baselines`: DAgger and kin on the same machinery;
+* :mod:`~torchrl_upms.mixing.safe_dagger`, :mod:`~torchrl_upms.mixing.thrifty`: SafeDAgger,
+  LazyDAgger and ThriftyDAgger, whose models (:mod:`~torchrl_upms.mixing.discrepancy`,
+  :mod:`~torchrl_upms.mixing.safety_critic`) train after every episode;
+* :mod:`~torchrl_upms.mixing.calibrated`: UPMS with ``k`` and ``eps`` calibrated to the
+  learner (:mod:`~torchrl_upms.mixing.calibration`).
 """
 
 from torchrl_upms.mixing.base import Decision, MixPolicyBase, check_uncertainty, confidence
@@ -16,20 +21,27 @@ from torchrl_upms.mixing.baselines import (
     TakeoverPolicy,
     TeacherPolicy,
 )
+from torchrl_upms.mixing.calibrated import CalibratedRationalMixPolicy
 from torchrl_upms.mixing.query import TeacherQuery
+from torchrl_upms.mixing.safe_dagger import LazyDAggerPolicy, SafeDAggerPolicy
+from torchrl_upms.mixing.thrifty import ThriftyDAggerPolicy
 from torchrl_upms.mixing.upms import RationalMixPolicy, rational_weights
 
 __all__ = [
     "AggreVaTePolicy",
     "BetaMixPolicy",
+    "CalibratedRationalMixPolicy",
     "Decision",
     "DropoutDAggerPolicy",
     "EnsembleDAggerPolicy",
+    "LazyDAggerPolicy",
     "MixPolicyBase",
     "RationalMixPolicy",
+    "SafeDAggerPolicy",
     "TakeoverPolicy",
     "TeacherPolicy",
     "TeacherQuery",
+    "ThriftyDAggerPolicy",
     "check_uncertainty",
     "confidence",
     "rational_weights",

@@ -305,6 +305,11 @@ class MixPolicyBase(TensorDictModuleBase):
     def on_episode_start(self) -> None:
         """Hook: per-episode state of a rule (e.g. DAgger's beta)."""
 
+    def executed(self, action: torch.Tensor, teacher_acts: torch.Tensor) -> torch.Tensor:
+        """Hook: the action to execute from the chosen one (LazyDAgger adds noise to the
+        teacher's); the label keeps the teacher's own action. The identity by default."""
+        return action
+
     # ------------------------------------------------------------------ rule
     def decide(
         self,
@@ -353,7 +358,9 @@ class MixPolicyBase(TensorDictModuleBase):
         source = decision.source
         teacher_acts = source == keys.SOURCE_TEACHER
         teacher_action = query((teacher_acts | wanted).reshape(batch))
-        action = torch.where(teacher_acts, teacher_action, learner_action)
+        action = self.executed(
+            torch.where(teacher_acts, teacher_action, learner_action), teacher_acts
+        )
         explores = source == keys.SOURCE_EXPLORER
         if bool(explores.any()):
             action = torch.where(explores, self._explore(tensordict, explores, action), action)

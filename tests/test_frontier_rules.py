@@ -1,0 +1,412 @@
+"""SafeDAgger, LazyDAgger, ThriftyDAgger, the calibrated UPMS and the models they train."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import TransformedEnv
+
+from torchrl_upms import keys, teacher_state_primer
+from torchrl_upms.algorithms import EXTENDED_ORDER, make_algorithm
+from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.episode_models import RowStore, episode_models
+from torchrl_upms.mixing import (
+    CalibratedRationalMixPolicy,
+    LazyDAggerPolicy,
+    SafeDAggerPolicy,
+    ThriftyDAggerPolicy,
+)
+from torchrl_upms.mixing.calibration import HALF, UncertaintyCalibration
+from torchrl_upms.mixing.discrepancy import DiscrepancyClassifier
+from torchrl_upms.mixing.safety_critic import SafetyCritic
+from torchrl_upms.models import make_state_learner
+from torchrl_upms.teachers import GatedTeacher, graded_uncertainty
+from torchrl_upms.training import InteractiveTrainer
+
+OBS_SPEC = Composite(observation=Unbounded(shape=(2,)))
+ACTION_SPEC = Bounded(-1.0, 1.0, shape=(2,))
+
+
+def teacher(sticky=False):
+    """Acts +0.5 on both dims; attends where observation[0] > 0 (ratio: observation[0])."""
+    return GatedTeacher(
+        lambda td: torch.full((*td.batch_size, 2), 0.5),
+        lambda td: td["observation"][..., 0] > 1.0,
+        sticky=sticky,
+        in_keys=["observation"],
+        ratio=lambda td: td["observation"][..., :1].abs(),
+    )
+
+
+def batch(n=256, *, seed=0, queried=True, source=keys.SOURCE_TEACHER):
+    """States x ~ U(-1, 1)^2; the learner is off by 1 where x[0] > 0, exact elsewhere."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.rand(n, 2, generator=g) * 2 - 1
+    expert = torch.zeros(n, 2)
+    learner = torch.where(obs[:, :1] > 0, torch.ones(n, 2), expert)
+    return TensorDict(
+        {
+            "observation": obs,
+            keys.TEACHER_QUERIED: torch.full((n, 1), queried),
+            keys.TEACHER_ACTION: expert,
+            keys.LEARNER_ACTION: learner,
+            keys.MIX_SOURCE: torch.full((n, 1), source),
+            keys.ACTION: learner,
+            ("next", "observation"): obs,
+            ("next", keys.OUT_OF_BOUNDS): obs[:, :1] > 0.5,
+            ("next", keys.DONE): torch.zeros(n, 1, dtype=torch.bool),
+        },
+        [n],
+    )
+
+
+class TestRowStore:
+    @pytest.mark.parametrize("max_rows", [None, 5])
+    def test_keeps_the_newest_rows_and_round_trips(self, max_rows):
+        store = RowStore(max_rows)
+        for i in range(3):
+            store.add(TensorDict({"x": torch.arange(4.0) + 4 * i}, [4]))
+        kept = store.all()["x"].tolist()
+        assert kept == (list(range(12)) if max_rows is None else list(range(7, 12)))
+        other = RowStore()
+        other.load(store.state())
+        assert other.all()["x"].tolist() == kept
+
+    def test_bad_capacity_is_named(self):
+        with pytest.raises(ValueError, match="max_rows"):
+            RowStore(0)
+
+
+class TestDiscrepancyClassifier:
+    def test_targets_come_from_the_collected_actions(self):
+        clf = DiscrepancyClassifier(make_state_learner(2), OBS_SPEC, tau=0.5)
+        data = batch()
+        clf.observe(data)
+        rows = clf.store.all()
+        torch.testing.assert_close(rows["unsafe"], (data["observation"][:, :1] > 0).float())
+
+    def test_only_queried_rows_are_kept(self):
+        clf = DiscrepancyClassifier(make_state_learner(2), OBS_SPEC)
+        clf.observe(batch(queried=False))
+        assert len(clf.store) == 0 and clf.fit(None, None) == {}
+
+    def test_learns_where_the_learner_is_off(self):
+        learner = make_state_learner(2)
+        clf = DiscrepancyClassifier(learner, OBS_SPEC, tau=0.5, epochs=40, seed=1)
+        clf.observe(batch(1024))
+        out = clf.fit(None, learner)
+        assert out["classifier_accuracy"] > 0.9
+        test = batch(512, seed=7)
+        predicted = clf.probability(test) > 0.5
+        truth = test["observation"][:, :1] > 0
+        assert (predicted == truth).float().mean() > 0.9
+
+    def test_state_round_trips(self):
+        learner = make_state_learner(2)
+        clf = DiscrepancyClassifier(learner, OBS_SPEC, seed=1)
+        clf.observe(batch())
+        clf.fit(None, learner)
+        clone = DiscrepancyClassifier(learner, OBS_SPEC, seed=2)
+        clone.load_state_dict(clf.state_dict())
+        test = batch(seed=3)
+        assert torch.equal(clone.probability(test), clf.probability(test))
+        assert len(clone.store) == len(clf.store)
+        assert torch.equal(clone.generator.get_state(), clf.generator.get_state())
+
+    @pytest.mark.parametrize("tau", [0.0, -1.0])
+    def test_bad_tau_is_named(self, tau):
+        with pytest.raises(ValueError, match="tau"):
+            DiscrepancyClassifier(make_state_learner(2), OBS_SPEC, tau=tau)
+
+
+def set_classifier(policy, probability: float) -> None:
+    """Makes the classifier output ``probability`` everywhere (zero weights, a bias)."""
+    net = policy.classifier.net
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        net[-1].bias.fill_(math.log(probability / (1 - probability)))
+
+
+class TestSafeDAgger:
+    @pytest.mark.parametrize("probability,source", [(0.9, 0), (0.1, 1)])
+    def test_the_classifier_decides(self, probability, source):
+        policy = SafeDAggerPolicy(teacher(), make_state_learner(2), observation_spec=OBS_SPEC)
+        set_classifier(policy, probability)
+        td = policy(TensorDict({"observation": torch.randn(8, 2)}, [8]))
+        assert td[keys.MIX_SOURCE].flatten().tolist() == [source] * 8
+        assert td[keys.TEACHER_QUERIED].flatten().tolist() == [source == 0] * 8
+
+    def test_needs_the_observation_spec(self):
+        with pytest.raises(ValueError, match="observation_spec"):
+            SafeDAggerPolicy(teacher(), make_state_learner(2))
+
+
+class TestLazyDAgger:
+    def make(self, **kwargs):
+        return LazyDAggerPolicy(
+            teacher(),
+            make_state_learner(2),
+            observation_spec=OBS_SPEC,
+            action_spec=ACTION_SPEC,
+            **kwargs,
+        )
+
+    def test_hysteresis_between_the_thresholds(self):
+        policy = self.make(noise_std=0.0)
+        set_classifier(policy, 0.4)  # between beta_r = 0.25 and beta_h = 0.5
+        held = torch.tensor([[True], [False], [True], [False]])
+        td = TensorDict({"observation": torch.randn(4, 2), keys.TEACHER_IN_CONTROL: held}, [4])
+        assert policy(td)[keys.MIX_SOURCE].flatten().tolist() == [0, 1, 0, 1]
+
+    @pytest.mark.parametrize("probability,source", [(0.6, 0), (0.2, 1)])
+    def test_outside_the_band_the_classifier_decides(self, probability, source):
+        policy = self.make()
+        set_classifier(policy, probability)
+        held = torch.tensor([[True], [False]])
+        td = TensorDict({"observation": torch.randn(2, 2), keys.TEACHER_IN_CONTROL: held}, [2])
+        assert policy(td)[keys.MIX_SOURCE].flatten().tolist() == [source, source]
+
+    def test_noise_on_the_executed_action_only(self):
+        torch.manual_seed(0)
+        policy = self.make(noise_std=2.0)
+        set_classifier(policy, 0.9)
+        held = torch.zeros(64, 1, dtype=torch.bool)
+        td = policy(
+            TensorDict({"observation": torch.randn(64, 2), keys.TEACHER_IN_CONTROL: held}, [64])
+        )
+        assert torch.equal(td[keys.TEACHER_ACTION], torch.full((64, 2), 0.5))  # the label: clean
+        assert not torch.equal(td[keys.ACTION], td[keys.TEACHER_ACTION])
+        assert td[keys.ACTION].abs().max() <= 1.0  # clipped to the spec
+
+    def test_needs_the_teacher_state(self):
+        policy = self.make()
+        with pytest.raises(KeyError, match="in_control"):
+            policy(TensorDict({"observation": torch.randn(2, 2)}, [2]))
+
+    @pytest.mark.parametrize("beta_h,beta_r", [(0.5, 0.5), (0.3, 0.6), (1.5, 0.2)])
+    def test_bad_thresholds_are_named(self, beta_h, beta_r):
+        with pytest.raises(ValueError, match="beta_r < beta_h"):
+            self.make(beta_h=beta_h, beta_r=beta_r)
+
+
+class TestThriftyDAgger:
+    def test_the_critic_learns_the_risk(self):
+        learner = make_state_learner(2)
+        critic = SafetyCritic(learner, OBS_SPEC, 2, epochs=30, seed=0)
+        critic.observe(batch(1024))
+        out = critic.fit(None, learner)
+        assert out["critic_unsafe_transitions"] > 0
+        test = batch(512, seed=5)
+        risk = critic.risk(test, test[keys.ACTION]).flatten()
+        unsafe = test["next", keys.OUT_OF_BOUNDS].flatten()
+        assert risk[unsafe].mean() > 0.7 > 0.3 > risk[~unsafe].mean()
+
+    @pytest.mark.parametrize("alpha_h", [0.1, 0.3])
+    def test_thresholds_are_quantiles_of_the_aggregated_states(self, alpha_h):
+        from torchrl_upms.aggregation import AggregatedDataset
+
+        torch.manual_seed(0)
+        learner = make_state_learner(2)
+        critic = SafetyCritic(learner, OBS_SPEC, 2, alpha_h=alpha_h, seed=3)
+        dataset = AggregatedDataset(["observation"], 512)
+        dataset.extend(batch(), 0)
+        critic.fit(dataset, learner)
+        states = dataset.all()
+        with torch.random.fork_rng():
+            torch.manual_seed(3)
+            u = learner(states.select("observation"))[keys.LEARNER_UNCERTAINTY]
+        share = float((u > critic.delta_h).float().mean())
+        assert abs(share - alpha_h) < 0.02
+        assert float(critic.beta_r) == float(critic.beta_h)
+
+    def test_hand_back_needs_agreement_and_low_risk(self):
+        policy = ThriftyDAggerPolicy(
+            teacher(), make_state_learner(2), observation_spec=OBS_SPEC, action_spec=ACTION_SPEC
+        )
+        critic = policy.critic
+        critic.delta_h.fill_(float("inf"))  # novelty never calls
+        critic.beta_h.fill_(2.0)
+        critic.beta_r.fill_(2.0)  # risk always low enough
+        critic.delta_r.fill_(1e-6)  # ... but the learner never agrees closely enough
+        held = torch.tensor([[True], [False]])
+        td = TensorDict({"observation": torch.randn(2, 2), keys.TEACHER_IN_CONTROL: held}, [2])
+        assert policy(td.clone())[keys.MIX_SOURCE].flatten().tolist() == [0, 1]
+        critic.delta_r.fill_(100.0)
+        out = policy(td.clone())
+        assert out[keys.MIX_SOURCE].flatten().tolist() == [1, 1]
+        assert out[keys.TEACHER_QUERIED].flatten().tolist() == [True, False]  # asked to compare
+
+    def test_needs_the_action_spec(self):
+        with pytest.raises(ValueError, match="action_spec"):
+            ThriftyDAggerPolicy(teacher(), make_state_learner(2), observation_spec=OBS_SPEC)
+
+
+class TestCalibration:
+    @pytest.mark.parametrize("quantile", [0.5, 0.9])
+    def test_k_and_eps_from_the_learner_driven_states(self, quantile):
+        torch.manual_seed(0)
+        learner = make_state_learner(2)
+        calibration = UncertaintyCalibration(learner, quantile=quantile, seed=4)
+        calibration.observe(batch(512, source=keys.SOURCE_LEARNER))
+        calibration.observe(batch(512, seed=1, source=keys.SOURCE_TEACHER))  # not kept
+        assert len(calibration.store) == 512
+        out = calibration.fit(None, learner)
+        assert out["k"] * out["u_half"] == pytest.approx(HALF)
+        with torch.random.fork_rng():
+            torch.manual_seed(4)
+            u = learner(calibration.store.all().select("observation"))[keys.LEARNER_UNCERTAINTY]
+        alpha = 1 - torch.tanh(out["k"] * u)
+        assert float((alpha <= out["eps"]).float().mean()) == pytest.approx(1 - quantile, abs=0.01)
+
+    def test_the_impossible_rows_go_to_the_teacher(self):
+        torch.manual_seed(0)
+        policy = CalibratedRationalMixPolicy(teacher(), make_state_learner(2), quantile=0.75)
+        policy.calibration.observe(batch(1024, source=keys.SOURCE_LEARNER))
+        policy.calibration.fit(None, policy.learner)
+        td = policy(TensorDict({"observation": torch.rand(4096, 2) - 1}, [4096]))  # T absent
+        assert not td[keys.MIX_ALPHA_TEACHER].any()
+        share = float(td[keys.MIX_IMPOSSIBLE].float().mean())
+        assert 0.15 < share < 0.35  # about 1 - q of the learner's states
+        assert torch.equal(td[keys.MIX_SOURCE] == 0, td[keys.MIX_IMPOSSIBLE])
+
+    def test_falls_back_to_the_aggregated_states(self):
+        from torchrl_upms.aggregation import AggregatedDataset
+
+        learner = make_state_learner(2)
+        dataset = AggregatedDataset(["observation"], 512)
+        dataset.extend(batch(), 0)
+        out = UncertaintyCalibration(learner).fit(dataset, learner)
+        assert out["k"] > 0 and 0 < out["eps"] < 1
+
+    @pytest.mark.parametrize("quantile", [0.0, 1.0, -0.2])
+    def test_bad_quantile_is_named(self, quantile):
+        with pytest.raises(ValueError, match="quantile"):
+            UncertaintyCalibration(make_state_learner(2), quantile=quantile)
+
+
+class TestGradedTeacher:
+    def test_values(self):
+        u = graded_uncertainty(torch.tensor([0.0, 0.25, 0.5, 1.0, 3.0]), scale=0.1)
+        torch.testing.assert_close(u, torch.tensor([math.inf, 0.3, 0.1, 0.0, 0.0]))
+
+    @pytest.mark.parametrize("bad", [float("nan"), -1.0])
+    def test_bad_ratio_is_named(self, bad):
+        with pytest.raises(ValueError, match="gate ratio"):
+            graded_uncertainty(torch.tensor([bad]), 0.1)
+
+    def test_lane_ratio_is_the_deviation_in_gate_units(self):
+        env = LaneFollowingEnv("udem1", num_envs=4, obs="state", seed=0)
+        td = env.reset()
+        lane_teacher = PurePursuitTeacher(env.map)
+        torch.testing.assert_close(
+            lane_teacher.gate_ratio(td), lane_teacher.deviation(td) / lane_teacher.threshold
+        )
+
+    def test_graded_rule_weighs_an_absent_teacher(self):
+        torch.manual_seed(0)
+        policy = CalibratedRationalMixPolicy(teacher(), make_state_learner(2), graded=True)
+        obs = torch.tensor([[0.9, 0.0], [0.1, 0.0]])  # near the gate, far from it
+        td = policy(TensorDict({"observation": obs}, [2]))
+        alpha_t = td[keys.MIX_ALPHA_TEACHER].flatten()
+        assert alpha_t[0] > alpha_t[1] > 0
+
+    def test_graded_needs_a_gate_ratio(self):
+        plain = GatedTeacher(lambda td: td["observation"], lambda td: td["observation"] > 0)
+        with pytest.raises(ValueError, match="gate_ratio"):
+            CalibratedRationalMixPolicy(plain, make_state_learner(2), graded=True)
+
+
+def lane_trainer(tmp_path, name, episodes=3, checkpoint=True, **kwargs):
+    torch.manual_seed(0)
+    env = TransformedEnv(
+        LaneFollowingEnv("udem1", num_envs=2, obs="state", seed=0), teacher_state_primer()
+    )
+    return InteractiveTrainer(
+        env,
+        PurePursuitTeacher(env.base_env.map),
+        make_state_learner(STATE_DIM),
+        name,
+        episodes=episodes,
+        horizon=64,
+        epochs=2,
+        log_dir=tmp_path / "logs",
+        checkpoint_dir=tmp_path / "ckpt" if checkpoint else None,
+        progress=False,
+        **kwargs,
+    )
+
+
+MODEL_METRIC = {
+    "safe-dagger": "classifier_accuracy",
+    "lazy-dagger": "classifier_accuracy",
+    "thrifty-dagger": "beta_h",
+    "upms-cal": "k",
+    "upms-cal-graded": "k",
+}
+
+
+class TestThroughTheTrainer:
+    @pytest.mark.parametrize("name", EXTENDED_ORDER)
+    def test_models_are_fitted_every_episode(self, tmp_path, name):
+        t = lane_trainer(tmp_path, name, checkpoint=False)
+        assert episode_models(t.policy)  # each rule owns a model
+        rows = t.train()
+        t.close()
+        assert all(MODEL_METRIC[name] in r for r in rows)
+        assert rows[0]["interventions"] == 128  # episode 0: the teacher's
+
+    @pytest.mark.parametrize("name", ["safe-dagger", "thrifty-dagger", "upms-cal"])
+    def test_resume_equals_uninterrupted(self, tmp_path, name):
+        full = lane_trainer(tmp_path / "full", name, episodes=4, checkpoint=False)
+        expected = full.train()
+        full.close()
+        first = lane_trainer(tmp_path / "cut", name, episodes=2)
+        first.train()
+        first.close()
+        resumed = lane_trainer(tmp_path / "cut", name, episodes=4)
+        got = resumed.train(resume=True)
+        resumed.close()
+        for a, b in zip(expected, got, strict=True):
+            for key in ("interventions", "safety_violations", "dataset_size", MODEL_METRIC[name]):
+                assert a[key] == b[key], (a["episode"], key)
+        for model, again in zip(full.models.values(), resumed.models.values(), strict=True):
+            for p, q in zip(model.state_dict().values(), again.state_dict().values()):
+                if isinstance(p, torch.Tensor):
+                    assert torch.equal(p, q)
+            assert len(model.store) == len(again.store)  # no kept row lost
+
+    def test_models_leave_the_global_rng_alone(self, tmp_path):
+        """A rule's model is initialised off the global RNG: the run around it draws the
+        same numbers as without it."""
+        lane_trainer(tmp_path / "a", "upms-ne", checkpoint=False)
+        without = torch.get_rng_state()
+        lane_trainer(tmp_path / "b", "thrifty-dagger", checkpoint=False)
+        assert torch.equal(torch.get_rng_state(), without)
+
+    def test_pendulum_without_safety_keys(self, tmp_path):
+        torch.manual_seed(0)
+        t = InteractiveTrainer(
+            make_pendulum_env(),
+            make_pendulum_teacher(sticky=True),
+            make_state_learner(3, action_dim=1),
+            "thrifty-dagger",
+            episodes=2,
+            horizon=50,
+            epochs=1,
+            log_dir=tmp_path,
+            progress=False,
+        )
+        rows = t.train()
+        t.close()
+        assert rows[1]["critic_unsafe_transitions"] == 0.0  # no "out_of_bounds": Q -> 1
+
+    def test_make_algorithm_overrides_the_knobs(self):
+        assert make_algorithm("safe-dagger", tau=0.3).params["tau"] == 0.3
+        assert make_algorithm("upms-cal", quantile=0.8).params["quantile"] == 0.8
+        with pytest.raises(ValueError, match="observation_spec"):
+            make_algorithm("safe-dagger", observation_spec=None)

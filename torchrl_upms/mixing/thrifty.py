@@ -1,0 +1,84 @@
+"""ThriftyDAgger (Hoque et al., CoRL 2021): novelty and risk call the teacher in.
+
+Control goes to the teacher where the learner's novelty (its uncertainty ``U_L``) exceeds
+``delta_h`` or its risk (``1 - Q(s, a_L)``, :class:`~torchrl_upms.mixing.safety_critic.
+SafetyCritic`) exceeds ``beta_h``; the teacher keeps it until the learner's action is within
+``delta_r`` (squared distance) of the teacher's and the risk is below ``beta_r``. The
+thresholds are set after every episode for a target intervention rate ``alpha_h`` (the
+rule's knob); the critic is refitted then too. Label rule: teacher-controlled steps.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_upms import keys
+from torchrl_upms.mixing.base import Decision, MixPolicyBase
+from torchrl_upms.mixing.query import TeacherQuery
+from torchrl_upms.mixing.safe_dagger import in_control, require_spec, rule_decision
+from torchrl_upms.mixing.safety_critic import SafetyCritic
+
+
+class ThriftyDAggerPolicy(MixPolicyBase):
+    """ThriftyDAgger's switching rule over a :class:`SafetyCritic`.
+
+    Args:
+        teacher, learner: as in :class:`~torchrl_upms.mixing.base.MixPolicyBase`.
+        alpha_h: the target intervention rate (0.1 in the paper).
+        gamma: the critic's discount.
+        observation_spec: the env's unbatched observation spec (sizes the critic).
+        action_spec: the action's spec (its size sizes the critic).
+        critic_seed: the critic's weights and draws (default: ``torch.initial_seed()``).
+        **kwargs: passed to the base.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded, Composite, Unbounded
+        >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
+        >>> from torchrl_upms.models import make_state_learner
+        >>> policy = ThriftyDAggerPolicy(
+        ...     make_pendulum_teacher(), make_state_learner(3, action_dim=1),
+        ...     observation_spec=Composite(observation=Unbounded(shape=(3,))),
+        ...     action_spec=Bounded(-2.0, 2.0, shape=(1,)))
+        >>> td = TensorDict({"observation": torch.randn(4, 3),
+        ...                  ("teacher", "in_control"): torch.zeros(4, 1, dtype=torch.bool)}, [4])
+        >>> policy(td)["mix", "source"].flatten().tolist()  # not fitted yet: all novel
+        [0, 0, 0, 0]
+    """
+
+    def __init__(
+        self,
+        teacher,
+        learner,
+        *,
+        alpha_h: float = 0.1,
+        gamma: float = 0.9,
+        observation_spec=None,
+        action_spec=None,
+        critic_seed: int | None = None,
+        **kwargs,
+    ) -> None:
+        require_spec(type(self), observation_spec)
+        super().__init__(teacher, learner, action_spec=action_spec, **kwargs)
+        action = self.spec.get(keys.ACTION, None) if keys.ACTION in self.spec.keys() else None
+        if action is None:
+            raise ValueError("ThriftyDAggerPolicy needs action_spec (it sizes the critic).")
+        seed = torch.initial_seed() % 2**31 if critic_seed is None else critic_seed
+        self.critic = SafetyCritic(
+            learner, observation_spec, action.shape[-1], alpha_h=alpha_h, gamma=gamma, seed=seed
+        )
+
+    def decide(
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
+    ) -> Decision:
+        critic = self.critic
+        learner_action = tensordict.get(keys.LEARNER_ACTION)
+        risk = critic.risk(tensordict, learner_action)
+        called = (u_l > critic.delta_h) | (risk > critic.beta_h)
+        held = in_control(tensordict, type(self).__name__)
+        expert = query(held)  # the teacher drives these rows: its action is known
+        gap = ((learner_action - expert) ** 2).sum(-1, keepdim=True)
+        hand_back = (gap < critic.delta_r) & (risk < critic.beta_r)
+        return rule_decision(torch.where(held, ~hand_back, called), u_t, u_l)
