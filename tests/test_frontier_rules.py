@@ -375,7 +375,7 @@ class TestThroughTheTrainer:
             for key in ("interventions", "safety_violations", "dataset_size", MODEL_METRIC[name]):
                 assert a[key] == b[key], (a["episode"], key)
         for model, again in zip(full.models.values(), resumed.models.values(), strict=True):
-            for p, q in zip(model.state_dict().values(), again.state_dict().values()):
+            for p, q in zip(model.state_dict().values(), again.state_dict().values(), strict=True):
                 if isinstance(p, torch.Tensor):
                     assert torch.equal(p, q)
             assert len(model.store) == len(again.store)  # no kept row lost
