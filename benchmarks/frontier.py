@@ -53,6 +53,7 @@ import torch
 
 from torchrl_upms.algorithms import make_algorithm
 from torchrl_upms.contracts import draw_start_poses
+from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.evaluation import evaluate
 from torchrl_upms.metrics import write_metrics_csv
 from torchrl_upms.training import InteractiveTrainer
@@ -69,7 +70,6 @@ GRID: dict[str, tuple[str, tuple[float, ...]]] = {
     "upms-cal-graded": ("quantile", (0.5, 0.75, 0.9, 0.97)),
 }
 UPMS_FAMILY = ("upms-ne", "upms-cal", "upms-cal-graded")
-LAP_STEPS = 1536  # a full lap of udem1's outer loop at the teacher's speed, and some
 
 
 # ------------------------------------------------------------------ the envs
@@ -109,7 +109,7 @@ def lane_recipe(kind: str, obs: str, map_name: str = "udem1") -> Recipe:
 
     def score(learner) -> dict:
         poses = draw_start_poses(eval_env, 1234 + 100_000)  # the trainer's held-out starts
-        return evaluate(learner, eval_env, horizon=LAP_STEPS, start_poses=poses, metrics=laps)
+        return evaluate(learner, eval_env, horizon=EVAL_LAP_STEPS, start_poses=poses, metrics=laps)
 
     return Recipe(
         make_env=lambda seed: make_env(kind, map_name, obs=obs, seed=seed),

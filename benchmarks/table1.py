@@ -4,7 +4,9 @@ The paper's protocol by default: udem1, 10 episodes x 512 steps, one robot, came
 episode 0 the teacher's alone, the same start poses for every algorithm. Resumable: each
 (algorithm, seed) writes OUT/runs/NAME-seedS/metrics.csv when it finishes (a finished pair is
 skipped on the next call) and checkpoints after every episode (an unfinished pair resumes).
-Writes OUT/metrics.csv, OUT/table.md (mean +- std across seeds) and OUT/fig3.png.
+The final learner is evaluated alone for a full lap of udem1 on the simulator
+(``EVAL_LAP_STEPS`` = 1536 steps) from 4 held-out starts. Writes OUT/metrics.csv,
+OUT/table.md (mean +- std across seeds) and OUT/fig3.png.
 
     python benchmarks/table1.py --env lane --seeds 3
     python benchmarks/table1.py --env duckietown --seeds 3      # the duckietown extra
@@ -27,6 +29,7 @@ from tqdm.auto import tqdm
 from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
 from torchrl_upms.config import add_flags, from_flags
 from torchrl_upms.envs import LaneEvalMetrics, load_map
+from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.metrics import (
@@ -50,8 +53,14 @@ parser.add_argument("--epochs", type=int, default=10)
 parser.add_argument(
     "--eval-envs",
     type=int,
-    default=None,
-    help="robots in the final evaluation (default: 4 on lane, 1 simulator)",
+    default=4,
+    help="robots in the final evaluation, from held-out starts",
+)
+parser.add_argument(
+    "--eval-horizon",
+    type=int,
+    default=EVAL_LAP_STEPS,
+    help="steps of the final evaluation (default: a full lap of udem1 on the simulator)",
 )
 parser.add_argument("--threads", type=int, default=None)
 parser.add_argument("--teacher", default="script", choices=["script", "simulated-human"])
@@ -65,7 +74,7 @@ names = parse_algorithms(args.algorithms)  # fails early, listing the known name
 if args.algorithms == "all":  # in Table I's order, then any others
     names = [n for n in TABLE_ORDER if n in names] + [n for n in names if n not in TABLE_ORDER]
 out = Path(args.out or f"runs/table1_{args.env}")
-eval_envs = args.eval_envs or (4 if args.env == "lane" else 1)
+eval_envs = args.eval_envs
 flaws = from_flags(HumanFlaws, args)
 
 
@@ -99,6 +108,7 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         seed=seed,
         eval_env=make_env(args.env, args.map, num_envs=eval_envs, seed=seed + 10_000),
         eval_every=args.episodes,
+        eval_horizon=args.eval_horizon,
         eval_metrics=LaneEvalMetrics(load_map(args.map)),  # laps and lane error
         checkpoint_dir=run_dir / "checkpoint",
         log_dir=run_dir / "logs",

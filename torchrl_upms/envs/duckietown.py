@@ -41,6 +41,10 @@ YAW_GAIN = 4.0  # omega = 1 asks the simulator for angle 4 (its dynamics turn ~0
 # Measured on the simulator (udem1, straight drive, steady state after 20 steps at 30 frames/s):
 SIM_SPEED_PER_V = 0.683  # m/s per unit of v (v = 0.3 -> 0.205 m/s; v = 0.5 -> 0.341 m/s)
 SIM_YAW_PER_ANGLE = 0.42  # rad/s per unit of the simulator's angle command at v = 0.3
+# Steps of a learner-alone evaluation that covers udem1's outer loop (10.69 m) once at the
+# teacher's speed on the simulator (measured: 0.94-1.03 laps for trained learners); the
+# built-in env's faster robot covers about 3 laps in as many steps.
+EVAL_LAP_STEPS = 1536
 SIM_TEACHER_SPEED = 0.3  # v of the pure-pursuit teacher: 0 out-of-bounds from 5 starts (v = 0.5: 3)
 
 
