@@ -144,6 +144,13 @@ class EpisodeModel(nn.Module):
         self.store.load(state["store"])
 
 
+def module_device(module: nn.Module) -> torch.device:
+    """Where ``module``'s parameters (or buffers) live; the CPU for a module without any."""
+    for tensor in (*module.parameters(), *module.buffers()):
+        return tensor.device
+    return torch.device("cpu")
+
+
 def episode_models(policy: nn.Module) -> dict[str, EpisodeModel]:
     """The :class:`EpisodeModel` submodules of ``policy``, by their names."""
     return {name: m for name, m in policy.named_modules() if isinstance(m, EpisodeModel)}

@@ -45,7 +45,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.episode_models import EpisodeModel
+from torchrl_upms.episode_models import EpisodeModel, module_device
 from torchrl_upms.mixing.base import DEFAULT_K, confidence
 from torchrl_upms.mixing.safety_critic import chunked
 from torchrl_upms.mixing.upms import DEFAULT_EPS
@@ -89,6 +89,7 @@ class UncertaintyCalibration(EpisodeModel):
             states = dataset.all().select(*self.in_keys)
         if states is None:
             return {}
+        states = states.to(module_device(learner))
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             u = chunked(

@@ -43,6 +43,7 @@ from torchrl_upms.episode_models import (
     feature_size,
     learner_features,
     minibatches,
+    module_device,
     small_mlp,
 )
 
@@ -110,6 +111,7 @@ class DiscrepancyClassifier(EpisodeModel):
         rows = self.store.all()
         if rows is None:
             return {}
+        rows = rows.to(module_device(self.net))  # kept on the CPU, fitted where the net is
         features = learner_features(learner, rows)
         target = rows.get(UNSAFE)
         loss_fn = nn.BCEWithLogitsLoss()

@@ -40,6 +40,7 @@ from torchrl_upms.episode_models import (
     feature_size,
     learner_features,
     minibatches,
+    module_device,
     small_mlp,
 )
 
@@ -108,7 +109,8 @@ class SafetyCritic(EpisodeModel):
         nxt = flat.get("next")
         oob = nxt.get(keys.OUT_OF_BOUNDS, None)
         shape = (len(flat), 1)
-        unsafe = torch.zeros(shape, dtype=torch.bool) if oob is None else oob.reshape(shape)
+        no_oob = torch.zeros(shape, dtype=torch.bool, device=nxt.get(keys.DONE).device)
+        unsafe = no_oob if oob is None else oob.reshape(shape)
         rows.set(SAFE_NEXT, unsafe.bool())
         rows.set(DONE_NEXT, nxt.get(keys.DONE).reshape(shape).bool())
         self.store.add(rows)
@@ -126,11 +128,12 @@ class SafetyCritic(EpisodeModel):
     # ------------------------------------------------------------------- fit
     def fit(self, dataset, learner) -> dict[str, float]:
         rows = self.store.all()
+        device = module_device(self.net)  # rows are kept on the CPU, fitted where the net is
         out: dict[str, float] = {}
         if rows is not None:
-            out.update(self._fit_critic(rows, learner))
+            out.update(self._fit_critic(rows.to(device), learner))
         if dataset is not None and len(dataset):
-            out.update(self._set_thresholds(dataset.all(), learner))
+            out.update(self._set_thresholds(dataset.all().to(device), learner))
         return out
 
     def _fit_critic(self, rows: TensorDictBase, learner) -> dict[str, float]:
