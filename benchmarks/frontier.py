@@ -338,7 +338,8 @@ def plot(points: list[dict], score_key: str, path: Path, title: str) -> None:
             for p in mine:
                 if p[y] is not None and p.get(f"pareto_{y}"):
                     ax.plot(p["interventions"], p[y], "*", color="k", markersize=13, zorder=5)
-    axes[0].set_ylabel("safety violations per run (mean over seeds)")
+    axes[0].set_yscale("symlog", linthresh=1.0)  # 0-2 violations readable beside tens
+    axes[0].set_ylabel("safety violations per run (mean over seeds; symlog)")
     axes[1].set_ylabel(f"learner alone: {score_key}")
     for ax in axes:
         ax.set_xlabel("interventions (teacher queries) per run")
