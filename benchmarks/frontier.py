@@ -105,11 +105,18 @@ def lane_recipe(kind: str, obs: str, map_name: str = "udem1") -> Recipe:
     from torchrl_upms.models import make_camera_learner, make_state_learner
 
     laps = LaneEvalMetrics(load_map(map_name))
-    eval_env = make_env(kind, map_name, num_envs=4, obs=obs, seed=10_000)
 
     def score(learner) -> dict:
+        # A fresh env per run: the simulator carries state between rollouts (a second
+        # evaluation of the same learner from the same starts on one env differs).
+        eval_env = make_env(kind, map_name, num_envs=4, obs=obs, seed=10_000)
         poses = draw_start_poses(eval_env, 1234 + 100_000)  # the trainer's held-out starts
-        return evaluate(learner, eval_env, horizon=EVAL_LAP_STEPS, start_poses=poses, metrics=laps)
+        try:
+            return evaluate(
+                learner, eval_env, horizon=EVAL_LAP_STEPS, start_poses=poses, metrics=laps
+            )
+        finally:
+            eval_env.close()
 
     return Recipe(
         make_env=lambda seed: make_env(kind, map_name, obs=obs, seed=seed),
