@@ -69,9 +69,9 @@ class Algorithm:
     description: str = ""
 
     @property
-    def has_models(self) -> bool:
-        """Whether the rule owns models sized from the env's specs (trained after every
-        episode: :class:`~torchrl_upms.episode_models.EpisodeModel`)."""
+    def needs_env_specs(self) -> bool:
+        """Whether the rule sizes its models from the env's specs (a rule taking
+        ``observation_spec``: SafeDAgger's classifier, ThriftyDAgger's critic)."""
         return "observation_spec" in init_params(self.policy_cls)
 
     def make_policy(
@@ -86,14 +86,14 @@ class Algorithm:
     ) -> MixPolicyBase:
         """Builds the rule's policy; ``explorer`` is required (and used) when :attr:`explorer`
         is set, and ignored otherwise. The env's unbatched ``observation_spec`` and
-        ``action_spec`` reach the rules with models (:attr:`has_models`; they need them) and
+        ``action_spec`` reach the rules that need them (:attr:`needs_env_specs`) and
         are ignored by the others."""
         if self.explorer and explorer is None:
             raise ValueError(f"Algorithm {self.name!r} needs an explorer.")
         params = {**PROTOCOL, **self.params, **kwargs}
         if self.explorer:
             params["explorer"] = explorer
-        if self.has_models:
+        if self.needs_env_specs:
             params.update(observation_spec=observation_spec, action_spec=action_spec)
         return self.policy_cls(teacher, learner, **params)
 
