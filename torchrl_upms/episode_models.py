@@ -99,7 +99,8 @@ class EpisodeModel(nn.Module):
     """Base of the models trained after every episode (see the module docstring).
 
     Subclasses implement :meth:`observe` and :meth:`fit`; the rows they keep go in
-    :attr:`store` (checkpointed through ``get_extra_state``).
+    :attr:`store`, which is checkpointed through ``get_extra_state`` with the state of every
+    ``torch.optim.Optimizer`` and ``torch.Generator`` the model holds as an attribute.
 
     Args:
         max_rows: the capacity of :attr:`store` (None: unbounded).
@@ -121,7 +122,14 @@ class EpisodeModel(nn.Module):
         return {}
 
     def get_extra_state(self) -> dict[str, Any]:
-        return {"store": self.store.state()}
+        """The kept rows, and the state of every optimizer and generator the model holds."""
+        state: dict[str, Any] = {"store": self.store.state()}
+        for name, value in vars(self).items():
+            if isinstance(value, torch.optim.Optimizer):
+                state[name] = value.state_dict()
+            elif isinstance(value, torch.Generator):
+                state[name] = value.get_state()
+        return state
 
     def __getstate__(self) -> dict[str, Any]:
         # A torch.Generator does not survive the trip to a spawned worker (its state's storage
@@ -142,6 +150,11 @@ class EpisodeModel(nn.Module):
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
         self.store.load(state["store"])
+        for name, value in vars(self).items():
+            if isinstance(value, torch.optim.Optimizer):
+                value.load_state_dict(state[name])
+            elif isinstance(value, torch.Generator):
+                value.set_state(state[name])
 
 
 def module_device(module: nn.Module) -> torch.device:

@@ -130,15 +130,3 @@ class DiscrepancyClassifier(EpisodeModel):
             "classifier_unsafe_share": float(target.mean()),
             "classifier_accuracy": float((predicted == target.bool()).float().mean()),
         }
-
-    def get_extra_state(self):
-        return {
-            **super().get_extra_state(),
-            "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-        }
-
-    def set_extra_state(self, state) -> None:
-        super().set_extra_state(state)
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])

@@ -177,18 +177,6 @@ class SafetyCritic(EpisodeModel):
         self.beta_r.copy_(self.beta_h)
         return {name: float(getattr(self, name)) for name in ("delta_h", "beta_h", "delta_r")}
 
-    def get_extra_state(self):
-        return {
-            **super().get_extra_state(),
-            "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-        }
-
-    def set_extra_state(self, state) -> None:
-        super().set_extra_state(state)
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-
 
 def _stack(td: TensorDictBase) -> torch.Tensor:
     """``[U_L, a_L]`` of a learner's output, ``[N, 1 + A]``."""
