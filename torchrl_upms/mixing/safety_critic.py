@@ -44,7 +44,7 @@ from torchrl_upms.episode_models import (
     small_mlp,
 )
 
-SAFE_NEXT = "unsafe_next"  # bool: s' is out of bounds
+UNSAFE_NEXT = "unsafe_next"  # bool: s' is out of bounds
 DONE_NEXT = "done_next"  # bool: the episode ended at s'
 
 
@@ -111,7 +111,7 @@ class SafetyCritic(EpisodeModel):
         shape = (len(flat), 1)
         no_oob = torch.zeros(shape, dtype=torch.bool, device=nxt.get(keys.DONE).device)
         unsafe = no_oob if oob is None else oob.reshape(shape)
-        rows.set(SAFE_NEXT, unsafe.bool())
+        rows.set(UNSAFE_NEXT, unsafe.bool())
         rows.set(DONE_NEXT, nxt.get(keys.DONE).reshape(shape).bool())
         self.store.add(rows)
 
@@ -141,7 +141,7 @@ class SafetyCritic(EpisodeModel):
         features = chunked(lambda r: learner_features(learner, r), rows)
         next_features = chunked(lambda r: learner_features(learner, r), nxt)
         next_action = chunked(lambda r: _deterministic_action(learner, r), nxt)
-        unsafe, done = rows.get(SAFE_NEXT).float(), rows.get(DONE_NEXT).float()
+        unsafe, done = rows.get(UNSAFE_NEXT).float(), rows.get(DONE_NEXT).float()
         action = rows.get(keys.ACTION)
         loss_fn = nn.BCEWithLogitsLoss()
         total = 0.0
@@ -161,13 +161,18 @@ class SafetyCritic(EpisodeModel):
             "critic_unsafe_transitions": float(unsafe.sum()),
         }
 
+    def _assess(self, rows: TensorDictBase, learner) -> torch.Tensor:
+        """``[U_L, a_L, risk]`` of some states, ``[N, 1 + A + 1]``."""
+        out = learner(rows.select(*learner.in_keys))
+        action = out.get(keys.LEARNER_ACTION)
+        return torch.cat([out.get(keys.LEARNER_UNCERTAINTY), action, self.risk(rows, action)], -1)
+
     @torch.no_grad()
     def _set_thresholds(self, states: TensorDictBase, learner) -> dict[str, float]:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
-            out = chunked(lambda r: _stack(learner(r.select(*learner.in_keys))), states)
-        novelty, action = out[:, :1], out[:, 1:]
-        risk = self.risk(states, action)
+            out = chunked(lambda r: self._assess(r, learner), states)
+        novelty, action, risk = out[:, :1], out[:, 1:-1], out[:, -1:]
         q = 1.0 - self.alpha_h
         self.delta_h.fill_(float(torch.quantile(novelty, q)))
         self.beta_h.fill_(float(torch.quantile(risk, q)))
@@ -176,11 +181,6 @@ class SafetyCritic(EpisodeModel):
         self.delta_r.fill_(float(gap.mean()) if len(gap) else 0.0)
         self.beta_r.copy_(self.beta_h)
         return {name: float(getattr(self, name)) for name in ("delta_h", "beta_h", "delta_r")}
-
-
-def _stack(td: TensorDictBase) -> torch.Tensor:
-    """``[U_L, a_L]`` of a learner's output, ``[N, 1 + A]``."""
-    return torch.cat([td.get(keys.LEARNER_UNCERTAINTY), td.get(keys.LEARNER_ACTION)], -1)
 
 
 @torch.no_grad()
