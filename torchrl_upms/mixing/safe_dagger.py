@@ -147,7 +147,7 @@ class LazyDAggerPolicy(SafeDAggerPolicy):
         if self.noise_std == 0 or self.teacher_only:
             return action
         noisy = action + self.noise_std * torch.randn_like(action)
-        spec = self.spec.get(keys.ACTION, None) if keys.ACTION in self.spec.keys() else None
+        spec = self.spec.get(keys.ACTION, None)
         if isinstance(spec, Bounded):
             noisy = noisy.clamp(spec.space.low.to(noisy), spec.space.high.to(noisy))
         return torch.where(teacher_acts, noisy, action)

@@ -62,7 +62,7 @@ class ThriftyDAggerPolicy(MixPolicyBase):
     ) -> None:
         require_spec(type(self), observation_spec)
         super().__init__(teacher, learner, action_spec=action_spec, **kwargs)
-        action = self.spec.get(keys.ACTION, None) if keys.ACTION in self.spec.keys() else None
+        action = self.spec.get(keys.ACTION, None)
         if action is None:
             raise ValueError("ThriftyDAggerPolicy needs action_spec (it sizes the critic).")
         seed = torch.initial_seed() % 2**31 if critic_seed is None else critic_seed
