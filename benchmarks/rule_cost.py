@@ -30,6 +30,4 @@ for name in ["upms-ne", "upms-cal", "safe-dagger", "lazy-dagger", "thrifty-dagge
         t = time.perf_counter()
         for _ in range(300):
             policy(td.clone())
-    print(
-        f"{name:>15}: {(time.perf_counter() - t) / 300 * 1e6:7.0f} us per policy call (1 robot, camera)"
-    )
+    print(f"{name:>15}: {(time.perf_counter() - t) / 300 * 1e6:7.0f} us per policy call")
