@@ -74,13 +74,13 @@ class UncertaintyCalibration(EpisodeModel):
         self.in_keys = list(learner.in_keys)
         self.register_buffer("k", torch.tensor(DEFAULT_K))
         self.register_buffer("eps", torch.tensor(DEFAULT_EPS))
-        self.register_buffer("u_half", torch.tensor(math.atanh(0.5) / DEFAULT_K))
+        self.register_buffer("u_half", torch.tensor(HALF / DEFAULT_K))
 
     def observe(self, batch: TensorDictBase) -> None:
         flat = batch.reshape(-1)
         driven = flat.get(keys.MIX_SOURCE).reshape(-1) == keys.SOURCE_LEARNER
         if bool(driven.any()):
-            self.store.add(flat[driven].select(*self.in_keys))
+            self.store.add(flat.select(*self.in_keys)[driven])
 
     @torch.no_grad()
     def fit(self, dataset, learner) -> dict[str, float]:

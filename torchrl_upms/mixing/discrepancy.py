@@ -92,7 +92,7 @@ class DiscrepancyClassifier(EpisodeModel):
         asked = flat.get(keys.TEACHER_QUERIED).reshape(-1)
         if not bool(asked.any()):
             return
-        rows = flat[asked]
+        rows = flat.select(*self.in_keys, keys.LEARNER_ACTION, keys.TEACHER_ACTION)[asked]
         gap = (rows.get(keys.LEARNER_ACTION) - rows.get(keys.TEACHER_ACTION)).norm(dim=-1)
         kept = rows.select(*self.in_keys)
         kept.set(UNSAFE, (gap > self.tau).float().unsqueeze(-1))
