@@ -164,9 +164,27 @@ def module_device(module: nn.Module) -> torch.device:
     return torch.device("cpu")
 
 
-def episode_models(policy: nn.Module) -> dict[str, EpisodeModel]:
-    """The :class:`EpisodeModel` submodules of ``policy``, by their names."""
-    return {name: m for name, m in policy.named_modules() if isinstance(m, EpisodeModel)}
+class EpisodeModels(nn.ModuleDict):
+    """A rule's models, observed and fitted together (what the trainer holds and checkpoints;
+    names are the submodules' paths in the policy, ``/`` for ``.``)."""
+
+    def observe(self, batch: TensorDictBase) -> None:
+        """Every model sees ``batch``."""
+        for model in self.values():
+            model.observe(batch)
+
+    def fit(self, dataset, learner) -> dict[str, float]:
+        """Fits every model; their numbers in one dict."""
+        out: dict[str, float] = {}
+        for model in self.values():
+            out.update(model.fit(dataset, learner))
+        return out
+
+
+def episode_models(policy: nn.Module) -> EpisodeModels:
+    """The :class:`EpisodeModel` submodules of ``policy``, by their paths."""
+    found = {n: m for n, m in policy.named_modules() if isinstance(m, EpisodeModel)}
+    return EpisodeModels({name.replace(".", "/"): m for name, m in found.items()})
 
 
 def learner_inputs(learner: nn.Module, tensordict: TensorDictBase) -> list[torch.Tensor]:

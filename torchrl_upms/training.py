@@ -175,15 +175,13 @@ class InteractiveTrainer:
         for batch in self._collector.episode(episode, self.start_poses(episode)):
             tally.add(batch)
             added += self.dataset.extend(batch, episode)
-            for model in self.models.values():
-                model.observe(batch)
+            self.models.observe(batch)
             if self.stop_requested:  # the episode ends here (a shorter last episode)
                 break
         row = {"algorithm": self.algorithm.name, "seed": self.config.seed, "episode": episode}
         row.update(tally.result(), rows_added=added, num_envs=self.num_envs)
         row.update(dataset_size=len(self.dataset), loss=self.fit())
-        for model in self.models.values():
-            row.update(model.fit(self.dataset, self.learner))
+        row.update(self.models.fit(self.dataset, self.learner))
         if self.evaluation is not None:
             if self.evaluation.due(episode, last=episode == self.config.episodes - 1):
                 row.update(self.evaluation(self.learner))
@@ -215,9 +213,7 @@ class InteractiveTrainer:
         if isinstance(self.teacher, torch.nn.Module):  # a teacher with state (its generator)
             parts["teacher"] = self.teacher
         if self.models:
-            parts["models"] = torch.nn.ModuleDict(
-                {k.replace(".", "/"): m for k, m in self.models.items()}
-            )
+            parts["models"] = self.models
         path = Path(self.config.checkpoint_dir) / "checkpoint"
         return Checkpointer(path, parts, {"dataset": self.dataset})
 
