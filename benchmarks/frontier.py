@@ -52,6 +52,7 @@ from pathlib import Path
 import torch
 
 from torchrl_upms.algorithms import make_algorithm
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.evaluation import evaluate
@@ -373,6 +374,7 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="default: runs/frontier_ENV[_OBS]")
     parser.add_argument("--report-only", action="store_true", help="no new run: tables and plot")
     args = parser.parse_args()
+    keep_freed_memory()  # reuse freed activations (no page faults per step)
     if args.threads:
         torch.set_num_threads(args.threads)
     suffix = f"_{args.obs}" if args.env in ("lane", "duckietown") else ""

@@ -8,6 +8,7 @@ around the policy and the env is its own overhead (TorchRL's step bookkeeping).
 
     python benchmarks/profile_run.py                      # UPMS, camera, udem1, 3 x 512
     python benchmarks/profile_run.py --algorithm dagger --episodes 2
+    python benchmarks/profile_run.py --table1 --algorithm dagger   # one pair of Table I
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ from collections import defaultdict
 
 import torch
 
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.collectors import InteractiveCollector
 from torchrl_upms.envs import LaneEvalMetrics, load_map, make_env, make_teacher
+from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.models import make_camera_learner
 from torchrl_upms.training import InteractiveTrainer
 
@@ -32,7 +35,17 @@ parser.add_argument("--episodes", type=int, default=3)
 parser.add_argument("--horizon", type=int, default=512)
 parser.add_argument("--threads", type=int, default=None)
 parser.add_argument("--top", type=int, default=0, help="also print the N heaviest functions")
+parser.add_argument(
+    "--table1",
+    action="store_true",
+    help="one (algorithm, seed) of benchmarks/table1.py: 10 episodes, the final learner "
+    "evaluated alone for a full lap (EVAL_LAP_STEPS) from 4 starts",
+)
 args = parser.parse_args()
+if args.table1:
+    args.episodes = 10
+eval_every, eval_horizon = (args.episodes, EVAL_LAP_STEPS) if args.table1 else (1, None)
+keep_freed_memory()  # reuse freed activations (no page faults per step)
 if args.threads:
     torch.set_num_threads(args.threads)
 
@@ -48,6 +61,8 @@ trainer = InteractiveTrainer(
     seed=0,
     eval_env=make_env("lane", "udem1", num_envs=4, obs="camera", seed=10_000),
     eval_metrics=LaneEvalMetrics(load_map("udem1")),
+    eval_every=eval_every,
+    eval_horizon=eval_horizon,
     checkpoint_dir=f"{out}/checkpoint",
     log_dir=f"{out}/logs",
     progress=False,

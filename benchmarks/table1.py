@@ -27,6 +27,7 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.config import add_flags, from_flags
 from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
@@ -68,6 +69,7 @@ add_flags(parser, HumanFlaws)
 parser.add_argument("--out", default=None, help="default: runs/table1_ENV")
 args = parser.parse_args()
 
+keep_freed_memory()  # reuse freed activations (no page faults per step)
 if args.threads:
     torch.set_num_threads(args.threads)
 names = parse_algorithms(args.algorithms)  # fails early, listing the known names, on a typo

@@ -19,6 +19,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
 from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
 from torchrl_upms.models import make_camera_learner, make_state_learner
@@ -27,6 +28,7 @@ parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--quick", action="store_true")
 parser.add_argument("--threads", type=int, default=None)
 args = parser.parse_args()
+keep_freed_memory()  # reuse freed activations (no page faults per step)
 if args.threads:
     torch.set_num_threads(args.threads)
 REPS = 3 if args.quick else 7

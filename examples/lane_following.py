@@ -21,6 +21,7 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_upms.algorithms import algorithm_names, algorithms_flag, make_algorithm
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.config import TrainerConfig, add_flags, from_flags, require_positive
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import (
@@ -95,6 +96,7 @@ def make_learner(args: argparse.Namespace):
 def main() -> None:
     args = parse_args()
     algorithms = args.algorithms
+    keep_freed_memory()  # reuse freed activations (no page faults per step)
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)

@@ -26,6 +26,7 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.algorithms import algorithm_names, algorithms_flag
+from torchrl_upms.allocator import keep_freed_memory
 from torchrl_upms.config import (
     BackendConfig,
     TrainerConfig,
@@ -66,6 +67,7 @@ def main() -> None:
     # An unknown or empty name: exit 2, the known names listed.
     algorithms = algorithms_flag(parser, args.algorithm)
 
+    keep_freed_memory()  # reuse freed activations (no page faults per step)
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)

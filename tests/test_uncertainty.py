@@ -8,6 +8,8 @@ from tensordict import TensorDict
 from torch import nn
 
 from torchrl_upms import EnsembleUncertainty, MCDropoutUncertainty, keys
+from torchrl_upms.models import make_camera_learner
+from torchrl_upms.uncertainty import deterministic_prefix
 
 
 def mlp(p: float, n_in: int = 4, n_out: int = 2) -> nn.Module:
@@ -118,6 +120,74 @@ class TestMCDropout:
     def test_bad_arguments(self, kwargs, match):
         with pytest.raises(ValueError, match=match):
             MCDropoutUncertainty(mlp(0.1), **kwargs)
+
+
+def reference_samples(learner: MCDropoutUncertainty, td: TensorDict) -> torch.Tensor:
+    """The plain MC samples: the whole module on the expanded batch, in one forward."""
+    x = td.get("observation").reshape(-1, td.get("observation").shape[-1])
+    s = learner.num_samples
+    out = learner.module(x.expand(s, *x.shape).reshape(-1, x.shape[-1]))
+    return out.reshape(s, *td.batch_size, -1)
+
+
+class TestMCDropoutFastPaths:
+    """The deterministic prefix runs once per row and the expanded batch goes in chunks; the
+    samples are the same values, mask for mask, as the plain expanded forward."""
+
+    @pytest.mark.parametrize("batch", [(1,), (16,), (3, 5)])
+    def test_prefix_once_per_row_is_bit_identical(self, batch):
+        torch.manual_seed(0)
+        learner = MCDropoutUncertainty(mlp(0.2), num_samples=25)
+        td = obs_td(batch=batch)
+        torch.manual_seed(1)
+        fast = learner.samples(td)
+        torch.manual_seed(1)
+        assert torch.equal(fast, reference_samples(learner, td))
+
+    def test_prefix_runs_on_the_rows_not_the_samples(self):
+        net = mlp(0.2)
+        seen = []
+        net[0].register_forward_hook(lambda m, i, o: seen.append(i[0].shape[0]))
+        MCDropoutUncertainty(net, num_samples=25)(obs_td(n=8))
+        assert seen == [8]
+
+    @pytest.mark.parametrize("chunk_elements", [1, 100, 64 * 7, None])
+    def test_chunks_give_the_same_masks(self, chunk_elements):
+        # One dropout layer after the prefix: chunking draws the masks in the same order (the
+        # values equal up to the rounding of the matrix kernel a small chunk gets).
+        net = nn.Sequential(nn.Linear(4, 64), nn.ReLU(), nn.Dropout(0.3), nn.Linear(64, 2))
+        learner = MCDropoutUncertainty(net, num_samples=9, chunk_elements=chunk_elements)
+        td = obs_td(n=13)
+        torch.manual_seed(2)
+        chunked = learner.samples(td)
+        torch.manual_seed(2)
+        reference = reference_samples(learner, td)
+        torch.testing.assert_close(chunked, reference, rtol=1e-6, atol=1e-6)
+        assert not torch.equal(chunked[0], chunked[1])  # independent masks per sample
+
+    def test_no_prefix_for_a_custom_forward(self):
+        class Net(nn.Sequential):
+            def forward(self, x):
+                return super().forward(x) * 2
+
+        assert deterministic_prefix(Net(nn.Linear(4, 2), nn.Dropout(0.1))) == []
+        assert deterministic_prefix(nn.Linear(4, 2)) == []
+
+    @pytest.mark.parametrize("mc", ["head", "full"])
+    def test_camera_learner_matches_the_loop_in_distribution(self, mc):
+        torch.manual_seed(0)
+        learner = make_camera_learner(mc=mc, num_samples=200)
+        pixels = torch.randint(0, 255, (2, 60, 80, 3), dtype=torch.uint8)
+        with torch.no_grad():
+            batched = learner.samples(TensorDict({"pixels": pixels}, [2]))
+            loop = torch.stack([learner.predict(pixels) for _ in range(200)])
+        assert batched.shape == loop.shape == (200, 2, 2)
+        torch.testing.assert_close(batched.mean(0), loop.mean(0), atol=0.02, rtol=0.2)
+        torch.testing.assert_close(batched.std(0), loop.std(0), atol=0.01, rtol=0.3)
+
+    def test_bad_chunk_elements(self):
+        with pytest.raises(ValueError, match="chunk_elements"):
+            MCDropoutUncertainty(mlp(0.1), chunk_elements=0)
 
 
 class TestEnsemble:

@@ -15,7 +15,7 @@ from tensordict import NestedKey
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.uncertainty import MCDropoutUncertainty
+from torchrl_upms.uncertainty import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
 
@@ -74,9 +74,31 @@ class LaneCNNTrunk(nn.Module):
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         """``[*B, H, W, 3]`` (TorchRL's image layout; any batch dims, or none) -> ``[*B, F]``."""
         batch = pixels.shape[:-3]
-        x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2)  # channels-last NCHW
-        x = x.contiguous(memory_format=torch.channels_last)
-        return self.net(x).flatten(1).reshape(*batch, -1)
+        return self.net(to_nchw(pixels)).flatten(1).reshape(*batch, -1)
+
+    def split(self) -> tuple[ImageStem, nn.Sequential]:
+        """``(stem, rest)``: the layers before the first dropout, on images, and the others
+        (then a flatten) on the stem's feature maps; the same layers, shared."""
+        k = len(deterministic_prefix(self.net))
+        return ImageStem(self.net[:k]), nn.Sequential(*self.net[k:], nn.Flatten(1))
+
+
+def to_nchw(pixels: torch.Tensor) -> torch.Tensor:
+    """``[*B, H, W, C]`` images -> ``[N, C, H, W]`` in channels-last memory (no copy needed)."""
+    x = pixels.reshape(-1, *pixels.shape[-3:]).permute(0, 3, 1, 2)
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+class ImageStem(nn.Module):
+    """Layers on images ``[*B, H, W, C]`` -> feature maps ``[*B, C', H', W']``."""
+
+    def __init__(self, layers: nn.Sequential) -> None:
+        super().__init__()
+        self.layers = layers
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        out = self.layers(to_nchw(pixels))
+        return out.reshape(*pixels.shape[:-3], *out.shape[1:])
 
 
 def mlp_head(in_features: int, hidden: Sequence[int], out_features: int, dropout: float):
@@ -106,7 +128,9 @@ def make_camera_learner(
         dropout: the drop probability (the authors kept 0.9, i.e. 0.1).
         mc: ``"head"`` (fast, default): dropout only in the dense head, the convolutional
             trunk runs once per image and only the head is sampled; ``"full"``: dropout also in
-            the residual block and every sample runs the whole net (the authors' setting).
+            the residual block (the authors' setting): every sample runs the residual block and
+            the head; the stem before the first dropout (standardise, conv, pool) runs once
+            per image, as it gives every sample the same value.
         action_dim: the size of the action (``(v, omega)``: 2).
         in_key: where the images are.
 
@@ -132,8 +156,9 @@ def make_camera_learner(
         return MCDropoutUncertainty(
             head, num_samples, in_keys=[in_key], trunk=trunk, **deterministic
         )
+    stem, rest = trunk.split()  # the stem (no dropout) runs once per image, the rest x S
     return MCDropoutUncertainty(
-        nn.Sequential(trunk, head), num_samples, in_keys=[in_key], **deterministic
+        nn.Sequential(rest, head), num_samples, in_keys=[in_key], trunk=stem, **deterministic
     )
 
 

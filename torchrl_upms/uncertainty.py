@@ -27,6 +27,11 @@ from torch import nn
 from torchrl.data import Composite, TensorSpec
 
 REDUCTIONS = ("mean", "max", "sum")
+CHUNK_ELEMENTS = 1 << 20  # 4 MiB of float32 input per chunk of the expanded batch
+# PyTorch's CPU matrix product takes another kernel for 1-3 rows (a matrix-vector path) that
+# rounds differently; the deterministic prefix runs on at least this many rows, so its values
+# are the ones the plain expanded forward (25 x rows) gives, bit for bit.
+MIN_GEMM_ROWS = 4
 
 
 def _reduce(variance: torch.Tensor, reduction: str) -> torch.Tensor:
@@ -99,6 +104,32 @@ def _flatten_batch(x: torch.Tensor, ndim: int) -> torch.Tensor:
     return x.reshape(-1, *x.shape[ndim:])
 
 
+def has_dropout(module: nn.Module) -> bool:
+    """True if ``module`` holds a dropout layer (any ``p``)."""
+    return any(isinstance(m, nn.modules.dropout._DropoutNd) for m in module.modules())
+
+
+def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
+    """The leading layers of an ``nn.Sequential`` that hold no dropout (none otherwise).
+
+    They map a row to the same value in every MC sample, so they can run once per row, before
+    the batch is expanded. A subclass of ``nn.Sequential`` with its own ``forward`` gives none.
+
+    Examples:
+        >>> net = nn.Sequential(nn.Linear(3, 8), nn.ReLU(), nn.Dropout(0.1), nn.Linear(8, 2))
+        >>> [type(m).__name__ for m in deterministic_prefix(net)]
+        ['Linear', 'ReLU']
+    """
+    if not isinstance(module, nn.Sequential) or type(module).forward is not nn.Sequential.forward:
+        return []
+    prefix = []
+    for layer in module:
+        if has_dropout(layer):
+            break
+        prefix.append(layer)
+    return prefix
+
+
 class MCDropoutUncertainty(_UncertaintyBase):
     """Monte-Carlo dropout: ``num_samples`` stochastic passes in one batched forward.
 
@@ -106,7 +137,15 @@ class MCDropoutUncertainty(_UncertaintyBase):
     and pushed through ``module`` once, so dropout draws an independent mask per sample and
     row. With ``trunk`` given, the deterministic trunk (e.g. the convolutional part of a CNN)
     runs once per row and only ``module`` (the head holding the dropout) is repeated: the fast
-    option for image learners.
+    option for image learners. Within ``module``, the layers of an ``nn.Sequential`` before its
+    first dropout (:func:`deterministic_prefix`) also run once per row: for the default CNN
+    head, ``Linear(2560, 64) + ReLU`` is 97% of the head's arithmetic. The expanded batch goes
+    through in chunks of at most ``chunk_elements`` input elements, so that the activations of
+    a large batch (a convolutional ``module``) stay in cache. The prefix changes no value (bit
+    for bit, see ``MIN_GEMM_ROWS``). Chunks draw their masks in turn from the same generator:
+    with one dropout layer in the stochastic part those are the masks of one forward (values
+    equal up to float rounding), with several the same distribution. At the default
+    ``chunk_elements`` the default learners' heads fit one chunk up to 655 rows x 25 samples.
 
     Dropout stays active while ``module`` is in training mode (TorchRL collectors do not switch
     modules to eval). In eval mode a single deterministic pass is made and the variance is 0.
@@ -123,6 +162,8 @@ class MCDropoutUncertainty(_UncertaintyBase):
         action_spec: optional spec of the action, exposed in :attr:`spec`.
         require_dropout: raise a ``ValueError`` when ``module`` has no dropout with ``p > 0``
             (every sample would be the same, ``U_L = 0`` forever); False allows it on purpose.
+        chunk_elements: the most input elements of the expanded batch per forward of the
+            stochastic layers (None: one forward).
 
     Examples:
         >>> import torch
@@ -151,9 +192,12 @@ class MCDropoutUncertainty(_UncertaintyBase):
         trunk: nn.Module | None = None,
         action_spec: TensorSpec | None = None,
         require_dropout: bool = True,
+        chunk_elements: int | None = CHUNK_ELEMENTS,
     ) -> None:
         if num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}.")
+        if chunk_elements is not None and chunk_elements < 1:
+            raise ValueError(f"chunk_elements must be >= 1 or None, got {chunk_elements}.")
         dropouts = [m for m in module.modules() if isinstance(m, nn.modules.dropout._DropoutNd)]
         if require_dropout and not any(m.p > 0 for m in dropouts):
             raise ValueError(
@@ -167,6 +211,9 @@ class MCDropoutUncertainty(_UncertaintyBase):
         self.module = module
         self.trunk = trunk
         self.num_samples = int(num_samples)
+        self.chunk_elements = chunk_elements
+        # Not registered: the layers stay the module's own (one state_dict entry each).
+        self.__dict__["_split"] = len(deterministic_prefix(module))
 
     def features(self, *inputs: torch.Tensor) -> list[torch.Tensor]:
         """The trunk's output (or the inputs themselves when there is no trunk)."""
@@ -187,9 +234,35 @@ class MCDropoutUncertainty(_UncertaintyBase):
         nb = len(batch)
         feats = [_flatten_batch(x, nb) for x in self.features(*self._inputs(tensordict))]
         s = self.num_samples if self.module.training else 1
-        if s > 1:
-            feats = [x.expand(s, *x.shape).reshape(-1, *x.shape[1:]) for x in feats]
-        out = self.module(*feats)
+        if s == 1:
+            out = self.module(*feats)
+            return out.reshape(1, *batch, out.shape[-1])
+        layers = None
+        if self._split and len(feats) == 1:  # the deterministic layers, once per row
+            layers = list(self.module)
+            x, n = feats[0], feats[0].shape[0]
+            if n < MIN_GEMM_ROWS:  # see MIN_GEMM_ROWS: pad with copies of the first row
+                x = torch.cat([x, x[:1].expand(MIN_GEMM_ROWS - n, *x.shape[1:])])
+            for layer in layers[: self._split]:
+                x = layer(x)
+            feats, layers = [x[:n]], layers[self._split :]
+        feats = [x.expand(s, *x.shape).reshape(-1, *x.shape[1:]) for x in feats]
+        rows = feats[0].shape[0]
+        per_row = max(1, feats[0][:1].numel())
+        step = rows
+        if self.chunk_elements is not None:
+            step = max(MIN_GEMM_ROWS, self.chunk_elements // per_row)
+        outs = []
+        for start in range(0, rows, step):  # chunks in order: the same masks as one forward
+            chunk = [x[start : start + step] for x in feats]
+            if layers is None:
+                outs.append(self.module(*chunk))
+            else:
+                y = chunk[0]
+                for layer in layers:
+                    y = layer(y)
+                outs.append(y)
+        out = outs[0] if len(outs) == 1 else torch.cat(outs)
         return out.reshape(s, *batch, out.shape[-1])
 
 

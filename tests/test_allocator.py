@@ -1,0 +1,39 @@
+"""keep_freed_memory: freed activations are reused, not page-faulted in again."""
+
+import subprocess
+import sys
+
+import pytest
+
+PROBE = """
+import resource, sys, torch
+if sys.argv[1] == "tuned":
+    from torchrl_upms.allocator import keep_freed_memory
+    assert keep_freed_memory()
+def faults():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+x = torch.ones(2_000_000)  # 8 MB: above glibc's default mmap threshold
+del x
+before = faults()
+for _ in range(20):
+    x = torch.ones(2_000_000)
+    del x
+print(faults() - before)
+"""
+
+
+def page_faults(mode: str) -> int:
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True
+    )
+    return int(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+class TestKeepFreedMemory:
+    def test_freed_blocks_are_reused(self):
+        default, tuned = page_faults("default"), page_faults("tuned")
+        # By default each 8 MB block is a fresh mapping, faulted in page by page (about 17,600
+        # faults here); tuned, the heap grows once (about 2,000) and the block is reused.
+        assert default > 10_000
+        assert tuned < default / 4
