@@ -9,8 +9,14 @@ The final learner is evaluated alone for a full lap of udem1 on the simulator
 OUT/table.md (mean +- std across seeds) and OUT/fig3.png.
 
     python benchmarks/table1.py --env lane --seeds 3
+    python benchmarks/table1.py --env lane --seeds 3 --jobs 2    # two runs at once, 1 thread each
     python benchmarks/table1.py --env duckietown --seeds 3      # the duckietown extra
     python benchmarks/table1.py --env duckietown --teacher simulated-human   # a late teacher
+
+With ``--jobs N`` the runs go to N spawned processes with ``--threads`` torch threads each
+(default: cores / N). A seed's counts depend on the thread count (the float rounding of the
+training's convolutions), not on the jobs: ``--jobs 2`` gives the counts of ``--jobs 1
+--threads 1``. Run on the whole protocol, it prints the wall time against the 15-minute goal.
 
 ``--teacher simulated-human`` gives the scripted teacher a person's flaws
 (:class:`~torchrl_upms.human.HumanFlaws`: ``--reaction-delay``, ``--motor-delay``,
@@ -20,7 +26,10 @@ OUT/table.md (mean +- std across seeds) and OUT/fig3.png.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import torch
@@ -46,7 +55,11 @@ from torchrl_upms.training import InteractiveTrainer
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--env", default="lane", choices=["lane", "duckietown"])
 parser.add_argument("--map", default="udem1")
-parser.add_argument("--algorithms", default="all", help="comma-separated names, or 'all'")
+parser.add_argument(
+    "--algorithms",
+    default="table",
+    help="comma-separated names, 'table' (the ten of Table I) or 'all'",
+)
 parser.add_argument("--seeds", type=int, default=3)
 parser.add_argument("--episodes", type=int, default=10)
 parser.add_argument("--horizon", type=int, default=512)
@@ -63,29 +76,30 @@ parser.add_argument(
     default=EVAL_LAP_STEPS,
     help="steps of the final evaluation (default: a full lap of udem1 on the simulator)",
 )
-parser.add_argument("--threads", type=int, default=None)
+parser.add_argument(
+    "--jobs",
+    type=int,
+    default=1,
+    help="(algorithm, seed) runs at once, each in its own process",
+)
+parser.add_argument(
+    "--threads",
+    type=int,
+    default=None,
+    help="torch threads per run (default: all cores / jobs); the counts of a seed depend on "
+    "it (float rounding), not on --jobs",
+)
 parser.add_argument("--teacher", default="script", choices=["script", "simulated-human"])
 add_flags(parser, HumanFlaws)
 parser.add_argument("--out", default=None, help="default: runs/table1_ENV")
-args = parser.parse_args()
+GOAL_MINUTES = 15.0  # the speed goal for the lane protocol (10 algorithms x 3 seeds)
 
-keep_freed_memory()  # reuse freed activations (no page faults per step)
-if args.threads:
+
+def run_pair(args: argparse.Namespace, name: str, seed: int) -> float:
+    """Trains one (algorithm, seed) and writes its metrics.csv; returns the wall seconds."""
+    keep_freed_memory()  # reuse freed activations (no page faults per step)
     torch.set_num_threads(args.threads)
-names = parse_algorithms(args.algorithms)  # fails early, listing the known names, on a typo
-if args.algorithms == "all":  # in Table I's order, then any others
-    names = [n for n in TABLE_ORDER if n in names] + [n for n in names if n not in TABLE_ORDER]
-out = Path(args.out or f"runs/table1_{args.env}")
-eval_envs = args.eval_envs
-flaws = from_flags(HumanFlaws, args)
-
-
-pairs = [(name, seed) for name in names for seed in range(args.seeds)]
-wall: dict[tuple[str, int], float] = {}
-for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
-    run_dir = out / "runs" / f"{name}-seed{seed}"
-    if (run_dir / "metrics.csv").exists():
-        continue
+    run_dir = Path(args.out) / "runs" / f"{name}-seed{seed}"
     started = time.time()
     torch.manual_seed(seed)
     env = make_env(args.env, args.map, seed=seed)
@@ -93,7 +107,7 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
     if args.teacher == "simulated-human":
         teacher = SimulatedHuman.from_flaws(
             teacher,
-            flaws,
+            from_flags(HumanFlaws, args),
             frame_rate=env_frame_rate(env),
             action_spec=env.action_spec,
             seed=seed,
@@ -108,7 +122,7 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
         horizon=args.horizon,
         epochs=args.epochs,
         seed=seed,
-        eval_env=make_env(args.env, args.map, num_envs=eval_envs, seed=seed + 10_000),
+        eval_env=make_env(args.env, args.map, num_envs=args.eval_envs, seed=seed + 10_000),
         eval_every=args.episodes,
         eval_horizon=args.eval_horizon,
         eval_metrics=LaneEvalMetrics(load_map(args.map)),  # laps and lane error
@@ -121,14 +135,65 @@ for name, seed in tqdm(pairs, desc=f"Table I on {args.env}"):
     finally:
         trainer.close()
     write_metrics_csv(rows, run_dir / "metrics.csv")
-    wall[(name, seed)] = time.time() - started
-    tqdm.write(f"{name} seed {seed}: {wall[(name, seed)]:.0f} s")
+    return time.time() - started
 
-rows = read_metrics_csv(*sorted((out / "runs").glob("*/metrics.csv")))
-rows = [r for r in rows if r["algorithm"] in names and int(r["seed"]) < args.seeds]
-write_metrics_csv(rows, out / "metrics.csv")
-table = summary_markdown(summarize(rows, names), seeds=args.seeds)
-(out / "table.md").write_text(table + "\n")
-plot_fig3(rows, out / "fig3.png")
-print(table)
-print(f"\nwrote {out / 'metrics.csv'}, {out / 'table.md'} and {out / 'fig3.png'}")
+
+def main() -> None:
+    args = parser.parse_args()
+    if args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
+    args.out = args.out or f"runs/table1_{args.env}"
+    from_flags(HumanFlaws, args)  # bad flaw flags fail here, before any run
+    if args.algorithms == "table":
+        names = list(TABLE_ORDER)
+    else:
+        names = parse_algorithms(args.algorithms)  # fails early on a typo, listing the names
+    if args.algorithms == "all":  # in Table I's order, then any others
+        names = [n for n in TABLE_ORDER if n in names] + [n for n in names if n not in TABLE_ORDER]
+    out = Path(args.out)
+    pairs = [(name, seed) for name in names for seed in range(args.seeds)]
+    todo = [p for p in pairs if not (out / "runs" / f"{p[0]}-seed{p[1]}" / "metrics.csv").exists()]
+    started = time.time()
+    progress = tqdm(total=len(todo), desc=f"Table I on {args.env}")
+    if args.jobs == 1:
+        for name, seed in todo:
+            tqdm.write(f"{name} seed {seed}: {run_pair(args, name, seed):.0f} s")
+            progress.update()
+    else:  # spawned workers: each its own torch threads, RNG and allocator
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+            futures = {pool.submit(run_pair, args, *p): p for p in todo}
+            for future in as_completed(futures):
+                name, seed = futures[future]
+                tqdm.write(f"{name} seed {seed}: {future.result():.0f} s")
+                progress.update()
+    progress.close()
+    wall = time.time() - started
+
+    rows = read_metrics_csv(*sorted((out / "runs").glob("*/metrics.csv")))
+    rows = [r for r in rows if r["algorithm"] in names and int(r["seed"]) < args.seeds]
+    write_metrics_csv(rows, out / "metrics.csv")
+    table = summary_markdown(summarize(rows, names), seeds=args.seeds)
+    (out / "table.md").write_text(table + "\n")
+    plot_fig3(rows, out / "fig3.png")
+    print(table)
+    print(f"\nwrote {out / 'metrics.csv'}, {out / 'table.md'} and {out / 'fig3.png'}")
+    print(
+        f"\n{len(todo)} runs in {wall / 60:.1f} min wall ({args.jobs} jobs x {args.threads} "
+        f"threads, {os.cpu_count()} cores)"
+    )
+    protocol = (
+        args.env == "lane"
+        and set(names) >= set(TABLE_ORDER)
+        and args.seeds >= 3
+        and (args.episodes, args.horizon, args.epochs) == (10, 512, 10)
+    )
+    if protocol and len(todo) == len(pairs):  # a whole protocol timed in this call
+        met = "met" if wall / 60 <= GOAL_MINUTES else "not met"
+        goal = f"Table I on LaneFollowingEnv <= {GOAL_MINUTES:.0f} min"
+        print(f"goal: {goal}: {wall / 60:.1f} min, {met}")
+
+
+if __name__ == "__main__":
+    main()
