@@ -10,6 +10,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
+from torchrl_upms.compiled import CompiledOrEager
 from torchrl_upms.envs import lane_keys
 from torchrl_upms.envs.lane_following import LaneFollowingEnv
 from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
@@ -210,11 +211,47 @@ class TestCamera:
         pixels = reset_at(env, pose)["pixels"].float()
         assert (pixels[0] - pixels[1]).abs().mean() > 1
 
+    def test_each_robot_sees_what_it_would_alone(self):
+        env = LaneFollowingEnv(num_envs=3, seed=0)
+        poses = torch.cat([route_pose(env, 0.5), route_pose(env, 2.0, 0.03), route_pose(env, 4.0)])
+        together = reset_at(env, poses)["pixels"]
+        alone = LaneFollowingEnv(num_envs=1, seed=0)
+        for i in range(3):
+            assert torch.equal(reset_at(alone, poses[i : i + 1])["pixels"][0], together[i])
+
     def test_render_top_down(self):
         env = LaneFollowingEnv(num_envs=3, obs="state", seed=0)
         env.reset()
         frame = env.render()
         assert frame.dtype == torch.uint8 and frame.shape[-1] == 3
+
+
+class TestCompile:
+    def test_fallback_to_eager_warns_once(self):
+        def branchy(x):
+            return x * 2 if bool(x.sum() > 0) else x  # a data-dependent branch
+
+        fn = CompiledOrEager(branchy, "branchy", fullgraph=True)  # fullgraph: cannot break
+        with pytest.warns(RuntimeWarning, match="torch.compile of branchy failed"):
+            assert fn(torch.ones(2)).tolist() == [2.0, 2.0]
+        assert not fn.is_compiled
+        assert fn(-torch.ones(2)).tolist() == [-1.0, -1.0]  # eager from now on, no warning
+
+    @pytest.mark.slow
+    @pytest.mark.parametrize("obs", ["state", "camera"])
+    def test_compiled_env_follows_the_eager_one(self, obs):
+        envs = [LaneFollowingEnv(num_envs=8, obs=obs, seed=0, compile_signals=c) for c in (0, 1)]
+        teacher = PurePursuitTeacher(envs[0].map, always=True, sticky=False)
+        tds = [env.reset() for env in envs]
+        for _ in range(30):
+            for i, env in enumerate(envs):
+                td = teacher(tds[i])
+                td.set(keys.ACTION, td.get(keys.TEACHER_ACTION))
+                _, tds[i] = env.step_and_maybe_reset(td)
+        eager, compiled = (td.get(lane_keys.ROBOT_POSE) for td in tds)
+        torch.testing.assert_close(compiled, eager, atol=1e-4, rtol=1e-4)
+        assert not torch.equal(eager, envs[0].reset().get(lane_keys.ROBOT_POSE))  # it moved
+        assert envs[1]._measure.is_compiled
 
 
 class TestPurePursuitTeacher:

@@ -107,13 +107,17 @@ class GroundCamera:
         z = pos[:, 1:] - f * sin + r * cos
         x_max, z_max = self.map.extent
         grid = torch.stack([x * (2 / x_max) - 1, z * (2 / z_max) - 1], -1)  # [N, P, 2]
-        grid = grid.reshape(1, n * h, w, 2)
+        # One texture view per robot: grid_sample's CPU kernel splits its work over the batch
+        # dim, so N robots use every thread (one batch of N*H rows would run on one).
         img = F.grid_sample(
-            self.texture, grid, mode="bilinear", padding_mode="border", align_corners=False
-        )  # [1, 3, N*H, W]
-        img = img.reshape(3, n, h * w).transpose(0, 1)  # [N, 3, P]
+            self.texture.expand(n, -1, -1, -1),
+            grid.reshape(n, h, w, 2),
+            mode="bilinear",
+            padding_mode="border",
+            align_corners=False,
+        ).reshape(n, 3, h * w)  # [N, 3, P]
         img = torch.where(self.ground.view(1, 1, -1), img, self.sky)
         if gain is not None:
             img = img * gain + bias
-        img = (img.clamp(0, 1) * 255).round().to(torch.uint8).reshape(n, 3, h, w)
+        img = img.clamp_(0, 1).mul_(255).round_().to(torch.uint8).reshape(n, 3, h, w)
         return img.permute(0, 2, 3, 1).contiguous()

@@ -26,6 +26,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_upms import keys
+from torchrl_upms.compiled import CompiledOrEager
 from torchrl_upms.envs.camera import TEXTURE_RESOLUTION, GroundCamera
 from torchrl_upms.envs.lane_signals import STATE_DIM, LaneSignals
 from torchrl_upms.envs.maps import TileMap, load_map
@@ -78,6 +79,14 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         start_noise: ``(offset m, heading rad)`` half-ranges of the start-pose noise.
         max_speed: m/s at ``v = 1``; max_yaw_rate: rad/s at ``omega = 1``.
         texture_resolution: texture pixels per metre.
+        compile_signals: run the step's lane measurements, pose check and state vector
+            through ``torch.compile`` (:class:`~torchrl_upms.compiled.CompiledOrEager`: eager
+            if it fails): about 2x the state steps/s at 256 envs, 1.7x at one env, +9% with
+            the camera at 64 (``benchmarks/RESULTS.md``), for ~15 s of compilation in a fresh
+            process (less from the compile cache). Values equal eager up to float rounding,
+            so a seed's counts are not the eager env's. (TorchRL's own ``compile=True``
+            compiles the whole ``step_and_maybe_reset`` instead: measured no faster for the
+            state, 20% slower with the camera, and with no fallback.)
 
     Reset with explicit start poses by passing ``("robot", "start_pose")`` ``[*B, 3]``
     (``x, z, angle``) in the reset tensordict, or schedule them for every later reset with
@@ -113,6 +122,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         max_speed: float = MAX_SPEED,
         max_yaw_rate: float = MAX_YAW_RATE,
         texture_resolution: float = TEXTURE_RESOLUTION,
+        compile_signals: bool = False,
     ) -> None:
         if obs not in OBS_MODES:
             raise ValueError(f"obs={obs!r} is not one of {OBS_MODES}.")
@@ -142,6 +152,14 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
             self.camera = GroundCamera(
                 self.map, self.camera_size, texture_resolution=texture_resolution, device=dev
             )
+        self.compiled = bool(compile_signals)
+        self._measure, self._valid_pose = self.signals.measure, self.map.valid_pose
+        self._state_vector = self.signals.state_vector
+        if compile_signals:  # per env: the map and its methods may be shared with other envs
+            self._measure = CompiledOrEager(self._measure, "LaneSignals.measure")
+            self._valid_pose = CompiledOrEager(self._valid_pose, "TileMap.valid_pose")
+            self._state_vector = CompiledOrEager(self._state_vector, "LaneSignals.state_vector")
+            # Not the camera: a compiled grid_sample ran 20% slower than ATen's (measured).
         self.starts = StartPoses(self.signals, n, dev, seed)
         self.rng = self.starts.rng
         self._make_spec()
@@ -183,9 +201,9 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         action = checked_action(tensordict.get(keys.ACTION).to(self.device))
         scales = {"dt": self.dt, "max_speed": self.max_speed, "max_yaw_rate": self.max_yaw_rate}
         self._pos, self._angle, speed = differential_drive(self._pos, self._angle, action, **scales)
-        out_of_bounds = ~self.map.valid_pose(self._pos, self._angle)
+        out_of_bounds = ~self._valid_pose(self._pos, self._angle)
         signals = self.signals
-        m = signals.measure(self._pos, self._angle)
+        m = self._measure(self._pos, self._angle)
         reward = signals.reward(speed, m, out_of_bounds)
         penalty = signals.penalty(m)
         ds = signals.progress(self._s, m.route["s"])
@@ -198,7 +216,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
                 back = out_of_bounds
                 self._pos = torch.where(back.unsqueeze(-1), self._start[:, :2], self._pos)
                 self._angle = torch.where(back, self._start[:, 2], self._angle)
-                m = signals.measure(self._pos, self._angle)  # observed at the restored poses
+                m = self._measure(self._pos, self._angle)  # observed at the restored poses
                 self._s = m.route["s"]
         out = self._observe(m)
         out.set(keys.REWARD, reward.unsqueeze(-1))
@@ -217,7 +235,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         if self.camera is not None:
             out.set(keys.PIXELS, self.render_camera())
         else:
-            out.set(keys.OBSERVATION, self.signals.state_vector(m))
+            out.set(keys.OBSERVATION, self._state_vector(m))
         return out
 
     # ----------------------------------------------------------------- render

@@ -202,7 +202,9 @@ class Route:
         d2 = (pts[cand] - xz.unsqueeze(-2)).pow(2).sum(-1)
         idx = cand.gather(-1, d2.argmin(-1, keepdim=True)).squeeze(-1)
         far = first < 0
-        if bool(far.any()):
+        if torch.compiler.is_compiling():  # no data-dependent branch in a compiled graph
+            idx = torch.where(far, torch.cdist(xz, pts).argmin(-1), idx)
+        elif bool(far.any()):
             idx = idx.clone()
             idx[far] = torch.cdist(xz[far], pts).argmin(-1)
         a, b = pts[idx], pts[(idx + 1) % m]
