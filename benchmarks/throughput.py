@@ -2,14 +2,21 @@
 
 Every comparison is measured side by side in one run and printed as markdown tables.
 
-    python benchmarks/throughput.py            # everything (about 3 minutes on 2 cores)
-    python benchmarks/throughput.py --quick    # fewer repetitions
+    python benchmarks/throughput.py               # everything (about 4 minutes on 2 cores)
+    python benchmarks/throughput.py --quick       # fewer rounds
+    python benchmarks/throughput.py --device cuda # envs and learners on a GPU
+
+Each comparison interleaves its candidates round by round and reports medians, so a slow
+spell of a shared machine hits every candidate alike. The last table lists each speed goal
+with its measured value, met or not met.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import platform
+import statistics
 import time
 
 import torch
@@ -27,34 +34,54 @@ from torchrl_upms.models import make_camera_learner, make_state_learner
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--quick", action="store_true")
 parser.add_argument("--threads", type=int, default=None)
+parser.add_argument("--device", default="cpu", help="where the envs and learners run")
 args = parser.parse_args()
 keep_freed_memory()  # reuse freed activations (no page faults per step)
 if args.threads:
     torch.set_num_threads(args.threads)
-REPS = 3 if args.quick else 7
+ROUNDS = 5 if args.quick else 11
+DEVICE = torch.device(args.device)
+GOALS: list[tuple[str, str, bool]] = []  # (goal, measured, met)
 
 
-def best_of(fn, reps: int = REPS, inner: int = 1) -> float:
-    """Best wall time of ``inner`` calls, over ``reps`` repetitions (seconds per call)."""
-    fn()
-    times = []
-    for _ in range(reps):
-        start = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        times.append((time.perf_counter() - start) / inner)
-    return min(times)
+def sync() -> None:
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def paired(fns: dict, rounds: int = ROUNDS, inner: int = 3) -> dict[str, float]:
+    """Median seconds per call of each function, the functions interleaved round by round (so
+    a slow spell of the machine hits them all alike)."""
+    for fn in fns.values():
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            sync()
+            start = time.perf_counter()
+            for _ in range(inner):
+                fn()
+            sync()
+            times[name].append((time.perf_counter() - start) / inner)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def goal(text: str, measured: str, met: bool) -> None:
+    GOALS.append((text, measured, met))
 
 
 print(
-    f"# throughput, {platform.processor() or platform.machine()}, "
-    f"{torch.get_num_threads()} torch threads, torch {torch.__version__}\n"
+    f"# throughput, {platform.processor() or platform.machine()}, {torch.get_num_threads()} "
+    f"torch threads, torch {torch.__version__}, device {DEVICE}\n"
 )
 
 # ------------------------------------------------------------- MC dropout: batch vs loop
-print("## MC dropout, 25 samples: one batched forward vs a Python loop of 25 passes\n")
-print("| learner | batch | loop (ms) | batched (ms) | speed-up |")
-print("|---|---|---|---|---|")
+print("## MC dropout, 25 samples: one batched forward vs a loop of 25 passes\n")
+print(
+    "| learner | batch | one deterministic pass (ms) | loop (ms) | batched (ms) "
+    "| batched / one pass | loop / batched |"
+)
+print("|---|---|---|---|---|---|---|")
 torch.manual_seed(0)
 cases = [
     (
@@ -70,7 +97,7 @@ cases = [
         lambda n: torch.randint(0, 255, (n, 60, 80, 3), dtype=torch.uint8),
     ),
     (
-        "CNN, dropout everywhere (full net x 25)",
+        "CNN, dropout in the residual block too (stem once)",
         make_camera_learner(mc="full"),
         "pixels",
         lambda n: torch.randint(0, 255, (n, 60, 80, 3), dtype=torch.uint8),
@@ -78,23 +105,37 @@ cases = [
 ]
 with torch.no_grad():
     for name, learner, key, make in cases:
+        learner.to(DEVICE)
+        deterministic = copy.deepcopy(learner).eval()  # dropout off: one pass, same keys
         for n in (1, 64):
-            x = make(n)
-            td = TensorDict({key: x}, [n])
-
-            def loop(learner=learner, x=x):
-                samples = torch.stack([learner.predict(x) for _ in range(25)])
-                return samples.mean(0), samples.var(0, correction=0)
-
-            def batched(learner=learner, td=td):
-                return learner(td.clone())
-
-            t_loop = best_of(loop, inner=3)
-            t_batch = best_of(batched, inner=3)
-            print(
-                f"| {name} | {n} | {t_loop * 1e3:.2f} | {t_batch * 1e3:.2f} | "
-                f"{t_loop / t_batch:.1f}x |"
+            x = make(n).to(DEVICE)
+            td = TensorDict({key: x}, [n], device=DEVICE)
+            t = paired(
+                {
+                    "one": lambda td=td, d=deterministic: d(td.clone()),
+                    "loop": lambda x=x, m=learner: torch.stack([m.predict(x) for _ in range(25)]),
+                    "batched": lambda td=td, m=learner: m(td.clone()),
+                }
             )
+            print(
+                f"| {name} | {n} | {t['one'] * 1e3:.2f} | {t['loop'] * 1e3:.2f} | "
+                f"{t['batched'] * 1e3:.2f} | {t['batched'] / t['one']:.2f}x | "
+                f"{t['loop'] / t['batched']:.1f}x |"
+            )
+            if n == 64 and "head" in name:
+                ratio = t["batched"] / t["one"]
+                goal(
+                    "MC dropout in the head, 64 envs: <= 1.2x one pass",
+                    f"{ratio:.2f}x",
+                    ratio <= 1.2,
+                )
+            if n == 64 and "residual" in name:
+                ratio = t["loop"] / t["batched"]
+                goal(
+                    "MC dropout through the net, 64 envs: no slower than the loop",
+                    f"{ratio:.1f}x the loop's speed",
+                    ratio >= 1.0,
+                )
 
 
 # ----------------------------------------------------- collector: mix policy vs learner
@@ -109,63 +150,80 @@ class LearnerActs(TensorDictModuleBase):
         return td
 
 
-def collector_fps(policy, obs: str, num_envs: int, steps: int) -> float:
+def make_collector(policy, obs: str, num_envs: int, steps: int) -> Collector:
     env = TransformedEnv(
-        LaneFollowingEnv("udem1", num_envs=num_envs, obs=obs, seed=0), teacher_state_primer()
+        LaneFollowingEnv("udem1", num_envs=num_envs, obs=obs, seed=0, device=DEVICE),
+        teacher_state_primer(),
     )
-    collector = Collector(
+    return Collector(
         env,
         policy,
         frames_per_batch=num_envs * steps,
         total_frames=-1,
         auto_register_policy_transforms=False,
     )
-    try:
-        it = iter(collector)
-        next(it)  # warm-up
-        best = 0.0
-        for _ in range(max(2, REPS // 2)):
-            start = time.perf_counter()
-            next(it)
-            best = max(best, num_envs * steps / (time.perf_counter() - start))
-        return best
-    finally:
-        collector.shutdown()
 
 
 print("\n## Collector step at 64 envs: RationalMixPolicy vs the same learner alone\n")
 print("| obs | learner alone (frames/s) | RationalMixPolicy (frames/s) | overhead |")
 print("|---|---|---|---|")
 for obs, learner in [("state", make_state_learner(STATE_DIM)), ("camera", make_camera_learner())]:
-    alone = TensorDictSequential(learner, LearnerActs())
-    mixed = RationalMixPolicy(PurePursuitTeacher(), learner)
+    learner.to(DEVICE)
     steps = 64 if obs == "state" else 16
-    fps_alone = collector_fps(alone, obs, 64, steps)
-    fps_mixed = collector_fps(mixed, obs, 64, steps)
-    print(
-        f"| {obs} | {fps_alone:,.0f} | {fps_mixed:,.0f} | "
-        f"{(fps_alone / fps_mixed - 1) * 100:+.1f}% |"
-    )
+    collectors = {
+        "alone": make_collector(TensorDictSequential(learner, LearnerActs()), obs, 64, steps),
+        "mixed": make_collector(RationalMixPolicy(PurePursuitTeacher(), learner), obs, 64, steps),
+    }
+    its = {name: iter(c) for name, c in collectors.items()}
+    t = paired({name: (lambda it=it: next(it)) for name, it in its.items()}, inner=1)
+    for c in collectors.values():
+        c.shutdown()
+    fps = {name: 64 * steps / sec for name, sec in t.items()}
+    overhead = fps["alone"] / fps["mixed"] - 1
+    print(f"| {obs} | {fps['alone']:,.0f} | {fps['mixed']:,.0f} | {overhead * 100:+.1f}% |")
+    goal(f"mixing overhead at 64 envs ({obs}): <= 5%", f"{overhead * 100:+.1f}%", overhead <= 0.05)
 
 # ------------------------------------------------------------------------- env steps/s
 print("\n## LaneFollowingEnv steps/s, teacher in the loop (env.step_and_maybe_reset)\n")
-print("| envs | camera 60x80 (steps/s) | state (steps/s) |")
-print("|---|---|---|")
+print("| envs | camera 60x80 | camera, compile_signals | state | state, compile_signals |")
+print("|---|---|---|---|---|")
 for n in (1, 16, 64, 256):
-    rates = []
+    rates = {}
+    fns = {}
     for obs in ("camera", "state"):
-        env = LaneFollowingEnv("udem1", num_envs=n, obs=obs, seed=0)
-        teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
-        state = {"td": env.reset()}
-        steps = 50
+        for compiled in (False, True):
+            env = LaneFollowingEnv(
+                "udem1", num_envs=n, obs=obs, seed=0, device=DEVICE, compile_signals=compiled
+            )
+            teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
+            state = {"td": env.reset()}
+            steps = 25
 
-        def run(env=env, teacher=teacher, state=state, steps=steps):
-            td = state["td"]
-            for _ in range(steps):
-                td = teacher(td)
-                td.set(keys.ACTION, td.get(keys.TEACHER_ACTION))
-                _, td = env.step_and_maybe_reset(td)
-            state["td"] = td
+            def run(env=env, teacher=teacher, state=state, steps=steps):
+                td = state["td"]
+                for _ in range(steps):
+                    td = teacher(td)
+                    td.set(keys.ACTION, td.get(keys.TEACHER_ACTION))
+                    _, td = env.step_and_maybe_reset(td)
+                state["td"] = td
 
-        rates.append(n * steps / best_of(run))
-    print(f"| {n} | {rates[0]:,.0f} | {rates[1]:,.0f} |")
+            fns[(obs, compiled)] = run
+    t = paired(fns, inner=1)
+    rates = {k: n * 25 / sec for k, sec in t.items()}
+    cells = " | ".join(f"{rates[(o, c)]:,.0f}" for o in ("camera", "state") for c in (False, True))
+    print(f"| {n} | {cells} |")
+    if n == 256:
+        best = max(rates[("state", False)], rates[("state", True)])
+        goal("state obs at 256 envs: >= 500,000 steps/s", f"{best:,.0f}", best >= 500_000)
+    if n == 64:
+        camera_64 = max(rates[("camera", False)], rates[("camera", True)])
+print(
+    f"\nCamera at 64 envs: {camera_64:,.0f} steps/s; against the real simulator's single-env rate "
+    "it is measured side by side by benchmarks/simulator_rate.py (the duckietown venv)."
+)
+
+print("\n## Goals (issue 13), measured above\n")
+print("| goal | measured | |")
+print("|---|---|---|")
+for text, measured, met in GOALS:
+    print(f"| {text} | {measured} | {'met' if met else 'not met'} |")
