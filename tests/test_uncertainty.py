@@ -172,6 +172,8 @@ class TestMCDropoutFastPaths:
 
         assert deterministic_prefix(Net(nn.Linear(4, 2), nn.Dropout(0.1))) == []
         assert deterministic_prefix(nn.Linear(4, 2)) == []
+        with_norm = nn.Sequential(nn.Linear(4, 8), nn.BatchNorm1d(8), nn.Dropout(0.1))
+        assert len(deterministic_prefix(with_norm)) == 1  # batch statistics: not row by row
 
     @pytest.mark.parametrize("mc", ["head", "full"])
     def test_camera_learner_matches_the_loop_in_distribution(self, mc):

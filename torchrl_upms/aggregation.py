@@ -93,6 +93,8 @@ class AggregatedDataset:
             on disk under ``scratch_dir``).
         scratch_dir: where a memmap storage lives.
         seed: the seed of the shuffling generator used by :meth:`epoch`.
+        device: where the minibatches go (the learner's device): a memory storage lives
+            there; a memmap storage stays on disk and its minibatches are moved.
 
     Examples:
         >>> import torch
@@ -120,6 +122,7 @@ class AggregatedDataset:
         storage: Literal["memory", "memmap"] = "memory",
         scratch_dir: str | Path | None = None,
         seed: int = 0,
+        device: str | torch.device = "cpu",
     ) -> None:
         if storage not in STORAGES:
             raise ValueError(f"storage={storage!r} is not one of {STORAGES}.")
@@ -128,8 +131,9 @@ class AggregatedDataset:
         self.obs_keys = [obs_keys] if isinstance(obs_keys, str) else list(obs_keys)
         self.label_rule = label_rule or LabelRule()
         self.max_size = int(max_size)
+        self.device = torch.device(device)
         if storage == "memory":
-            store = LazyTensorStorage(self.max_size)
+            store = LazyTensorStorage(self.max_size, device=self.device)
         else:
             store = LazyMemmapStorage(self.max_size, scratch_dir=scratch_dir)
         self.generator = torch.Generator().manual_seed(seed)
@@ -140,9 +144,12 @@ class AggregatedDataset:
         )
 
     @classmethod
-    def from_config(cls, obs_keys, max_size: int, algorithm, config) -> AggregatedDataset:
+    def from_config(
+        cls, obs_keys, max_size: int, algorithm, config, device: str | torch.device = "cpu"
+    ) -> AggregatedDataset:
         """The dataset of a run: ``algorithm``'s label rule, ``config``'s storage and seed
-        (a memmap storage lives under the checkpoint or log directory)."""
+        (a memmap storage lives under the checkpoint or log directory), minibatches on
+        ``device``."""
         scratch = f"{config.checkpoint_dir or config.log_dir}/memmap"
         memmap = config.storage == "memmap"
         return cls(
@@ -152,6 +159,7 @@ class AggregatedDataset:
             storage=config.storage,
             scratch_dir=scratch if memmap else None,
             seed=config.seed,
+            device=device,
         )
 
     def __len__(self) -> int:
@@ -190,7 +198,7 @@ class AggregatedDataset:
                 f"The aggregated dataset is full ({len(self)} + {len(rows)} > max_size="
                 f"{self.max_size}); rows would be overwritten. Give a larger max_size."
             )
-        self.buffer.extend(rows.cpu())
+        self.buffer.extend(rows.to(self.buffer.storage.device))
         return len(rows)
 
     def nbytes(self) -> int:
@@ -215,7 +223,7 @@ class AggregatedDataset:
                 last = e == epochs - 1 and b == per_epoch - 1
                 if last:  # the sampler then draws an order for an epoch that never comes
                     state = self.generator.get_state()
-                batch = self.buffer.sample(batch_size)
+                batch = self.buffer.sample(batch_size).to(self.device)
                 if last:
                     self.generator.set_state(state)
                     self.buffer.sampler.load_state_dict(EMPTY_SAMPLER)
@@ -252,7 +260,8 @@ class AggregatedDataset:
             self.buffer.loads(path / "buffer")
         elif meta["len"]:  # saved with another capacity (e.g. a run resumed for more episodes)
             saved = TensorDictReplayBuffer(
-                storage=LazyTensorStorage(meta["max_size"]), sampler=SamplerWithoutReplacement()
+                storage=LazyTensorStorage(meta["max_size"], device=self.buffer.storage.device),
+                sampler=SamplerWithoutReplacement(),
             )
             saved.loads(path / "buffer")
             self.buffer.empty()

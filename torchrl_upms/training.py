@@ -26,7 +26,7 @@ from torchrl_upms.checkpoint import Checkpointer, RngStates
 from torchrl_upms.collectors import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses, find_start_pose_env
-from torchrl_upms.episode_models import episode_models
+from torchrl_upms.episode_models import episode_models, module_device
 from torchrl_upms.evaluation import Evaluation
 from torchrl_upms.explorers import make_explorer
 from torchrl_upms.loggers import make_logger
@@ -117,7 +117,9 @@ class InteractiveTrainer:
         self.models = episode_models(self.policy)
         self.num_envs = max(1, self.env.batch_size.numel()) * backend.workers
         rows = config.episodes * config.horizon * self.num_envs
-        self.dataset = AggregatedDataset.from_config(learner.in_keys, rows, self.algorithm, config)
+        self.dataset = AggregatedDataset.from_config(
+            learner.in_keys, rows, self.algorithm, config, device=module_device(learner)
+        )
         self.metrics: list[dict[str, Any]] = []
         self.episode_hooks: list[Callable[[dict], None]] = []
         self.training_hooks: list[Callable[[int, int], None]] = []

@@ -113,7 +113,8 @@ def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
     """The leading layers of an ``nn.Sequential`` that hold no dropout (none otherwise).
 
     They map a row to the same value in every MC sample, so they can run once per row, before
-    the batch is expanded. A subclass of ``nn.Sequential`` with its own ``forward`` gives none.
+    the batch is expanded. A subclass of ``nn.Sequential`` with its own ``forward`` gives none,
+    and the prefix stops at a batch norm (its statistics are not row by row).
 
     Examples:
         >>> net = nn.Sequential(nn.Linear(3, 8), nn.ReLU(), nn.Dropout(0.1), nn.Linear(8, 2))
@@ -124,7 +125,9 @@ def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
         return []
     prefix = []
     for layer in module:
-        if has_dropout(layer):
+        if has_dropout(layer) or any(
+            isinstance(m, nn.modules.batchnorm._NormBase) for m in layer.modules()
+        ):
             break
         prefix.append(layer)
     return prefix
