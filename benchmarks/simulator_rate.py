@@ -6,7 +6,8 @@ Needs the simulator (the ``duckietown`` extra, numpy < 2) in the same venv:
 
 The simulator runs headless (EGL) with a PD teacher on its lane pose; LaneFollowingEnv runs with
 its pure-pursuit teacher, camera 60x80 (and the simulator at its 160x120 camera, the size the
-paper downscaled from), at 1 and 64 envs.
+paper downscaled from), at 1 and 64 envs, and at 64 with ``compile_signals=True``; the last
+line is the speed goal (64 envs >= 100x the simulator).
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ for _ in range(args.steps):
 sim_rate = args.steps / (time.perf_counter() - start)
 
 rates = {}
-for n in (1, 64):
-    env = LaneFollowingEnv(args.map, num_envs=n, seed=0)
+for n in (1, 64, "64c"):  # "64c": 64 envs with compile_signals=True
+    env = LaneFollowingEnv(args.map, num_envs=int(str(n)[:2]), seed=0, compile_signals=n == "64c")
     teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
     td = env.reset()
     steps = min(args.steps, 200)
@@ -74,7 +75,7 @@ for n in (1, 64):
             td = teacher(td)
             td.set(keys.ACTION, td.get(keys.TEACHER_ACTION))
             _, td = env.step_and_maybe_reset(td)
-        rates[n] = n * steps / (time.perf_counter() - start)
+        rates[n] = env.num_envs * steps / (time.perf_counter() - start)
 
 print("| env | steps/s | vs the simulator |")
 print("|---|---|---|")
@@ -83,8 +84,12 @@ print(
     f"{sim_rate:,.0f} | 1.0x |"
 )
 for n, rate in rates.items():
+    what = f"{n} env(s)" if n != "64c" else "64 envs, compile_signals=True"
     print(
-        f"| LaneFollowingEnv, {n} env(s), camera 60x80, pure pursuit | {rate:,.0f} | "
+        f"| LaneFollowingEnv, {what}, camera 60x80, pure pursuit | {rate:,.0f} | "
         f"{rate / sim_rate:.1f}x |"
     )
 print(f"\ntorch {torch.__version__}, numpy {np.__version__}, {torch.get_num_threads()} threads")
+ratio = max(rates[64], rates["64c"]) / sim_rate
+met = "met" if ratio >= 100 else "not met"
+print(f"goal: camera at 64 envs >= 100x the simulator's single-env rate: {ratio:.0f}x, {met}")

@@ -165,13 +165,24 @@ def make_collector(policy, obs: str, num_envs: int, steps: int) -> Collector:
 
 
 print("\n## Collector step at 64 envs: RationalMixPolicy vs the same learner alone\n")
-print("| obs | learner alone (frames/s) | RationalMixPolicy (frames/s) | overhead |")
-print("|---|---|---|---|")
+print(
+    "The middle column also runs the teacher on every row (its gate and its action) but no "
+    "rule: what is left between it and RationalMixPolicy is the mixing's own cost.\n"
+)
+print(
+    "| obs | learner alone (frames/s) | learner + teacher, no rule | RationalMixPolicy | "
+    "overhead | of which the teacher |"
+)
+print("|---|---|---|---|---|---|")
 for obs, learner in [("state", make_state_learner(STATE_DIM)), ("camera", make_camera_learner())]:
     learner.to(DEVICE)
     steps = 64 if obs == "state" else 16
+    teacher = PurePursuitTeacher(sticky=False)
     collectors = {
         "alone": make_collector(TensorDictSequential(learner, LearnerActs()), obs, 64, steps),
+        "teacher": make_collector(
+            TensorDictSequential(learner, teacher, LearnerActs()), obs, 64, steps
+        ),
         "mixed": make_collector(RationalMixPolicy(PurePursuitTeacher(), learner), obs, 64, steps),
     }
     its = {name: iter(c) for name, c in collectors.items()}
@@ -180,7 +191,11 @@ for obs, learner in [("state", make_state_learner(STATE_DIM)), ("camera", make_c
         c.shutdown()
     fps = {name: 64 * steps / sec for name, sec in t.items()}
     overhead = fps["alone"] / fps["mixed"] - 1
-    print(f"| {obs} | {fps['alone']:,.0f} | {fps['mixed']:,.0f} | {overhead * 100:+.1f}% |")
+    teacher_share = fps["alone"] / fps["teacher"] - 1
+    print(
+        f"| {obs} | {fps['alone']:,.0f} | {fps['teacher']:,.0f} | {fps['mixed']:,.0f} | "
+        f"{overhead * 100:+.1f}% | {teacher_share * 100:+.1f}% |"
+    )
     goal(f"mixing overhead at 64 envs ({obs}): <= 5%", f"{overhead * 100:+.1f}%", overhead <= 0.05)
 
 # ------------------------------------------------------------------------- env steps/s

@@ -111,3 +111,25 @@ class TestCarRacing:
         assert [r["episode"] for r in rows] == ["0", "1"]
         assert rows[0]["interventions"] == "40"
         assert rows[0]["safety_violations"] != ""  # CarRacing writes out_of_bounds
+
+
+class TestTable1Jobs:
+    @pytest.mark.slow
+    def test_jobs_give_the_counts_of_one_job_at_the_same_threads(self, tmp_path):
+        script = EXAMPLES.parent / "benchmarks" / "table1.py"
+        short = ["--algorithms", "upms,dagger", "--seeds", "2", "--episodes", "2"]
+        short += ["--horizon", "32", "--epochs", "1", "--eval-horizon", "16", "--eval-envs", "1"]
+        rows = {}
+        for name, extra in [("jobs2", ["--jobs", "2"]), ("serial", ["--threads", "1"])]:
+            proc = subprocess.run(
+                [sys.executable, str(script), *short, *extra, "--out", str(tmp_path / name)],
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
+            assert proc.returncode == 0, proc.stderr[-4000:]
+            assert "4 runs in" in proc.stdout
+            rows[name] = read_rows(tmp_path / name / "metrics.csv")
+        assert len(rows["jobs2"]) == 8  # 2 algorithms x 2 seeds x 2 episodes
+        assert rows["jobs2"] == rows["serial"]
