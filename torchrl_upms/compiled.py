@@ -1,4 +1,4 @@
-"""compile_or_eager: ``torch.compile`` a hot function, and fall back to eager if it fails.
+"""CompiledOrEager: ``torch.compile`` a hot function, and fall back to eager if it fails.
 
 Compilation fails on some machines (no C++ compiler for the CPU backend, an unsupported op in
 a new torch): the first call then warns once, naming the function and the error, and every

@@ -81,7 +81,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         texture_resolution: texture pixels per metre.
         compile_signals: run the step's lane measurements, pose check and state vector
             through ``torch.compile`` (:class:`~torchrl_upms.compiled.CompiledOrEager`: eager
-            if it fails): about 2x the state steps/s at 256 envs, 1.7x at one env, +9% with
+            if it fails): about 1.8x the state steps/s at 256 envs, 1.7x at one env, +12% with
             the camera at 64 (``benchmarks/RESULTS.md``), for ~15 s of compilation in a fresh
             process (less from the compile cache). Values equal eager up to float rounding,
             so a seed's counts are not the eager env's. (TorchRL's own ``compile=True``
@@ -159,7 +159,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
             self._measure = CompiledOrEager(self._measure, "LaneSignals.measure")
             self._valid_pose = CompiledOrEager(self._valid_pose, "TileMap.valid_pose")
             self._state_vector = CompiledOrEager(self._state_vector, "LaneSignals.state_vector")
-            # Not the camera: a compiled grid_sample ran 20% slower than ATen's (measured).
+            # Not the camera render: compiled, it ran no faster than ATen's grid_sample.
         self.starts = StartPoses(self.signals, n, dev, seed)
         self.rng = self.starts.rng
         self._make_spec()
