@@ -58,15 +58,22 @@ class TeacherQuery:
         """The actions, asking the teacher on the ``mask`` rows not asked yet."""
         td = self.tensordict
         new = mask.reshape(td.batch_size) & ~self.asked
-        if bool(new.any()):
-            if self.lazy:
-                rows = select_rows(td, getattr(self.teacher, "action_in_keys", None), new)
-                values = self.teacher.action_step(rows).get(keys.TEACHER_ACTION)
-            else:
-                full = td.get(keys.TEACHER_ACTION, None)
-                if full is None:
-                    raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
-                values = full[new]
+        if not bool(new.any()):
+            return self.actions
+        every = bool(new.all())  # every row (one env, DAgger...): no row indexing
+        if self.lazy:
+            in_keys = getattr(self.teacher, "action_in_keys", None)
+            rows = td.select(*in_keys, strict=False) if every and in_keys is not None else None
+            rows = select_rows(td, in_keys, new) if rows is None else rows
+            values = self.teacher.action_step(rows).get(keys.TEACHER_ACTION)
+        else:
+            values = td.get(keys.TEACHER_ACTION, None)
+            if values is None:
+                raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
+            values = values if every else values[new]
+        if every:
+            self.actions.copy_(values.reshape(self.actions.shape))
+        else:
             self.actions[new] = values.to(self.actions.dtype).reshape(self.actions[new].shape)
-            self.asked = self.asked | new
+        self.asked = self.asked | new
         return self.actions
