@@ -70,6 +70,11 @@ def parse_args() -> argparse.Namespace:
         help="CNN MC dropout in the dense head only (fast) or the whole net",
     )
     parser.add_argument("--explorer", default="uniform", choices=[*EXPLORERS, *LANE_EXPLORERS])
+    parser.add_argument(
+        "--compile-signals",
+        action="store_true",
+        help="compile the built-in env's lane measurements (faster; counts differ by rounding)",
+    )
     parser.add_argument("--out", default="runs/lane_following")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
     parser.add_argument(
@@ -82,6 +87,8 @@ def parse_args() -> argparse.Namespace:
     args = parser.parse_args()
     require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
+    if args.compile_signals and args.env != "lane":
+        parser.error("--compile-signals is an option of the built-in env (--env lane)")
     # An unknown or empty name: exit 2, the known names listed.
     args.algorithms = algorithms_flag(parser, args.algorithm)
     return args
@@ -111,9 +118,17 @@ def main() -> None:
             print(f"\n== {name}, seed {seed}: {make_algorithm(name).description}")
             print(per_episode_table({}, 0, header=True))
             torch.manual_seed(seed)  # the learner's initial weights
-            env = make_env(args.env, args.map, num_envs=args.num_envs, obs=args.obs, seed=seed)
+            fast = {"compile_signals": args.compile_signals}
+            env = make_env(
+                args.env, args.map, num_envs=args.num_envs, obs=args.obs, seed=seed, **fast
+            )
             eval_env = make_env(
-                args.env, args.map, num_envs=args.eval_envs, obs=args.obs, seed=seed + 10_000
+                args.env,
+                args.map,
+                num_envs=args.eval_envs,
+                obs=args.obs,
+                seed=seed + 10_000,
+                **fast,
             )
             run = f"{name}-seed{seed}"
             script = make_teacher(args.env, args.map)

@@ -352,3 +352,12 @@ class TestMake:
             make_env("carla", "udem1")
         with pytest.raises(ValueError, match="only has a camera"):
             make_env("duckietown", "udem1", obs="state")
+
+    def test_compile_signals_reaches_the_built_in_env(self):
+        from torchrl_upms.envs.make import make_env
+
+        env = make_env("lane", "udem1", num_envs=2, obs="state", compile_signals=True)
+        assert env.base_env.compiled and isinstance(env.base_env._measure, CompiledOrEager)
+        assert not make_env("lane", "udem1", obs="state").base_env.compiled
+        with pytest.raises(ValueError, match="compile_signals=True.*'duckietown'"):
+            make_env("duckietown", "udem1", compile_signals=True)

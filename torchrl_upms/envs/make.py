@@ -36,10 +36,14 @@ def make_env(
     obs: str = "camera",
     seed: int | None = None,
     max_steps: int | None = None,
+    compile_signals: bool = False,
 ) -> TransformedEnv:
     """``LaneFollowingEnv`` (``"lane"``) or the real simulator (``"duckietown"``, camera only;
-    several simulators in a ``SerialEnv``), with the teacher's state primer."""
+    several simulators in a ``SerialEnv``), with the teacher's state primer.
+    ``compile_signals`` is ``LaneFollowingEnv``'s (the built-in env only)."""
     _check(kind)
+    if compile_signals and kind != "lane":
+        raise ValueError(f"compile_signals=True is an option of the built-in env, not {kind!r}.")
     if kind == "duckietown":
         if obs != "camera":
             raise ValueError(f"obs={obs!r}: the Duckietown simulator only has a camera.")
@@ -54,7 +58,9 @@ def make_env(
 
         env = make_duckietown_env(map_name, seed=seed, num_envs=num_envs)
     else:
-        env = LaneFollowingEnv(map_name, num_envs=num_envs, obs=obs, seed=seed)
+        env = LaneFollowingEnv(
+            map_name, num_envs=num_envs, obs=obs, seed=seed, compile_signals=compile_signals
+        )
     env = with_teacher_state(env)
     if max_steps is not None:
         env.append_transform(StepCounter(max_steps))
