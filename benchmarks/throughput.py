@@ -2,7 +2,7 @@
 
 Every comparison is measured side by side in one run and printed as markdown tables.
 
-    python benchmarks/throughput.py               # everything (about 4 minutes on 2 cores)
+    python benchmarks/throughput.py               # everything (about 75 s on 2 cores)
     python benchmarks/throughput.py --quick       # fewer rounds
     python benchmarks/throughput.py --device cuda # envs and learners on a GPU
 
