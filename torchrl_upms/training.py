@@ -22,16 +22,17 @@ from torchrl.record.loggers import Logger
 
 from torchrl_upms.aggregation import AggregatedDataset
 from torchrl_upms.algorithms import Algorithm, make_algorithm
-from torchrl_upms.checkpoint import Checkpointer, RngStates
 from torchrl_upms.collectors import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
-from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses, find_start_pose_env
+from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
 from torchrl_upms.episode_models import episode_models, module_device
 from torchrl_upms.evaluation import Evaluation
 from torchrl_upms.explorers import make_explorer
 from torchrl_upms.loggers import make_logger
 from torchrl_upms.losses import ImitationLoss
 from torchrl_upms.metrics import EpisodeTally, log_row
+from torchrl_upms.run_checkpoint import RunCheckpoint
+from torchrl_upms.training_phase import train_epochs
 
 
 class InteractiveTrainer:
@@ -121,6 +122,18 @@ class InteractiveTrainer:
             learner.in_keys, rows, self.algorithm, config, device=module_device(learner)
         )
         self.metrics: list[dict[str, Any]] = []
+        self.checkpoint = None
+        if config.checkpoint_dir is not None:
+            self.checkpoint = RunCheckpoint(
+                config.checkpoint_dir,
+                self.algorithm.name,
+                learner=learner,
+                optimizer=self.optimizer,
+                dataset=self.dataset,
+                teacher=teacher,
+                models=self.models,
+                envs=[None if backend.remote else self.env, eval_env],  # workers keep theirs
+            )
         self.episode_hooks: list[Callable[[dict], None]] = []
         self.training_hooks: list[Callable[[int, int], None]] = []
         self.stop_requested = False
@@ -157,13 +170,12 @@ class InteractiveTrainer:
                 env, seed, local = self.env, None, None
             kwargs = {"horizon": self.config.horizon, "backend": self.backend, "seed": seed}
             self._collector = InteractiveCollector(env, self.policy, local_env=local, **kwargs)
-        checkpointer = self._checkpointer()
-        resumable = resume and checkpointer is not None and checkpointer.exists()
+        resumable = resume and self.checkpoint is not None and self.checkpoint.exists()
         start = self.load_checkpoint() + 1 if resumable else 0
         for episode in episode_range(self.config, start, self.algorithm.name):
             row = self._run_episode(episode)
             self.metrics.append(row)
-            if checkpointer is not None:
+            if self.checkpoint is not None:
                 self.save_checkpoint(episode)
             log_row(self.logger, row, episode)
             for hook in self.episode_hooks:
@@ -191,50 +203,25 @@ class InteractiveTrainer:
 
     def fit(self) -> float | None:
         """Trains the learner on every aggregated row for ``epochs`` epochs; the mean loss."""
-        self.learner.train()
-        total, count = 0.0, 0
-        epochs, size = self.config.epochs, self.config.batch_size
-        phase = epochs * -(-len(self.dataset) // size)  # minibatches in this phase
-        for done, batch in enumerate(self.dataset.epochs(epochs, size), 1):
-            loss = self.loss(batch)["loss_imitation"]
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            total, count = total + float(loss.detach()) * len(batch), count + len(batch)
-            for hook in self.training_hooks:
-                hook(done, phase)
-        return total / count if count else None
+        epochs, size, hooks = self.config.epochs, self.config.batch_size, self.training_hooks
+        return train_epochs(
+            self.dataset, self.loss, self.optimizer, epochs=epochs, batch_size=size, hooks=hooks
+        )
 
     # ------------------------------------------------------------ checkpoint
-    def _checkpointer(self) -> Checkpointer | None:
-        if self.config.checkpoint_dir is None:
-            return None
-        envs = [None if self.backend.remote else self.env, self.eval_env]  # workers keep theirs
-        rngs = RngStates([p for p in map(find_start_pose_env, envs) if p is not None])
-        parts = {"learner": self.learner, "optimizer": self.optimizer, "rngs": rngs}
-        if isinstance(self.teacher, torch.nn.Module):  # a teacher with state (its generator)
-            parts["teacher"] = self.teacher
-        if self.models:
-            parts["models"] = self.models
-        path = Path(self.config.checkpoint_dir) / "checkpoint"
-        return Checkpointer(path, parts, {"dataset": self.dataset})
-
     def save_checkpoint(self, episode: int) -> Path:
         """Writes the state after ``episode`` atomically (learner, optimizer, rows, RNGs)."""
-        meta = {"algorithm": self.algorithm.name, "metrics": self.metrics}
-        return self._checkpointer().save(episode=episode, **meta)
+        return self._require_checkpoint().save(episode, self.metrics)
 
     def load_checkpoint(self) -> int:
         """Restores the last complete checkpoint; returns the episode it was written after."""
-        checkpointer = self._checkpointer()
-        saved = checkpointer.peek()
-        if saved["algorithm"] != self.algorithm.name:
-            raise ValueError(
-                f"The checkpoint at {checkpointer.path} is of {saved['algorithm']!r}, not "
-                f"{self.algorithm.name!r}."
-            )
-        self.metrics = list(checkpointer.load()["metrics"])
-        return int(saved["episode"])
+        episode, self.metrics = self._require_checkpoint().load()
+        return episode
+
+    def _require_checkpoint(self) -> RunCheckpoint:
+        if self.checkpoint is None:
+            raise ValueError("This trainer has no checkpoint_dir: nothing to save or load.")
+        return self.checkpoint
 
     def close(self) -> None:
         """Stops the collector."""
