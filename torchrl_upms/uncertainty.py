@@ -104,9 +104,9 @@ def _flatten_batch(x: torch.Tensor, ndim: int) -> torch.Tensor:
     return x.reshape(-1, *x.shape[ndim:])
 
 
-def has_dropout(module: nn.Module) -> bool:
-    """True if ``module`` holds a dropout layer (any ``p``)."""
-    return any(isinstance(m, nn.modules.dropout._DropoutNd) for m in module.modules())
+def dropout_layers(module: nn.Module) -> list[nn.Module]:
+    """The dropout layers ``module`` holds (any ``p``)."""
+    return [m for m in module.modules() if isinstance(m, nn.modules.dropout._DropoutNd)]
 
 
 def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
@@ -125,12 +125,23 @@ def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
         return []
     prefix = []
     for layer in module:
-        if has_dropout(layer) or any(
+        if dropout_layers(layer) or any(
             isinstance(m, nn.modules.batchnorm._NormBase) for m in layer.modules()
         ):
             break
         prefix.append(layer)
     return prefix
+
+
+def _chain(layers: list[nn.Module]):
+    """The layers applied one after the other (a slice of a Sequential, not re-registered)."""
+
+    def run(x: torch.Tensor) -> torch.Tensor:
+        for layer in layers:
+            x = layer(x)
+        return x
+
+    return run
 
 
 class MCDropoutUncertainty(_UncertaintyBase):
@@ -201,7 +212,7 @@ class MCDropoutUncertainty(_UncertaintyBase):
             raise ValueError(f"num_samples must be >= 1, got {num_samples}.")
         if chunk_elements is not None and chunk_elements < 1:
             raise ValueError(f"chunk_elements must be >= 1 or None, got {chunk_elements}.")
-        dropouts = [m for m in module.modules() if isinstance(m, nn.modules.dropout._DropoutNd)]
+        dropouts = dropout_layers(module)
         if require_dropout and not any(m.p > 0 for m in dropouts):
             raise ValueError(
                 f"MCDropoutUncertainty needs dropout (p > 0) in `module`; "
@@ -240,7 +251,7 @@ class MCDropoutUncertainty(_UncertaintyBase):
         if s == 1:
             out = self.module(*feats)
             return out.reshape(1, *batch, out.shape[-1])
-        layers = None
+        stochastic = self.module
         if self._split and len(feats) == 1:  # the deterministic layers, once per row
             layers = list(self.module)
             x, n = feats[0], feats[0].shape[0]
@@ -248,23 +259,15 @@ class MCDropoutUncertainty(_UncertaintyBase):
                 x = torch.cat([x, x[:1].expand(MIN_GEMM_ROWS - n, *x.shape[1:])])
             for layer in layers[: self._split]:
                 x = layer(x)
-            feats, layers = [x[:n]], layers[self._split :]
+            feats, rest = [x[:n]], layers[self._split :]
+            stochastic = _chain(rest)
         feats = [x.expand(s, *x.shape).reshape(-1, *x.shape[1:]) for x in feats]
         rows = feats[0].shape[0]
-        per_row = max(1, feats[0][:1].numel())
         step = rows
         if self.chunk_elements is not None:
-            step = max(MIN_GEMM_ROWS, self.chunk_elements // per_row)
-        outs = []
-        for start in range(0, rows, step):  # chunks in order: the same masks as one forward
-            chunk = [x[start : start + step] for x in feats]
-            if layers is None:
-                outs.append(self.module(*chunk))
-            else:
-                y = chunk[0]
-                for layer in layers:
-                    y = layer(y)
-                outs.append(y)
+            step = max(MIN_GEMM_ROWS, self.chunk_elements // max(1, feats[0][:1].numel()))
+        # Chunks in order: their masks are drawn one after the other from the same generator.
+        outs = [stochastic(*[x[i : i + step] for x in feats]) for i in range(0, rows, step)]
         out = outs[0] if len(outs) == 1 else torch.cat(outs)
         return out.reshape(s, *batch, out.shape[-1])
 

@@ -152,7 +152,6 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
             self.camera = GroundCamera(
                 self.map, self.camera_size, texture_resolution=texture_resolution, device=dev
             )
-        self.compiled = bool(compile_signals)
         self._measure, self._valid_pose = self.signals.measure, self.map.valid_pose
         self._state_vector = self.signals.state_vector
         if compile_signals:  # per env: the map and its methods may be shared with other envs
@@ -177,6 +176,11 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         self.reward_spec = Unbounded(shape=(*b, 1), device=dev)
         self.done_spec = done_spec(b, dev)
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the lane measurements go through ``torch.compile`` (``compile_signals``)."""
+        return isinstance(self._measure, CompiledOrEager)
+
     # ------------------------------------------------------------ reset, step
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self.num_envs
@@ -192,7 +196,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
                 self._gain[idx] = 0.7 + 0.6 * u[:, 0]
                 self._bias[idx] = 0.15 * (u[:, 1] - 0.5)
         false = torch.zeros(n, 1, dtype=torch.bool, device=self.device)
-        out = self._observe(self.signals.measure(self._pos, self._angle))
+        out = self._observe(self._measure(self._pos, self._angle))
         for key in (keys.PENALTY, keys.OUT_OF_BOUNDS, keys.DONE, keys.TERMINATED, keys.TRUNCATED):
             out.set(key, false.clone())
         return out

@@ -15,9 +15,15 @@ from torchrl_upms.contracts import LazyTeacher
 def select_rows(
     tensordict: TensorDictBase, in_keys: Sequence[NestedKey] | None, mask: torch.Tensor
 ) -> TensorDictBase:
-    """``tensordict[mask]``, indexing only ``in_keys`` (every entry when None)."""
+    """``tensordict[mask]``, indexing only ``in_keys`` (every entry when None).
+
+    With ``in_keys`` and a mask of every row, the selection flattened to ``[N]`` is returned
+    instead: the same values, with no row copied (one env, DAgger's every-row queries).
+    """
     if in_keys is not None:
         tensordict = tensordict.select(*in_keys, strict=False)
+        if bool(mask.all()):
+            return tensordict.reshape(-1)
     return tensordict[mask]
 
 
@@ -62,9 +68,7 @@ class TeacherQuery:
             return self.actions
         every = bool(new.all())  # every row (one env, DAgger...): no row indexing
         if self.lazy:
-            in_keys = getattr(self.teacher, "action_in_keys", None)
-            rows = td.select(*in_keys, strict=False) if every and in_keys is not None else None
-            rows = select_rows(td, in_keys, new) if rows is None else rows
+            rows = select_rows(td, getattr(self.teacher, "action_in_keys", None), new)
             values = self.teacher.action_step(rows).get(keys.TEACHER_ACTION)
         else:
             values = td.get(keys.TEACHER_ACTION, None)
