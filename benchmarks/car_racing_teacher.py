@@ -16,8 +16,9 @@ import time
 import torch
 
 from torchrl_upms import keys
-from torchrl_upms.envs import car_racing, lane_keys  # noqa: E402
+from torchrl_upms.envs import car_racing  # noqa: E402
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
+from torchrl_upms.envs.lane import keys as lane_keys  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--seeds", type=int, default=20)

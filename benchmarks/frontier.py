@@ -51,13 +51,13 @@ from pathlib import Path
 
 import torch
 
-from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.allocator import keep_freed_memory
+from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
-from torchrl_upms.evaluation import evaluate
-from torchrl_upms.metrics import write_metrics_csv
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.record.reports import write_metrics_csv
+from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 GRID: dict[str, tuple[str, tuple[float, ...]]] = {
     "dagger": ("p", (0.5, 0.8, 0.9, 0.95, 0.99)),
@@ -101,9 +101,9 @@ class Recipe:
 
 def lane_recipe(kind: str, obs: str, map_name: str = "udem1") -> Recipe:
     from torchrl_upms.envs import LaneEvalMetrics, load_map
-    from torchrl_upms.envs.lane_signals import STATE_DIM
+    from torchrl_upms.envs.lane.signals import STATE_DIM
     from torchrl_upms.envs.make import make_env, make_teacher
-    from torchrl_upms.models import make_camera_learner, make_state_learner
+    from torchrl_upms.modules.models import make_camera_learner, make_state_learner
 
     laps = LaneEvalMetrics(load_map(map_name))
 
@@ -133,7 +133,7 @@ def lane_recipe(kind: str, obs: str, map_name: str = "udem1") -> Recipe:
 
 def pendulum_recipe() -> Recipe:
     from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-    from torchrl_upms.models import make_state_learner
+    from torchrl_upms.modules.models import make_state_learner
 
     eval_env = make_pendulum_env(num_envs=8)
 
@@ -164,7 +164,7 @@ def pendulum_recipe() -> Recipe:
 
 def car_racing_recipe() -> Recipe:
     from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
-    from torchrl_upms.models import make_camera_learner
+    from torchrl_upms.modules.models import make_camera_learner
 
     eval_env = make_car_racing_env((64, 64), max_episode_steps=1000)
 

@@ -27,15 +27,15 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import torch
 from torchrl.envs.utils import step_mdp
 
-from torchrl_upms.algorithms import make_algorithm
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.envs import make_env
 from torchrl_upms.human.input import InputState, ScriptedInput
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.human.session import TeachingSession
 from torchrl_upms.human.teacher import HumanTeacher
-from torchrl_upms.models import make_camera_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--algorithm", default="upms")
@@ -76,7 +76,7 @@ def bare_loop() -> float:
 
 
 def _explorer(env):
-    from torchrl_upms.explorers import make_explorer
+    from torchrl_upms.modules.explorers import make_explorer
 
     return make_explorer("uniform", env.action_spec)
 

@@ -92,12 +92,12 @@ if args.worker:  # imitation's side, in its own venv: one timed round per line r
 
 import torch  # noqa: E402
 
-from torchrl_upms.algorithms import make_algorithm  # noqa: E402
-from torchrl_upms.allocator import keep_freed_memory  # noqa: E402
-from torchrl_upms.collectors import InteractiveCollector  # noqa: E402
+from torchrl_upms._utils.allocator import keep_freed_memory  # noqa: E402
+from torchrl_upms.collectors.interactive import InteractiveCollector  # noqa: E402
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher  # noqa: E402
-from torchrl_upms.explorers import make_explorer  # noqa: E402
-from torchrl_upms.models import make_state_learner  # noqa: E402
+from torchrl_upms.modules.explorers import make_explorer  # noqa: E402
+from torchrl_upms.modules.models import make_state_learner  # noqa: E402
+from torchrl_upms.trainers.algorithms import make_algorithm  # noqa: E402
 
 keep_freed_memory()  # reuse freed activations (no page faults per step)
 if args.threads:

@@ -22,12 +22,12 @@ from collections import defaultdict
 
 import torch
 
-from torchrl_upms.allocator import keep_freed_memory
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.collectors.interactive import InteractiveCollector
 from torchrl_upms.envs import LaneEvalMetrics, load_map, make_env, make_teacher
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
-from torchrl_upms.models import make_camera_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--algorithm", default="upms")

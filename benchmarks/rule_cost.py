@@ -7,9 +7,9 @@ import time
 
 import torch
 
-from torchrl_upms.algorithms import make_algorithm
 from torchrl_upms.envs import make_env, make_teacher
-from torchrl_upms.models import make_camera_learner
+from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.trainers.algorithms import make_algorithm
 
 torch.set_num_threads(2)
 env = make_env("lane", "udem1", num_envs=1, obs="camera", seed=0)

@@ -23,15 +23,15 @@ import time
 
 import torch
 
-from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.collectors.local_ray import start_local_ray
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.explorers import UniformExplorer
-from torchrl_upms.local_ray import start_local_ray
-from torchrl_upms.metrics import EpisodeTally
-from torchrl_upms.models import make_camera_learner, make_state_learner
+from torchrl_upms.modules.explorers import UniformExplorer
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
+from torchrl_upms.record.reports import EpisodeTally
+from torchrl_upms.trainers.algorithms import make_algorithm
 
 
 def main() -> None:

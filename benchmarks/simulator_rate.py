@@ -21,8 +21,8 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.envs.duckietown_compat import apply_numpy_shim
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.envs.lane.env import LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--steps", type=int, default=600)

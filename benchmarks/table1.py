@@ -35,22 +35,22 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from torchrl_upms.algorithms import TABLE_ORDER, parse_algorithms
-from torchrl_upms.allocator import keep_freed_memory
+from torchrl_upms._utils.allocator import keep_freed_memory
 from torchrl_upms.config import add_flags, from_flags
 from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
-from torchrl_upms.metrics import (
+from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.record.reports import (
     plot_fig3,
     read_metrics_csv,
     summarize,
     summary_markdown,
     write_metrics_csv,
 )
-from torchrl_upms.models import make_camera_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.trainers.algorithms import TABLE_ORDER, parse_algorithms
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--env", default="lane", choices=["lane", "duckietown"])

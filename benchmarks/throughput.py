@@ -26,10 +26,10 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
-from torchrl_upms.allocator import keep_freed_memory
-from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
-from torchrl_upms.models import make_camera_learner, make_state_learner
+from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.envs.lane.env import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--quick", action="store_true")

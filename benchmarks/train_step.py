@@ -3,7 +3,7 @@
 Each variant runs in a fresh process (the allocator setting is process-wide), the variants
 interleaved round by round; the median of the rounds is printed, each round the median of
 100 steps after 20 of warm-up. Variants: plain eager; with
-:func:`~torchrl_upms.allocator.keep_freed_memory`; then, with it, one torch thread (what each
+:func:`~torchrl_upms._utils.allocator.keep_freed_memory`; then, with it, one torch thread (what each
 of ``table1.py --jobs 2`` gets), bf16 autocast, and ``torch.compile`` of the whole step. Only
 the allocator keeps the numbers bit for bit; the others are measured to say what they would
 buy.
@@ -36,12 +36,12 @@ VARIANTS = {
 if args.variant is not None:  # one measurement, in its own process
     flags = VARIANTS[args.variant]
     if "allocator" in flags:
-        from torchrl_upms.allocator import keep_freed_memory
+        from torchrl_upms._utils.allocator import keep_freed_memory
 
         keep_freed_memory()
     import torch
 
-    from torchrl_upms.models import make_camera_learner
+    from torchrl_upms.modules.models import make_camera_learner
 
     if "one-thread" in flags:
         torch.set_num_threads(1)

@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
-from torchrl_upms.envs import lane_keys  # noqa: E402
-from torchrl_upms.envs.lane_following import LaneFollowingEnv  # noqa: E402
+from torchrl_upms.envs.lane import keys as lane_keys  # noqa: E402
+from torchrl_upms.envs.lane.env import LaneFollowingEnv  # noqa: E402
 
 here = Path(__file__).parent
 env = LaneFollowingEnv("udem1", num_envs=4, camera_size=(120, 160), seed=0)

@@ -25,8 +25,10 @@ from pathlib import Path
 import torch
 
 from torchrl_upms import keys
-from torchrl_upms.algorithms import algorithm_names, algorithms_flag
-from torchrl_upms.allocator import keep_freed_memory
+from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.cli.teaching import Teaching, add_teacher_flags, check_teacher_flags
+from torchrl_upms.collectors.evaluation import evaluate
+from torchrl_upms.collectors.local_ray import start_local_ray
 from torchrl_upms.config import (
     BackendConfig,
     TrainerConfig,
@@ -35,13 +37,11 @@ from torchrl_upms.config import (
     require_positive,
 )
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.evaluation import evaluate
-from torchrl_upms.human.cli import Teaching, add_teacher_flags, check_teacher_flags
 from torchrl_upms.human.mapping import CommandMapping
-from torchrl_upms.local_ray import start_local_ray
-from torchrl_upms.metrics import write_metrics_csv
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.record.reports import write_metrics_csv
+from torchrl_upms.trainers.algorithms import algorithm_names, algorithms_flag
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 
 def main() -> None:

@@ -9,8 +9,6 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded
 
 from torchrl_upms import UniformExplorer, keys
-from torchrl_upms.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.algorithms import REGISTRY, TABLE_ORDER, algorithm_names, make_algorithm
 from torchrl_upms.mixing import (
     AggreVaTePolicy,
     BetaMixPolicy,
@@ -19,7 +17,9 @@ from torchrl_upms.mixing import (
     RationalMixPolicy,
     TakeoverPolicy,
 )
-from torchrl_upms.teachers import GatedTeacher, TeacherBase
+from torchrl_upms.modules.teachers import GatedTeacher, TeacherBase
+from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
+from torchrl_upms.trainers.algorithms import REGISTRY, TABLE_ORDER, algorithm_names, make_algorithm
 
 PAPER = list(TABLE_ORDER)
 

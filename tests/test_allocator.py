@@ -8,7 +8,7 @@ import pytest
 PROBE = """
 import resource, sys, torch
 if sys.argv[1] == "tuned":
-    from torchrl_upms.allocator import keep_freed_memory
+    from torchrl_upms._utils.allocator import keep_freed_memory
     assert keep_freed_memory()
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt

@@ -14,13 +14,13 @@ from torch import nn
 from torchrl.envs import SerialEnv
 
 from torchrl_upms import BackendConfig, InteractiveTrainer, MCDropoutUncertainty, keys
-from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.collectors.local_ray import start_local_ray
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.local_ray import start_local_ray
-from torchrl_upms.metrics import EPISODE_METRICS, EpisodeTally
-from torchrl_upms.models import make_camera_learner
+from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.record.reports import EPISODE_METRICS, EpisodeTally
+from torchrl_upms.trainers.algorithms import make_algorithm
 
 HORIZON = 40
 

@@ -8,12 +8,12 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from torchrl_upms import RationalMixPolicy, confidence, keys, rational_weights
-from torchrl_upms.algorithms import parse_algorithms
 from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.envs import make_env, make_teacher
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer
-from torchrl_upms.uncertainty import MCDropoutUncertainty
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.modules.uncertainty import MCDropoutUncertainty
+from torchrl_upms.trainers.algorithms import parse_algorithms
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 NAN, INF = float("nan"), float("inf")
 
@@ -122,7 +122,7 @@ class TestArguments:
 
     @pytest.mark.parametrize("camera", [False, True])
     def test_the_factories_allow_dropout_zero_on_purpose(self, camera):
-        from torchrl_upms.models import make_camera_learner
+        from torchrl_upms.modules.models import make_camera_learner
 
         learner = make_camera_learner(dropout=0.0) if camera else make_state_learner(7, dropout=0.0)
         assert learner.num_samples >= 1  # a deterministic learner (U_L = 0), asked for
@@ -220,7 +220,7 @@ class TestLoggers:
     def test_unknown_and_missing_loggers(self):
         import importlib.util
 
-        from torchrl_upms.loggers import make_logger
+        from torchrl_upms.record.loggers import make_logger
 
         with pytest.raises(ValueError, match="TrainerConfig.logger='neptune'"):
             TrainerConfig(logger="neptune")

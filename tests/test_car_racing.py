@@ -9,13 +9,14 @@ pytestmark = [pytest.mark.box2d, pytest.mark.timeout(600)]
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_upms import keys  # noqa: E402
-from torchrl_upms.envs import car_racing, lane_keys  # noqa: E402
+from torchrl_upms.envs import car_racing  # noqa: E402
 from torchrl_upms.envs.car_racing import (  # noqa: E402
     POINTS_AHEAD,
     TRACK_HALF_WIDTH,
     make_car_racing_env,
     make_car_racing_teacher,
 )
+from torchrl_upms.envs.lane import keys as lane_keys  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -15,15 +15,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from torchrl_upms.checkpoint import (
+from torchrl_upms.envs import make_env, make_teacher
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.trainers.checkpoint import (
     MANIFEST,
     CorruptCheckpointError,
     checkpoint_to_resume,
     write_checkpoint,
 )
-from torchrl_upms.envs import make_env, make_teacher
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 COUNTS = ("episode", "interventions", "teacher_steps", "learner_steps", "rows_added", "loss")
 
@@ -32,7 +32,7 @@ def trainer(ckpt: Path, episodes: int, obs: str = "state") -> InteractiveTrainer
     torch.manual_seed(0)
     env = make_env("lane", "udem1", num_envs=2, obs=obs, seed=0)
     if obs == "camera":
-        from torchrl_upms.models import make_camera_learner
+        from torchrl_upms.modules.models import make_camera_learner
 
         learner = make_camera_learner()
     else:

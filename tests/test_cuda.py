@@ -9,11 +9,11 @@ import pytest
 import torch
 
 from torchrl_upms import RationalMixPolicy, keys
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.collectors.interactive import InteractiveCollector
 from torchrl_upms.envs import LaneFollowingEnv, PurePursuitTeacher, with_teacher_state
-from torchrl_upms.explorers import make_explorer
-from torchrl_upms.models import make_camera_learner, make_state_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.explorers import make_explorer
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 CUDA = torch.device("cuda")

@@ -20,9 +20,9 @@ from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_upms import keys  # noqa: E402
-from torchrl_upms.envs import lane_keys  # noqa: E402
 from torchrl_upms.envs.duckietown import make_duckietown_env, make_duckietown_teacher  # noqa: E402
-from torchrl_upms.envs.lane_following import LaneFollowingEnv  # noqa: E402
+from torchrl_upms.envs.lane import keys as lane_keys  # noqa: E402
+from torchrl_upms.envs.lane.env import LaneFollowingEnv  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,9 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import TransformedEnv
 
 from torchrl_upms import keys, teacher_state_primer
-from torchrl_upms.algorithms import EXTENDED_ORDER, make_algorithm
-from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.envs.lane.env import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.episode_models import RowStore, episode_models
 from torchrl_upms.mixing import (
     CalibratedRationalMixPolicy,
     LazyDAggerPolicy,
@@ -22,10 +20,12 @@ from torchrl_upms.mixing import (
 )
 from torchrl_upms.mixing.calibration import HALF, UncertaintyCalibration
 from torchrl_upms.mixing.discrepancy import DiscrepancyClassifier
+from torchrl_upms.mixing.episode_models import RowStore, episode_models
 from torchrl_upms.mixing.safety_critic import SafetyCritic
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.teachers import GatedTeacher, graded_uncertainty
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.modules.teachers import GatedTeacher, graded_uncertainty
+from torchrl_upms.trainers.algorithms import EXTENDED_ORDER, make_algorithm
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 OBS_SPEC = Composite(observation=Unbounded(shape=(2,)))
 ACTION_SPEC = Bounded(-1.0, 1.0, shape=(2,))
@@ -208,7 +208,7 @@ class TestThriftyDAgger:
 
     @pytest.mark.parametrize("alpha_h", [0.1, 0.3])
     def test_thresholds_are_quantiles_of_the_aggregated_states(self, alpha_h):
-        from torchrl_upms.aggregation import AggregatedDataset
+        from torchrl_upms.trainers.aggregation import AggregatedDataset
 
         torch.manual_seed(0)
         learner = make_state_learner(2)
@@ -275,7 +275,7 @@ class TestCalibration:
         assert torch.equal(td[keys.MIX_SOURCE] == 0, td[keys.MIX_IMPOSSIBLE])
 
     def test_falls_back_to_the_aggregated_states(self):
-        from torchrl_upms.aggregation import AggregatedDataset
+        from torchrl_upms.trainers.aggregation import AggregatedDataset
 
         learner = make_state_learner(2)
         dataset = AggregatedDataset(["observation"], 512)

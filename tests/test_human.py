@@ -27,9 +27,9 @@ from torchrl_upms.human.session import TeachingSession, make_input
 from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import HumanTeacher
 from torchrl_upms.human.view import LiveView
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.teachers import GatedTeacher
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.modules.teachers import GatedTeacher
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 pygame = import_pygame()
 

@@ -10,11 +10,11 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_upms import RationalMixPolicy, keys, teacher_state_primer
-from torchrl_upms.compiled import CompiledOrEager
-from torchrl_upms.envs import lane_keys
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
-from torchrl_upms.models import make_camera_learner, make_state_learner
+from torchrl_upms._utils.compiled import CompiledOrEager
+from torchrl_upms.envs.lane import keys as lane_keys
+from torchrl_upms.envs.lane.env import LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
 
 MAPS = ["udem1", "loop_empty"]
 

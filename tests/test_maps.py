@@ -11,10 +11,16 @@ from pathlib import Path
 import pytest
 import torch
 
-from torchrl_upms.envs import texture
-from torchrl_upms.envs.heading import tangent_heading, tangent_right, wrap_angle
-from torchrl_upms.envs.maps import BUILTIN_MAPS, LanePose, TileMap, load_map, parse_map_yaml
-from torchrl_upms.envs.route import RouteProjection
+from torchrl_upms.envs.lane.maps import texture
+from torchrl_upms.envs.lane.maps.heading import tangent_heading, tangent_right, wrap_angle
+from torchrl_upms.envs.lane.maps.route import RouteProjection
+from torchrl_upms.envs.lane.maps.tile_map import (
+    BUILTIN_MAPS,
+    LanePose,
+    TileMap,
+    load_map,
+    parse_map_yaml,
+)
 
 DATA = Path(__file__).resolve().parent / "data"
 MAPS = ["udem1", "loop_empty"]
@@ -148,7 +154,7 @@ class TestResults:
 
 class TestLoading:
     def test_builtin_maps_are_the_packaged_files(self):
-        packaged = files("torchrl_upms.envs") / "maps_data"
+        packaged = files("torchrl_upms.envs.lane.maps") / "maps_data"
         names = {p.name[: -len(".yaml")] for p in packaged.iterdir() if p.name.endswith(".yaml")}
         assert names == set(BUILTIN_MAPS)
         for name in BUILTIN_MAPS:
@@ -157,7 +163,7 @@ class TestLoading:
 
     def test_yaml_roundtrip(self, tmp_path):
         yaml = pytest.importorskip("yaml")
-        text = (files("torchrl_upms.envs") / "maps_data" / "loop_empty.yaml").read_text()
+        text = (files("torchrl_upms.envs.lane.maps") / "maps_data" / "loop_empty.yaml").read_text()
         tiles, tile_size = parse_map_yaml(text)
         path = tmp_path / "my_loop.yaml"
         path.write_text(yaml.safe_dump({"tiles": tiles, "tile_size": tile_size}))
@@ -215,7 +221,8 @@ class TestLoading:
             for node in ast.walk(ast.parse(source))
             if isinstance(node, ast.ImportFrom) and node.module
         }
-        assert "torchrl_upms.envs.maps" not in imported and "torchrl_upms.envs.tiles" in imported
-        code = "import torchrl_upms.envs.texture"
+        assert "torchrl_upms.envs.lane.maps.tile_map" not in imported
+        assert "torchrl_upms.envs.lane.maps.tiles" in imported
+        code = "import torchrl_upms.envs.lane.maps.texture"
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert out.returncode == 0, out.stderr

@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_upms import keys
-from torchrl_upms.metrics import (
+from torchrl_upms.record.reports import (
     EpisodeTally,
     plot_fig3,
     read_metrics_csv,

@@ -6,6 +6,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_upms import keys
+from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.pendulum import (
     GATE_ANGLE,
     GATE_SPEED,
@@ -14,9 +15,8 @@ from torchrl_upms.envs.pendulum import (
     pendulum_should_intervene,
     pendulum_teacher_action,
 )
-from torchrl_upms.evaluation import evaluate
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 
 def teacher_rollout(num_envs: int, seed: int, steps: int = 200):

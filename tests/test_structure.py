@@ -26,10 +26,10 @@ from torchrl_upms import (
 )
 from torchrl_upms.contracts import LazyTeacher, TakeoverTeacher, find_start_pose_env
 from torchrl_upms.envs import LaneFollowingEnv, PurePursuitTeacher, with_teacher_state
-from torchrl_upms.envs.lane_signals import STATE_DIM
-from torchrl_upms.losses import ImitationLoss
+from torchrl_upms.envs.lane.signals import STATE_DIM
 from torchrl_upms.mixing import TakeoverPolicy
-from torchrl_upms.models import make_state_learner
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.trainers.losses import ImitationLoss
 
 PACKAGE = Path(torchrl_upms.__file__).parent
 

@@ -14,7 +14,7 @@ from torchrl_upms import (
     keys,
     teacher_state_primer,
 )
-from torchrl_upms.envs.lane_teacher import AuthorsLaneExplorer
+from torchrl_upms.envs.lane.teacher import AuthorsLaneExplorer
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 
 

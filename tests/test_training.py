@@ -5,17 +5,17 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from torchrl_upms import keys, teacher_state_primer
-from torchrl_upms.algorithms import algorithm_names, make_algorithm
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.collectors.evaluation import evaluate
+from torchrl_upms.collectors.interactive import InteractiveCollector
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import LaneEvalMetrics, load_map
-from torchrl_upms.envs.lane_following import STATE_DIM, LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
+from torchrl_upms.envs.lane.env import STATE_DIM, LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.evaluation import evaluate
-from torchrl_upms.explorers import UniformExplorer
-from torchrl_upms.models import make_camera_learner, make_state_learner
-from torchrl_upms.training import InteractiveTrainer
+from torchrl_upms.modules.explorers import UniformExplorer
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
+from torchrl_upms.trainers.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 
 def lane_env(num_envs=1, obs="state", seed=0):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from torchrl_upms.envs import LaneFollowingEnv
-from torchrl_upms.models import make_camera_learner, make_state_learner
-from torchrl_upms.video import FRAME_HEIGHT, record_evaluation
+from torchrl_upms.modules.models import make_camera_learner, make_state_learner
+from torchrl_upms.record.video import FRAME_HEIGHT, record_evaluation
 
 imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
 

@@ -11,11 +11,11 @@ import pytest
 from torchrl.envs import Transform
 
 from torchrl_upms import BackendConfig
-from torchrl_upms.algorithms import make_algorithm
-from torchrl_upms.collectors import InteractiveCollector
+from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.collectors.workers import WorkerDied, watch_workers
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.models import make_state_learner
-from torchrl_upms.workers import WorkerDied, watch_workers
+from torchrl_upms.modules.models import make_state_learner
+from torchrl_upms.trainers.algorithms import make_algorithm
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 

@@ -1,13 +1,9 @@
 """torchrl_upms: safe interactive imitation learning (UPMS) as TorchRL modules."""
 
 from torchrl_upms import keys
-from torchrl_upms.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.algorithms import Algorithm, algorithm_names, make_algorithm, register
-from torchrl_upms.collectors import InteractiveCollector, RationalSamplingCollector
+from torchrl_upms.collectors.evaluation import evaluate
+from torchrl_upms.collectors.interactive import InteractiveCollector, RationalSamplingCollector
 from torchrl_upms.config import BackendConfig, TrainerConfig
-from torchrl_upms.evaluation import evaluate
-from torchrl_upms.explorers import EXPLORERS, GaussianExplorer, UniformExplorer, make_explorer
-from torchrl_upms.losses import ImitationLoss
 from torchrl_upms.mixing import (
     Decision,
     MixPolicyBase,
@@ -16,14 +12,23 @@ from torchrl_upms.mixing import (
     confidence,
     rational_weights,
 )
-from torchrl_upms.teachers import (
+from torchrl_upms.modules.explorers import (
+    EXPLORERS,
+    GaussianExplorer,
+    UniformExplorer,
+    make_explorer,
+)
+from torchrl_upms.modules.teachers import (
     GatedTeacher,
     TeacherBase,
     teacher_state_primer,
     with_teacher_state,
 )
-from torchrl_upms.training import InteractiveTrainer
-from torchrl_upms.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
+from torchrl_upms.modules.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
+from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
+from torchrl_upms.trainers.algorithms import Algorithm, algorithm_names, make_algorithm, register
+from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 __all__ = [
     "EXPLORERS",

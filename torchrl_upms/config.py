@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 BACKENDS = ("direct", "process", "ray")
-LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")  # torchrl's loggers (torchrl_upms.loggers)
+# torchrl's loggers (torchrl_upms.record.loggers)
+LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 STORAGES = ("memory", "memmap")
 MAX_FRAMES_PER_BATCH = 16384
 EVAL_SEED_OFFSET = 100_000  # held-out evaluation starts: far from the training seeds

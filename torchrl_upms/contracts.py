@@ -9,10 +9,10 @@
   algorithm starts from the same ones) and whose start-pose generator can be checkpointed.
 * :class:`EvalMetricsFn`: env-specific evaluation extras (laps, lane error, ...) computed from
   the evaluation rollout, supplied by the env's side (as ``metrics`` in
-  :func:`~torchrl_upms.evaluation.evaluate`).
+  :func:`~torchrl_upms.collectors.evaluation.evaluate`).
 
 Examples:
-    >>> from torchrl_upms.teachers import GatedTeacher
+    >>> from torchrl_upms.modules.teachers import GatedTeacher
     >>> teacher = GatedTeacher(lambda td: td["observation"], lambda td: td["observation"] > 0)
     >>> isinstance(teacher, LazyTeacher), isinstance(teacher, TakeoverTeacher)
     (True, True)

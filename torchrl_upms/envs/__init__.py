@@ -7,12 +7,12 @@ Examples:
     (('lane', 'duckietown'), torch.Size([2]))
 """
 
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.lane_signals import LaneEvalMetrics, LaneSignals
-from torchrl_upms.envs.lane_teacher import LANE_EXPLORERS, AuthorsLaneExplorer, PurePursuitTeacher
+from torchrl_upms.envs.lane.env import LaneFollowingEnv
+from torchrl_upms.envs.lane.maps.tile_map import TileMap, load_map
+from torchrl_upms.envs.lane.signals import LaneEvalMetrics, LaneSignals
+from torchrl_upms.envs.lane.teacher import LANE_EXPLORERS, AuthorsLaneExplorer, PurePursuitTeacher
 from torchrl_upms.envs.make import ENV_KINDS, make_env, make_teacher
-from torchrl_upms.envs.maps import TileMap, load_map
-from torchrl_upms.teachers import with_teacher_state
+from torchrl_upms.modules.teachers import with_teacher_state
 
 __all__ = [
     "ENV_KINDS",

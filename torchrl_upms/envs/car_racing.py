@@ -35,9 +35,9 @@ from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform
 
 from torchrl_upms import keys
-from torchrl_upms.envs.heading import wrap_angle
-from torchrl_upms.envs.lane_keys import LANE_POSE
-from torchrl_upms.teachers import GatedTeacher, with_teacher_state
+from torchrl_upms.envs.lane.keys import LANE_POSE
+from torchrl_upms.envs.lane.maps.heading import wrap_angle
+from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
 
 ENV_ID = "CarRacing-v3"
 TRACK_AHEAD: NestedKey = ("track", "ahead")  # [K, 2] centre-line points ahead, car frame

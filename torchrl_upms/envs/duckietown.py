@@ -28,13 +28,13 @@ from torchrl.envs import EnvBase
 
 from torchrl_upms import keys
 from torchrl_upms.envs.duckietown_compat import apply_numpy_shim
-from torchrl_upms.envs.lane_following import RESPAWN_MODES, check_camera_size, done_spec
-from torchrl_upms.envs.lane_signals import LaneSignals
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
-from torchrl_upms.envs.maps import load_map
-from torchrl_upms.envs.robot import checked_action
-from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
-from torchrl_upms.envs.topdown import render_topdown
+from torchrl_upms.envs.lane.env import RESPAWN_MODES, check_camera_size, done_spec
+from torchrl_upms.envs.lane.maps.tile_map import load_map
+from torchrl_upms.envs.lane.robot import checked_action
+from torchrl_upms.envs.lane.signals import LaneSignals
+from torchrl_upms.envs.lane.start_poses import StartPoses, StartPosesMixin, reset_rows
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
+from torchrl_upms.envs.lane.topdown import render_topdown
 
 SIM_CAMERA = (120, 160)  # the simulator renders at this size; the learner sees camera_size
 YAW_GAIN = 4.0  # omega = 1 asks the simulator for angle 4 (its dynamics turn ~0.42 rad/s per unit)
@@ -52,13 +52,14 @@ class DuckietownSimEnv(StartPosesMixin, EnvBase):
     """One Duckietown simulator behind LaneFollowingEnv's keys (batch ``[1]``).
 
     The simulator moves the robot and renders the camera; :class:`LaneSignals` (shared with
-    :class:`~torchrl_upms.envs.lane_following.LaneFollowingEnv`) measures the lane keys on
+    :class:`~torchrl_upms.envs.lane.env.LaneFollowingEnv`) measures the lane keys on
     the simulator's pose, and :class:`StartPoses` schedules the starts: the env implements
     :class:`~torchrl_upms.contracts.StartPoseEnv`.
 
     Args:
-        map_name: a map both the simulator and :func:`~torchrl_upms.envs.maps.load_map` know
-            (``"udem1"``, ``"loop_empty"``).
+        map_name: a map both the simulator and
+            :func:`~torchrl_upms.envs.lane.maps.tile_map.load_map` know (``"udem1"``,
+            ``"loop_empty"``).
         camera_size: ``(H, W)`` of ``"pixels"`` (uint8 ``[1, H, W, 3]``), resized from the
             simulator's 120x160 with ``torch.nn.functional.interpolate`` (area).
         frame_skip: simulator steps per env step.

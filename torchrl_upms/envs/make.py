@@ -1,8 +1,9 @@
 """The lane-following envs and teachers by kind: the built-in env or the real simulator.
 
-Every env comes with :func:`~torchrl_upms.teachers.with_teacher_state` (what a sticky teacher
-needs), and with TorchRL's ``StepCounter`` when ``max_steps`` is given. These are module-level
-factories, so process and Ray workers can make them (arguments through ``functools.partial``).
+Every env comes with :func:`~torchrl_upms.modules.teachers.with_teacher_state` (what a sticky
+teacher needs), and with TorchRL's ``StepCounter`` when ``max_steps`` is given. These are
+module-level factories, so process and Ray workers can make them (arguments through
+``functools.partial``).
 
 Examples:
     >>> env = make_env("lane", "loop_empty", num_envs=2, obs="state", seed=0)
@@ -16,9 +17,9 @@ from __future__ import annotations
 
 from torchrl.envs import StepCounter, TransformedEnv
 
-from torchrl_upms.envs.lane_following import LaneFollowingEnv
-from torchrl_upms.envs.lane_teacher import PurePursuitTeacher
-from torchrl_upms.teachers import with_teacher_state
+from torchrl_upms.envs.lane.env import LaneFollowingEnv
+from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
+from torchrl_upms.modules.teachers import with_teacher_state
 
 ENV_KINDS = ("lane", "duckietown")
 

@@ -17,7 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import GymEnv, GymWrapper, TransformedEnv
 
 from torchrl_upms import keys
-from torchrl_upms.teachers import GatedTeacher, with_teacher_state
+from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
 
 ENV_ID = "Pendulum-v1"
 CATCH_ANGLE = 0.6  # rad: below it, PD; above it, energy pumping
@@ -55,7 +55,7 @@ def pendulum_gate_ratio(tensordict: TensorDictBase) -> torch.Tensor:
 
 
 def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
-    """A :class:`~torchrl_upms.teachers.GatedTeacher` for ``Pendulum-v1``.
+    """A :class:`~torchrl_upms.modules.teachers.GatedTeacher` for ``Pendulum-v1``.
 
     Examples:
         >>> from torchrl.envs import GymEnv
@@ -74,7 +74,7 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
 
 
 def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
-    """``Pendulum-v1`` with :func:`~torchrl_upms.teachers.teacher_state_primer`.
+    """``Pendulum-v1`` with :func:`~torchrl_upms.modules.teachers.teacher_state_primer`.
 
     ``num_envs > 1`` wraps gymnasium's synchronous vector env (``gym.make_vec``, same-step
     autoreset): one TorchRL env of batch ``[num_envs]`` stepped in one call, in this process.

@@ -4,7 +4,7 @@ It records the input device to a file (:class:`~torchrl_upms.human.input.InputRe
 makes the :class:`~torchrl_upms.human.teacher.HumanTeacher`, appends the
 :class:`~torchrl_upms.human.view.LiveView` and :class:`~torchrl_upms.human.pacing.RealTimePacing`
 to the env, and connects the trainer: the quit key calls
-:meth:`~torchrl_upms.training.InteractiveTrainer.request_stop`, the training phase shows its
+:meth:`~torchrl_upms.trainers.trainer.InteractiveTrainer.request_stop`, the training phase shows its
 progress, and the view follows the policy's episode.
 
     session = TeachingSession(make_input("keyboard"), CommandMapping.lane(), record_to=path)

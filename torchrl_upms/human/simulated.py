@@ -3,7 +3,7 @@
 A script never reacts late, never shakes and never looks away; the paper's human teacher did
 all three (its supervised and AggreVaTe runs left the road, a script's never do). This wrapper
 gives any gated teacher (a :class:`~torchrl_upms.contracts.TakeoverTeacher` with a lazy action
-step, e.g. :class:`~torchrl_upms.teachers.GatedTeacher`) three of them:
+step, e.g. :class:`~torchrl_upms.modules.teachers.GatedTeacher`) three of them:
 
 * **a reaction delay** of ``delay_steps``: it takes over (and lets go) at step ``t`` where the
   script's gate said so at ``t - delay_steps``: the time a person needs to notice the robot
@@ -41,7 +41,7 @@ from torchrl_upms.human.human_keys import (
 )
 from torchrl_upms.human.memory import HumanMemory
 from torchrl_upms.mixing.query import select_rows
-from torchrl_upms.teachers import TeacherBase
+from torchrl_upms.modules.teachers import TeacherBase
 
 
 class SimulatedHuman(TeacherBase):
@@ -63,12 +63,12 @@ class SimulatedHuman(TeacherBase):
     The env needs :meth:`make_tensordict_primer` (``env.append_transform(...)``) when
     ``delay_steps``, ``action_delay_steps`` or ``lapse_prob`` is above 0 (the carried
     :class:`~torchrl_upms.human.memory.HumanMemory`), and, for the sticky hold,
-    :func:`~torchrl_upms.teachers.teacher_state_primer` (every env of the library has it).
+    :func:`~torchrl_upms.modules.teachers.teacher_state_primer` (every env of the library has it).
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_upms.teachers import GatedTeacher
+        >>> from torchrl_upms.modules.teachers import GatedTeacher
         >>> script = GatedTeacher(lambda td: -td["observation"], lambda td: td["observation"] > 0,
         ...                       sticky=False)
         >>> human = SimulatedHuman(script, action_dim=1, delay_steps=2)
@@ -153,7 +153,7 @@ class SimulatedHuman(TeacherBase):
 
         Examples:
             >>> from torchrl.envs import GymEnv, TransformedEnv
-            >>> from torchrl_upms.teachers import GatedTeacher
+            >>> from torchrl_upms.modules.teachers import GatedTeacher
             >>> script = GatedTeacher(lambda td: td["observation"][..., :1],
             ...                       lambda td: td["observation"][..., :1] > 0, sticky=False)
             >>> human = SimulatedHuman(script, action_dim=1, action_delay_steps=3)
@@ -218,7 +218,7 @@ class SimulatedHuman(TeacherBase):
 
         Examples:
             >>> from torchrl.data import Bounded
-            >>> from torchrl_upms.teachers import GatedTeacher
+            >>> from torchrl_upms.modules.teachers import GatedTeacher
             >>> obs = lambda td: td["observation"]
             >>> script = GatedTeacher(obs, lambda td: obs(td) > 0)
             >>> human = SimulatedHuman.from_flaws(script, HumanFlaws(), frame_rate=30.0,

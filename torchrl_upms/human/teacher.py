@@ -12,7 +12,7 @@ UPMS: where they drive). Takeover modes:
 
 While the device reports ``pause``, the step waits (polling, ``on_pause`` called each time);
 ``quit`` releases the takeover for good and calls the :meth:`HumanTeacher.on_quit` callbacks
-(the trainer's :meth:`~torchrl_upms.training.InteractiveTrainer.request_stop`).
+(the trainer's :meth:`~torchrl_upms.trainers.trainer.InteractiveTrainer.request_stop`).
 
 One person drives one robot: a batched env needs ``env_index`` (the robot they drive); the
 other rows have ``U_T = inf`` and their actions come from ``others`` (e.g. the scripted
@@ -36,7 +36,7 @@ from torchrl_upms.contracts import TakeoverTeacher
 from torchrl_upms.human.human_keys import HUMAN_GATE, HUMAN_ROW
 from torchrl_upms.human.input import InputDevice, InputState
 from torchrl_upms.human.mapping import CommandMapping
-from torchrl_upms.teachers import TeacherBase
+from torchrl_upms.modules.teachers import TeacherBase
 
 TAKEOVER_MODES = ("hold", "toggle")
 PAUSE_POLL_S = 1.0 / 30.0

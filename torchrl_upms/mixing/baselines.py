@@ -38,7 +38,7 @@ class TeacherPolicy(MixPolicyBase):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> policy = TeacherPolicy(make_pendulum_teacher(), make_state_learner(3, action_dim=1))
         >>> td = policy(TensorDict({"observation": torch.randn(4, 3)}, [4]))
         >>> td["mix", "source"].flatten().tolist(), td["teacher", "queried"].all().item()
@@ -141,7 +141,7 @@ class DropoutDAggerPolicy(MixPolicyBase):
     variance of any action dim exceeds ``threshold`` (0.1), else the learner.
 
     Reads ``("learner", "variance")`` (per action dim), as written by
-    :class:`~torchrl_upms.uncertainty.MCDropoutUncertainty`.
+    :class:`~torchrl_upms.modules.uncertainty.MCDropoutUncertainty`.
     """
 
     def __init__(self, teacher, learner, *, threshold: float = 0.1, **kwargs) -> None:
@@ -195,7 +195,7 @@ class TakeoverPolicy(MixPolicyBase):
     learner drives; aggregate only takeover steps (its label rule).
 
     With a teacher that has a ``gate()`` (:class:`~torchrl_upms.contracts.TakeoverTeacher`,
-    e.g. :class:`~torchrl_upms.teachers.GatedTeacher`) the takeover follows the gate
+    e.g. :class:`~torchrl_upms.modules.teachers.GatedTeacher`) the takeover follows the gate
     without the sticky hold: the hold keeps the teacher attending while
     it is in control, so under this rule, where nobody else hands control back, the teacher
     would keep it until the episode ends. The teacher releases control when its gate does

@@ -6,7 +6,7 @@ The library's extension (the paper's defaults stay in
 sets ``k`` and ``eps``, and the impossibility rule calls the teacher in where the learner is
 unsure, before the teacher's gate fires. With ``graded=True`` an absent teacher's ``U_T`` is
 not ``inf`` but falls with its distance to the gate
-(:func:`~torchrl_upms.teachers.graded_uncertainty`, scaled by the calibrated ``u_half``), so
+(:func:`~torchrl_upms.modules.teachers.graded_uncertainty`, scaled by the calibrated ``u_half``), so
 the two-sided rule weighs a drifting robot against the learner's confidence.
 """
 
@@ -20,7 +20,7 @@ from torchrl_upms.mixing.base import Decision
 from torchrl_upms.mixing.calibration import UncertaintyCalibration
 from torchrl_upms.mixing.query import TeacherQuery
 from torchrl_upms.mixing.upms import RationalMixPolicy
-from torchrl_upms.teachers import graded_uncertainty, has_gate_ratio
+from torchrl_upms.modules.teachers import graded_uncertainty, has_gate_ratio
 
 
 class CalibratedRationalMixPolicy(RationalMixPolicy):
@@ -28,7 +28,7 @@ class CalibratedRationalMixPolicy(RationalMixPolicy):
 
     Args:
         teacher, learner: as in :class:`RationalMixPolicy`; with ``graded`` the teacher must
-            have ``gate_ratio(tensordict)`` (:class:`~torchrl_upms.teachers.GatedTeacher`
+            have ``gate_ratio(tensordict)`` (:class:`~torchrl_upms.modules.teachers.GatedTeacher`
             with a ``ratio``).
         quantile: the calibration's ``q`` (the knob: the share of learner-driven states the
             learner keeps without calling the teacher).
@@ -41,7 +41,7 @@ class CalibratedRationalMixPolicy(RationalMixPolicy):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> policy = CalibratedRationalMixPolicy(
         ...     make_pendulum_teacher(), make_state_learner(3, action_dim=1), graded=True)
         >>> td = policy(TensorDict({"observation": torch.randn(4, 3)}, [4]))

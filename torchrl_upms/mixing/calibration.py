@@ -17,13 +17,13 @@ sets:
   learner keeps.
 
 ``u_half = median(U_L)`` is also the scale of the graded teacher uncertainty
-(:func:`~torchrl_upms.teachers.graded_uncertainty`): ``U_T = u_half`` at half the gate's
+(:func:`~torchrl_upms.modules.teachers.graded_uncertainty`): ``U_T = u_half`` at half the gate's
 distance, so both sides are weighed in the same units.
 
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from torchrl_upms.models import make_state_learner
+    >>> from torchrl_upms.modules.models import make_state_learner
     >>> torch.manual_seed(0)  # doctest: +ELLIPSIS
     <torch._C.Generator object at ...>
     >>> learner = make_state_learner(3)
@@ -45,8 +45,8 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.episode_models import EpisodeModel, module_device
 from torchrl_upms.mixing.base import DEFAULT_K, confidence
+from torchrl_upms.mixing.episode_models import EpisodeModel, module_device
 from torchrl_upms.mixing.safety_critic import chunked
 from torchrl_upms.mixing.upms import DEFAULT_EPS
 

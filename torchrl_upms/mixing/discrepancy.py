@@ -1,19 +1,20 @@
 """DiscrepancyClassifier: SafeDAgger's safety classifier ``c(s) = P(||a_L(s) - a*(s)|| > tau)``.
 
-Trained after every episode (an :class:`~torchrl_upms.episode_models.EpisodeModel`) on every
+Trained after every episode (an :class:`~torchrl_upms.mixing.episode_models.EpisodeModel`) on every
 state where both actions are known, i.e. where the teacher was queried. The target of a state
 is measured when it was collected, against the learner *of that episode*: a learner that has
 not trained on the state yet. Measuring it after the learner's fit instead would ask the
 learner about its own training set, where it is right by construction, and the classifier
 would learn that the learner is always safe (SafeDAgger's authors trained it on held-out
 data for the same reason). The classifier reads the learner's features
-(:func:`~torchrl_upms.episode_models.learner_features`) and is refitted from its last weights.
+(:func:`~torchrl_upms.mixing.episode_models.learner_features`) and is refitted from its last
+weights.
 
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
     >>> from torchrl.data import Composite, Unbounded
-    >>> from torchrl_upms.models import make_state_learner
+    >>> from torchrl_upms.modules.models import make_state_learner
     >>> learner = make_state_learner(3)
     >>> spec = Composite(observation=Unbounded(shape=(3,)))
     >>> clf = DiscrepancyClassifier(learner, spec, tau=0.1)
@@ -38,7 +39,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.episode_models import (
+from torchrl_upms.mixing.episode_models import (
     EpisodeModel,
     feature_size,
     learner_features,

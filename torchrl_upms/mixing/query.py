@@ -42,7 +42,7 @@ class TeacherQuery:
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from torchrl_upms.teachers import GatedTeacher
+        >>> from torchrl_upms.modules.teachers import GatedTeacher
         >>> obs = lambda td: td["observation"]
         >>> teacher = GatedTeacher(lambda td: obs(td) * 2, lambda td: obs(td) > 0)
         >>> td = TensorDict({"observation": torch.tensor([[1.0], [2.0]])}, [2])

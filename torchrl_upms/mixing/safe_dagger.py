@@ -7,7 +7,7 @@
   noise on the executed teacher action (the label stays clean).
 
 Both own a :class:`~torchrl_upms.mixing.discrepancy.DiscrepancyClassifier` (an
-:class:`~torchrl_upms.episode_models.EpisodeModel` the trainer fits after every episode), so
+:class:`~torchrl_upms.mixing.episode_models.EpisodeModel` the trainer fits after every episode), so
 they need the env's observation spec.
 """
 
@@ -71,7 +71,7 @@ class SafeDAggerPolicy(MixPolicyBase):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> from torchrl.data import Composite, Unbounded
         >>> spec = Composite(observation=Unbounded(shape=(3,)))
         >>> policy = SafeDAggerPolicy(

@@ -13,7 +13,7 @@ then learns ``Q = 1`` and only novelty calls the teacher.
 
 Simplified from ThriftyDAgger (stated): novelty is the learner's own uncertainty estimator
 (the variance across an ensemble's members with
-:class:`~torchrl_upms.uncertainty.EnsembleUncertainty`, as in the paper; MC-dropout variance
+:class:`~torchrl_upms.modules.uncertainty.EnsembleUncertainty`, as in the paper; MC-dropout variance
 with the default learners); the critic reads the learner's features and the action, one
 network, no target network; the switch-back risk threshold equals the switch-in one.
 
@@ -21,7 +21,7 @@ Examples:
     >>> import torch
     >>> from tensordict import TensorDict
     >>> from torchrl.data import Composite, Unbounded
-    >>> from torchrl_upms.models import make_state_learner
+    >>> from torchrl_upms.modules.models import make_state_learner
     >>> learner = make_state_learner(3)
     >>> critic = SafetyCritic(learner, Composite(observation=Unbounded(shape=(3,))), 2)
     >>> float(critic.beta_h), float(critic.delta_h)  # before any fit: everything is novel
@@ -35,7 +35,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.episode_models import (
+from torchrl_upms.mixing.episode_models import (
     EpisodeModel,
     feature_size,
     learner_features,

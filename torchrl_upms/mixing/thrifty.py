@@ -37,7 +37,7 @@ class ThriftyDAggerPolicy(MixPolicyBase):
         >>> from tensordict import TensorDict
         >>> from torchrl.data import Bounded, Composite, Unbounded
         >>> from torchrl_upms.envs.pendulum import make_pendulum_teacher
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> policy = ThriftyDAggerPolicy(
         ...     make_pendulum_teacher(), make_state_learner(3, action_dim=1),
         ...     observation_spec=Composite(observation=Unbounded(shape=(3,))),

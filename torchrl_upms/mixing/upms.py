@@ -109,7 +109,7 @@ class RationalMixPolicy(MixPolicyBase):
     (finite ``U_T``) and so gives a label. Elsewhere ``("teacher", "action")`` is zero.
 
     It also writes ``("next", "teacher", "in_control")`` (did the teacher act?), which
-    :func:`~torchrl_upms.teachers.teacher_state_primer` carries to the next step for sticky
+    :func:`~torchrl_upms.modules.teachers.teacher_state_primer` carries to the next step for sticky
     teachers.
 
     Args:

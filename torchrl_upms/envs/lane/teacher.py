@@ -1,7 +1,7 @@
 """The lane-following teacher and explorer: :class:`PurePursuitTeacher` (privileged, for
 LaneFollowingEnv and the real simulator: any env writing ``("robot", "pose")`` and
-``("lane", "route")`` for a :class:`~torchrl_upms.envs.maps.TileMap`) and the authors' lane
-explorer (:data:`LANE_EXPLORERS`)."""
+``("lane", "route")`` for a :class:`~torchrl_upms.envs.lane.maps.tile_map.TileMap`) and the
+authors' lane explorer (:data:`LANE_EXPLORERS`)."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
-from torchrl_upms.envs.heading import heading_vector, right_vector
-from torchrl_upms.envs.lane_keys import LANE_ROUTE, ROBOT_POSE
-from torchrl_upms.envs.maps import TileMap, load_map
-from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE
-from torchrl_upms.teachers import GatedTeacher
+from torchrl_upms.envs.lane.keys import LANE_ROUTE, ROBOT_POSE
+from torchrl_upms.envs.lane.maps.heading import heading_vector, right_vector
+from torchrl_upms.envs.lane.maps.tile_map import TileMap, load_map
+from torchrl_upms.envs.lane.robot import MAX_SPEED, MAX_YAW_RATE
+from torchrl_upms.modules.teachers import GatedTeacher
 
 TEACHER_SPEED = 0.52  # v: 0.63 m/s, one lap of udem1 in 512 steps at 30 frames/s
 GATE_THRESHOLD = 0.04  # m: L1 deviation from the lane centre curve beyond which it steps in
@@ -41,13 +41,13 @@ class PurePursuitTeacher(GatedTeacher):
         lookahead: metres along the route.
         threshold: the gate's L1 deviation, metres.
         sticky: hysteresis: keep attending while in control (needs
-            :func:`~torchrl_upms.teachers.teacher_state_primer` on the env).
+            :func:`~torchrl_upms.modules.teachers.teacher_state_primer` on the env).
         always: always attend.
         max_speed, max_yaw_rate: the env's action scales.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from torchrl_upms.envs.lane_following import LaneFollowingEnv
+        >>> from torchrl_upms.envs.lane.env import LaneFollowingEnv
         >>> env = LaneFollowingEnv("loop_empty", num_envs=8, obs="state", seed=0)
         >>> teacher = PurePursuitTeacher(env.map, always=True, sticky=False)
         >>> def drive(td):
@@ -152,5 +152,6 @@ def _authors_explorer(action_spec: TensorSpec) -> AuthorsLaneExplorer:
     return AuthorsLaneExplorer()
 
 
-# The lane env's own explorers, for :func:`~torchrl_upms.explorers.make_explorer`'s registry.
+# The lane env's own explorers, for :func:`~torchrl_upms.modules.explorers.make_explorer`'s
+# registry.
 LANE_EXPLORERS = {"authors": _authors_explorer}

@@ -5,7 +5,7 @@ straight on at junctions (the continuing curve best aligned with the road's dire
 it is back at its start. Points project onto it as an arc length ``s`` and a signed offset.
 
 Examples:
-    >>> from torchrl_upms.envs.tiles import grid_curves, parse_tile
+    >>> from torchrl_upms.envs.lane.maps.tiles import grid_curves, parse_tile
     >>> rows = [["curve_left/W", "curve_left/N"], ["curve_left/S", "curve_left/E"]]
     >>> curves, valid = grid_curves([[parse_tile(t) for t in row] for row in rows], 1.0)
     >>> route = Route.from_curves(curves, valid, tile_size=1.0)
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_upms.envs.bezier import bezier_point, bezier_tangent
-from torchrl_upms.envs.heading import tangent_heading, tangent_right, wrap_angle
-from torchrl_upms.envs.tiles import MAX_CURVES, tile_index
+from torchrl_upms.envs.lane.maps.bezier import bezier_point, bezier_tangent
+from torchrl_upms.envs.lane.maps.heading import tangent_heading, tangent_right, wrap_angle
+from torchrl_upms.envs.lane.maps.tiles import MAX_CURVES, tile_index
 
 
 def _right_lane_chain(
@@ -117,7 +117,7 @@ class Route:
         tile_size: the map's tile edge in metres.
 
     Examples:
-        >>> from torchrl_upms.envs.maps import load_map
+        >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
         >>> route = load_map("loop_empty").route
         >>> proj = route.project(route.points[:1] + torch.tensor([[0.0, -0.05]]))
         >>> round(float(proj.offset), 3), int(proj.index)
@@ -229,7 +229,7 @@ class Route:
         """The route's point and unit tangent ``[N, 2]`` at arc lengths ``s`` ``[N]`` (wrapped).
 
         Examples:
-            >>> from torchrl_upms.envs.maps import load_map
+            >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
             >>> route = load_map("loop_empty").route
             >>> point, tangent = route.point_at(torch.tensor([0.0]))
             >>> torch.equal(point, route.points[:1]), round(float(tangent.norm()), 6)

@@ -4,7 +4,7 @@ The per-step choice (UA-RPM / UA-RS, or a baseline's rule) lives in the policy; 
 runs the episode protocol around it: every episode starts with a reset of every env at the
 episode's start poses (when the env is a :class:`~torchrl_upms.contracts.StartPoseEnv`), lasts
 ``horizon`` steps, and yields its batches. What happens to them (aggregation, metrics) is the
-caller's: :class:`~torchrl_upms.training.InteractiveTrainer`.
+caller's: :class:`~torchrl_upms.trainers.trainer.InteractiveTrainer`.
 
 The env contract: any TorchRL env (batched or not) with an action spec and the keys the
 learner and the teacher read. Collection scales through TorchRL's own backends
@@ -27,10 +27,10 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
+from torchrl_upms.collectors.workers import watch_workers
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.contracts import find_start_pose_env
 from torchrl_upms.mixing.base import MixPolicyBase
-from torchrl_upms.workers import watch_workers
 
 
 def chunk_steps(horizon: int, num_envs: int, max_frames: int) -> int:
@@ -80,7 +80,7 @@ class InteractiveCollector:
     Examples:
         >>> from torchrl_upms import RationalMixPolicy
         >>> from torchrl_upms.envs import LaneFollowingEnv, PurePursuitTeacher, with_teacher_state
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> env = with_teacher_state(LaneFollowingEnv("udem1", num_envs=4, obs="state", seed=0))
         >>> policy = RationalMixPolicy(PurePursuitTeacher(env.base_env.map),
         ...                            make_state_learner(7), teacher_first_episode=True)
@@ -174,7 +174,7 @@ class InteractiveCollector:
 
     def _watch(self, when: str):
         """Process workers are watched while the collector waits on them (no wait on a dead
-        one: :func:`~torchrl_upms.workers.watch_workers`)."""
+        one: :func:`~torchrl_upms.collectors.workers.watch_workers`)."""
         procs = (
             getattr(self.collector, "procs", None) if self.backend.backend == "process" else None
         )

@@ -3,9 +3,9 @@
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from torchrl_upms.aggregation import AggregatedDataset
-    >>> from torchrl_upms.losses import ImitationLoss
-    >>> from torchrl_upms.models import make_state_learner
+    >>> from torchrl_upms.trainers.aggregation import AggregatedDataset
+    >>> from torchrl_upms.trainers.losses import ImitationLoss
+    >>> from torchrl_upms.modules.models import make_state_learner
     >>> learner = make_state_learner(3)
     >>> data = AggregatedDataset(["observation"], max_size=8)
     >>> _ = data.buffer.extend(TensorDict(
@@ -38,7 +38,7 @@ def train_epochs(
     when nothing was trained).
 
     Args:
-        dataset: an :class:`~torchrl_upms.aggregation.AggregatedDataset` (its ``epochs``).
+        dataset: an :class:`~torchrl_upms.trainers.aggregation.AggregatedDataset` (its ``epochs``).
         loss: the loss module; its learner is put in training mode.
         optimizer: steps once per minibatch.
         epochs, batch_size: the phase's length and minibatch size.

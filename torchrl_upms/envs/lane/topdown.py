@@ -2,7 +2,7 @@
 
 Examples:
     >>> import torch
-    >>> from torchrl_upms.envs.maps import load_map
+    >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
     >>> m = load_map("loop_empty")
     >>> frame = render_topdown(m, torch.tensor([[0.9, 1.5]]), torch.zeros(1), 20.0)
     >>> frame.shape, frame.dtype
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_upms.envs.heading import heading_vector
-from torchrl_upms.envs.maps import TileMap
+from torchrl_upms.envs.lane.maps.heading import heading_vector
+from torchrl_upms.envs.lane.maps.tile_map import TileMap
 
 ROUTE_COLOUR = (0.2, 0.8, 0.9)
 ROBOT_COLOURS = ((0.9, 0.2, 0.2), (0.2, 0.4, 0.95), (0.95, 0.6, 0.1), (0.6, 0.2, 0.8))

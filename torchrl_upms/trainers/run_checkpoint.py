@@ -1,6 +1,6 @@
 """RunCheckpoint: what an interactive training run saves after every episode.
 
-One :class:`~torchrl_upms.checkpoint.Checkpointer` over the run's state: the learner, its
+One :class:`~torchrl_upms.trainers.checkpoint.Checkpointer` over the run's state: the learner, its
 optimizer, the random state (torch's and the start-pose generators of the envs this process
 steps), a teacher with state of its own, the rule's models, and the aggregated rows; beside
 them the algorithm's name and the metrics rows so far. A resumed run restores all of it, so it
@@ -15,8 +15,8 @@ from typing import Any
 
 import torch
 
-from torchrl_upms.checkpoint import Checkpointer, RngStates
 from torchrl_upms.contracts import find_start_pose_env
+from torchrl_upms.trainers.checkpoint import Checkpointer, RngStates
 
 
 class RunCheckpoint:
@@ -26,9 +26,10 @@ class RunCheckpoint:
         directory: where the checkpoint lives (as ``directory / "checkpoint"``).
         algorithm: the algorithm's name (a checkpoint of another algorithm is refused).
         learner, optimizer: the trained module and its optimizer.
-        dataset: the aggregated rows (:class:`~torchrl_upms.aggregation.AggregatedDataset`).
+        dataset: the aggregated rows
+            (:class:`~torchrl_upms.trainers.aggregation.AggregatedDataset`).
         teacher: saved when it is a module (a teacher with state, e.g. its generator).
-        models: the rule's models (:class:`~torchrl_upms.episode_models.EpisodeModels`),
+        models: the rule's models (:class:`~torchrl_upms.mixing.episode_models.EpisodeModels`),
             saved when there are any.
         envs: the envs whose start-pose generators are saved (None entries are skipped:
             workers keep their own).

@@ -1,14 +1,14 @@
 """LaneFollowingEnv: batched, pure-torch, Duckietown-like lane following with a camera.
 
-The env composes small parts: the robot's differential drive (:mod:`~torchrl_upms.envs.robot`),
-the ground camera (:mod:`~torchrl_upms.envs.camera`), the lane signals shared with the real
-simulator (:mod:`~torchrl_upms.envs.lane_signals`) and the top-down view
-(:mod:`~torchrl_upms.envs.topdown`). The teacher drives at ``v = 0.52`` (0.63 m/s): one lap of
+The env composes small parts: the robot's differential drive (:mod:`~torchrl_upms.envs.lane.robot`),
+the ground camera (:mod:`~torchrl_upms.envs.lane.camera`), the lane signals shared with the real
+simulator (:mod:`~torchrl_upms.envs.lane.signals`) and the top-down view
+(:mod:`~torchrl_upms.envs.lane.topdown`). The teacher drives at ``v = 0.52`` (0.63 m/s): one lap of
 udem1's outer loop (10.69 m) in 512 steps at 30 frames/s.
 
 ``obs="camera"`` renders an egocentric RGB uint8 image ``[*B, H, W, 3]`` (TorchRL's layout)
 under ``"pixels"``; ``obs="state"`` gives a float vector under ``"observation"``. Every step
-writes the lane keys (:mod:`~torchrl_upms.envs.lane_keys`), ``"penalty"`` and
+writes the lane keys (:mod:`~torchrl_upms.envs.lane.keys`), ``"penalty"`` and
 ``"out_of_bounds"`` (the simulator's pose check fails: centre, a wheel or the front off the
 drivable tiles). With ``respawn="start"`` an out-of-bounds robot is put back at its episode's
 start pose and the episode goes on (the paper's protocol); with ``respawn="none"`` it
@@ -26,13 +26,13 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_upms import keys
-from torchrl_upms.compiled import CompiledOrEager
-from torchrl_upms.envs.camera import TEXTURE_RESOLUTION, GroundCamera
-from torchrl_upms.envs.lane_signals import STATE_DIM, LaneSignals
-from torchrl_upms.envs.maps import TileMap, load_map
-from torchrl_upms.envs.robot import MAX_SPEED, MAX_YAW_RATE, checked_action, differential_drive
-from torchrl_upms.envs.start_poses import StartPoses, StartPosesMixin, reset_rows
-from torchrl_upms.envs.topdown import render_topdown
+from torchrl_upms._utils.compiled import CompiledOrEager
+from torchrl_upms.envs.lane.camera import TEXTURE_RESOLUTION, GroundCamera
+from torchrl_upms.envs.lane.maps.tile_map import TileMap, load_map
+from torchrl_upms.envs.lane.robot import MAX_SPEED, MAX_YAW_RATE, checked_action, differential_drive
+from torchrl_upms.envs.lane.signals import STATE_DIM, LaneSignals
+from torchrl_upms.envs.lane.start_poses import StartPoses, StartPosesMixin, reset_rows
+from torchrl_upms.envs.lane.topdown import render_topdown
 
 OBS_MODES = ("camera", "state")
 RESPAWN_MODES = ("start", "none")
@@ -66,7 +66,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
 
     Args:
         map_name: a built-in map (``"udem1"``, ``"loop_empty"``), a map YAML path or a
-            :class:`~torchrl_upms.envs.maps.TileMap`.
+            :class:`~torchrl_upms.envs.lane.maps.tile_map.TileMap`.
         num_envs: the batch size (independent robots on the same map).
         obs: ``"camera"`` (``"pixels"``) or ``"state"`` (``"observation"``).
         camera_size: ``(H, W)`` of the camera image.
@@ -80,7 +80,7 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         max_speed: m/s at ``v = 1``; max_yaw_rate: rad/s at ``omega = 1``.
         texture_resolution: texture pixels per metre.
         compile_signals: run the step's lane measurements, pose check and state vector
-            through ``torch.compile`` (:class:`~torchrl_upms.compiled.CompiledOrEager`: eager
+            through ``torch.compile`` (:class:`~torchrl_upms._utils.compiled.CompiledOrEager`: eager
             if it fails): about 1.8x the state steps/s at 256 envs, 1.7x at one env, +12% with
             the camera at 64 (``benchmarks/RESULTS.md``), for ~15 s of compilation in a fresh
             process (less from the compile cache). Values equal eager up to float rounding,

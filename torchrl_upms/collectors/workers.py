@@ -14,7 +14,7 @@ Examples:
     >>> check_workers([proc], "before the episode")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    torchrl_upms.workers.WorkerDied: worker 0 (pid ...) exited with code 3 before the episode
+    torchrl_upms...WorkerDied: worker 0 (pid ...) exited with code 3 before the episode
 """
 
 from __future__ import annotations

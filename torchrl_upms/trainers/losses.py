@@ -3,7 +3,7 @@
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from torchrl_upms.models import make_state_learner
+    >>> from torchrl_upms.modules.models import make_state_learner
     >>> loss = ImitationLoss(make_state_learner(3, action_dim=2))
     >>> batch = TensorDict({"observation": torch.randn(8, 3), "label": torch.zeros(8, 2)}, [8])
     >>> loss(batch)["loss_imitation"].shape

@@ -1,16 +1,17 @@
 """Duckietown-style tile maps: drivable area, pose check, lane pose, route and texture.
 
 A map is a grid of tiles (0.585 m), each a kind and an orientation, as in Duckietown's map YAML
-files (see :mod:`torchrl_upms.envs.tiles`). Tile ``(i, j)`` (column ``i``, row ``j``; row 0 is
-the YAML's first row) spans ``[i, i+1) x [j, j+1)`` tiles in the world's ``(x, z)`` plane. A
+files (see :mod:`torchrl_upms.envs.lane.maps.tiles`). Tile ``(i, j)`` (column ``i``, row ``j``; row
+0 is the YAML's first row) spans ``[i, i+1) x [j, j+1)`` tiles in the world's ``(x, z)`` plane. A
 heading ``a`` points along ``(cos a, -sin a)``; positive ``a`` turns left
-(:mod:`torchrl_upms.envs.heading`).
+(:mod:`torchrl_upms.envs.lane.maps.heading`).
 
 The lane geometry follows the simulator's: the lane pose of a robot is measured against the
 Bezier lane curve of its tile whose chord best aligns with its heading, at the point the
-simulator's own bisection on ``t`` finds (:mod:`torchrl_upms.envs.bezier`), so the numbers
+simulator's own bisection on ``t`` finds (:mod:`torchrl_upms.envs.lane.maps.bezier`), so the numbers
 agree with the real simulator (see ``tests/test_maps.py`` against its ground truth). The
-built-in maps are YAML files in ``maps_data/``; :mod:`torchrl_upms.envs.route` builds the route.
+built-in maps are YAML files in ``maps_data/``; :mod:`torchrl_upms.envs.lane.maps.route` builds the
+route.
 
 Examples:
     >>> import torch
@@ -31,11 +32,16 @@ from pathlib import Path
 import torch
 import yaml
 
-from torchrl_upms.envs.bezier import bezier_closest_t_lut, bezier_lut, bezier_point, bezier_tangent
-from torchrl_upms.envs.heading import heading_vector, right_vector, tangent_right
-from torchrl_upms.envs.route import FieldsByName, Route, RouteProjection
-from torchrl_upms.envs.texture import render_texture
-from torchrl_upms.envs.tiles import (
+from torchrl_upms.envs.lane.maps.bezier import (
+    bezier_closest_t_lut,
+    bezier_lut,
+    bezier_point,
+    bezier_tangent,
+)
+from torchrl_upms.envs.lane.maps.heading import heading_vector, right_vector, tangent_right
+from torchrl_upms.envs.lane.maps.route import FieldsByName, Route, RouteProjection
+from torchrl_upms.envs.lane.maps.texture import render_texture
+from torchrl_upms.envs.lane.maps.tiles import (
     CAMERA_FORWARD,
     CENTER_BACK,
     DRIVABLE_KINDS,
@@ -230,7 +236,7 @@ class TileMap:
 
         Asphalt on drivable tiles, white edge lines, dashed yellow centre lines, red stop lines
         at junction entries; floor, grass and bare asphalt elsewhere (see
-        :func:`~torchrl_upms.envs.texture.render_texture`). Painted once per resolution
+        :func:`~torchrl_upms.envs.lane.maps.texture.render_texture`). Painted once per resolution
         (a live view draws it every step); a copy is returned.
         """
         cache = self.__dict__.setdefault("_textures", {})

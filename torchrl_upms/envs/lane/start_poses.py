@@ -7,8 +7,8 @@ generator.
 
 Examples:
     >>> import torch
-    >>> from torchrl_upms.envs.lane_signals import LaneSignals
-    >>> from torchrl_upms.envs.maps import load_map
+    >>> from torchrl_upms.envs.lane.signals import LaneSignals
+    >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
     >>> starts = StartPoses(LaneSignals(load_map("loop_empty")), num_envs=2, seed=0)
     >>> starts.for_reset(torch.tensor([0, 1]), explicit=None).shape
     torch.Size([2, 3])
@@ -19,8 +19,8 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_upms.envs.lane_keys import START_POSE
-from torchrl_upms.envs.lane_signals import LaneSignals
+from torchrl_upms.envs.lane.keys import START_POSE
+from torchrl_upms.envs.lane.signals import LaneSignals
 
 
 def reset_rows(

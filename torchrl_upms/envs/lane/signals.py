@@ -1,6 +1,6 @@
 """LaneSignals: what a lane-following env measures on a robot's pose, for any dynamics.
 
-Both :class:`~torchrl_upms.envs.lane_following.LaneFollowingEnv` (torch kinematics) and
+Both :class:`~torchrl_upms.envs.lane.env.LaneFollowingEnv` (torch kinematics) and
 :class:`~torchrl_upms.envs.duckietown.DuckietownSimEnv` (the real simulator) call it, so the
 keys mean the same on both: ``("lane", "pose")`` = ``[dist, angle, dot_dir]`` with the
 simulator's conventions (``dist > 0`` right of the lane curve, ``angle > 0`` heading right of
@@ -11,7 +11,7 @@ centre line, i.e. in the opposite lane, or it heads against the route).
 
 Examples:
     >>> import torch
-    >>> from torchrl_upms.envs.maps import load_map
+    >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
     >>> signals = LaneSignals(load_map("loop_empty"))
     >>> start = signals.sample_start_poses(2, torch.Generator().manual_seed(0))
     >>> m = signals.measure(start[:, :2], start[:, 2])
@@ -27,15 +27,15 @@ import torch
 from torchrl.data import Binary, Composite, Unbounded
 
 from torchrl_upms import keys
-from torchrl_upms.envs.heading import (
+from torchrl_upms.envs.lane.keys import LANE_POSE, LANE_PROGRESS, LANE_ROUTE, ROBOT_POSE, START_POSE
+from torchrl_upms.envs.lane.maps.heading import (
     heading_vector,
     right_vector,
     tangent_heading,
     tangent_right,
     wrap_angle,
 )
-from torchrl_upms.envs.lane_keys import LANE_POSE, LANE_PROGRESS, LANE_ROUTE, ROBOT_POSE, START_POSE
-from torchrl_upms.envs.maps import LANE_OFFSET, TileMap
+from torchrl_upms.envs.lane.maps.tile_map import LANE_OFFSET, TileMap
 
 STATE_DIM = 7
 STATE_LOOKAHEAD = (0.15, 0.30)  # m along the route, for the state observation
@@ -166,7 +166,7 @@ class LaneEvalMetrics:
         tile_map: the map driven (its route length is one lap).
 
     Examples:
-        >>> from torchrl_upms.envs.lane_following import LaneFollowingEnv
+        >>> from torchrl_upms.envs.lane.env import LaneFollowingEnv
         >>> env = LaneFollowingEnv("loop_empty", num_envs=2, obs="state", seed=0)
         >>> metrics = LaneEvalMetrics(env.map)(env.rollout(5), env)
         >>> sorted(metrics)

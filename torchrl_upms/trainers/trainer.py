@@ -3,10 +3,11 @@
 Per episode ``i``: every env restarts at start poses drawn with seed ``start_pose_seed + i``
 (the same for every algorithm); the mixing policy drives ``horizon`` steps; every batch is
 aggregated by the algorithm's label rule and tallied; then the learner trains on the whole
-aggregated set (:class:`~torchrl_upms.losses.ImitationLoss`, AdaGrad at 1e-3, ``epochs`` x
-``batch_size``), and the rule's own models (:class:`~torchrl_upms.episode_models.EpisodeModel`:
-SafeDAgger's classifier, ThriftyDAgger's critic, the calibration of UPMS) see every batch and
-are fitted after it. A checkpoint is written, then the metrics are logged.
+aggregated set (:class:`~torchrl_upms.trainers.losses.ImitationLoss`, AdaGrad at 1e-3, ``epochs`` x
+``batch_size``), and the rule's own models
+(:class:`~torchrl_upms.mixing.episode_models.EpisodeModel`: SafeDAgger's classifier,
+ThriftyDAgger's critic, the calibration of UPMS) see every batch and are fitted after it. A
+checkpoint is written, then the metrics are logged.
 """
 
 from __future__ import annotations
@@ -20,19 +21,19 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
-from torchrl_upms.aggregation import AggregatedDataset
-from torchrl_upms.algorithms import Algorithm, make_algorithm
-from torchrl_upms.collectors import InteractiveCollector, check_env_for_backend
+from torchrl_upms.collectors.evaluation import Evaluation
+from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
-from torchrl_upms.episode_models import episode_models, module_device
-from torchrl_upms.evaluation import Evaluation
-from torchrl_upms.explorers import make_explorer
-from torchrl_upms.loggers import make_logger
-from torchrl_upms.losses import ImitationLoss
-from torchrl_upms.metrics import EpisodeTally, log_row
-from torchrl_upms.run_checkpoint import RunCheckpoint
-from torchrl_upms.training_phase import train_epochs
+from torchrl_upms.mixing.episode_models import episode_models, module_device
+from torchrl_upms.modules.explorers import make_explorer
+from torchrl_upms.record.loggers import make_logger
+from torchrl_upms.record.reports import EpisodeTally, log_row
+from torchrl_upms.trainers.aggregation import AggregatedDataset
+from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
+from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
+from torchrl_upms.trainers.training_phase import train_epochs
 
 
 class InteractiveTrainer:
@@ -42,7 +43,7 @@ class InteractiveTrainer:
         env: the training env, or a callable making it (then seeded with ``config.seed``:
             here for the direct backend, in every worker for the others).
         teacher, learner: the teacher and learner modules (the mixing policy's contracts).
-        algorithm: a registered name or an :class:`~torchrl_upms.algorithms.Algorithm`.
+        algorithm: a registered name or an :class:`~torchrl_upms.trainers.algorithms.Algorithm`.
         config: the protocol's settings (:class:`~torchrl_upms.config.TrainerConfig`);
             ``**overrides`` replace single fields (``episodes=3``).
         backend: where the envs run (:class:`~torchrl_upms.config.BackendConfig`); with
@@ -50,10 +51,11 @@ class InteractiveTrainer:
             and metrics stay in this process; the weights reach the workers every episode.
         optimizer: defaults to ``Adagrad(learner.parameters(), lr=1e-3)``.
         logger: a torchrl ``Logger``; defaults to ``config.logger`` (CSV) under
-            ``config.log_dir`` (:func:`~torchrl_upms.loggers.make_logger`).
-        explorer: a name of :data:`~torchrl_upms.explorers.EXPLORERS` or a module.
+            ``config.log_dir`` (:func:`~torchrl_upms.record.loggers.make_logger`).
+        explorer: a name of :data:`~torchrl_upms.modules.explorers.EXPLORERS` or a module.
         eval_env: if given, the learner alone is evaluated on it from held-out starts
-            (:class:`~torchrl_upms.evaluation.Evaluation`, seed ``start_pose_seed + 100000``).
+            (:class:`~torchrl_upms.collectors.evaluation.Evaluation`, seed ``start_pose_seed +
+            100000``).
         eval_metrics: the env's evaluation extras (:class:`~torchrl_upms.contracts.EvalMetricsFn`).
 
     With workers, each worker's env draws its own start poses, and a resumed run restores
@@ -62,7 +64,7 @@ class InteractiveTrainer:
     Examples:
         >>> import tempfile
         >>> from torchrl_upms.envs import LaneFollowingEnv, PurePursuitTeacher, with_teacher_state
-        >>> from torchrl_upms.models import make_state_learner
+        >>> from torchrl_upms.modules.models import make_state_learner
         >>> env = with_teacher_state(LaneFollowingEnv(num_envs=2, obs="state", seed=0))
         >>> trainer = InteractiveTrainer(
         ...     env, PurePursuitTeacher(), make_state_learner(7), "upms-ne-sl",

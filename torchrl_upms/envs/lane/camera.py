@@ -8,7 +8,7 @@ texture at those points, moved by every robot's pose, renders the batch. Above t
 
 Examples:
     >>> import torch
-    >>> from torchrl_upms.envs.maps import load_map
+    >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
     >>> m = load_map("loop_empty")
     >>> camera = GroundCamera(m, (60, 80))
     >>> camera.render(torch.tensor([[1.5 * m.tile_size, 2.5 * m.tile_size]]), torch.zeros(1)).shape
@@ -22,7 +22,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from torchrl_upms.envs.maps import CAMERA_FORWARD, TileMap
+from torchrl_upms.envs.lane.maps.tile_map import CAMERA_FORWARD, TileMap
 
 CAMERA_HEIGHT = 0.108
 CAMERA_TILT_DEG = 19.15

@@ -66,7 +66,7 @@ def evaluate(
             draw their own (e.g. gymnasium envs).
         action_key: where ``learner`` writes the action to execute.
         metrics: the env's own extras from the rollout (e.g.
-            :class:`~torchrl_upms.envs.lane_signals.LaneEvalMetrics`: laps, lane error).
+            :class:`~torchrl_upms.envs.lane.signals.LaneEvalMetrics`: laps, lane error).
 
     Returns:
         Per robot: ``eval_out_of_bounds`` (events), ``eval_penalties`` (steps),

@@ -110,7 +110,7 @@ def make_explorer(
     registry: Mapping[str, Callable[[TensorSpec], TensorDictModuleBase]] | None = None,
 ) -> TensorDictModuleBase:
     """The explorer ``name`` for ``action_spec``, from :data:`EXPLORERS` or ``registry``
-    (an env's own explorers, e.g. :data:`~torchrl_upms.envs.lane_teacher.LANE_EXPLORERS`).
+    (an env's own explorers, e.g. :data:`~torchrl_upms.envs.lane.teacher.LANE_EXPLORERS`).
 
     Raises:
         ValueError: an unknown name (the known ones are listed).

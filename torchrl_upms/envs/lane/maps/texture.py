@@ -6,7 +6,7 @@ straight tiles, rings about the inside corner on curves, corner arcs and stop li
 junctions.
 
 Examples:
-    >>> from torchrl_upms.envs.maps import load_map
+    >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
     >>> m = load_map("loop_empty")
     >>> render_texture(m, 10.0).shape  # 8 x 7 tiles of 0.585 m at 10 pixels per metre
     torch.Size([3, 41, 47])
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from torchrl_upms.envs.tiles import KINDS
+from torchrl_upms.envs.lane.maps.tiles import KINDS
 
 # Colours (RGB in [0, 1]).
 ROAD = (0.16, 0.16, 0.18)
@@ -110,7 +110,7 @@ def render_texture(tile_map, pixels_per_metre: float = 200.0) -> torch.Tensor:
     junction entries; a floor checker, grass and bare asphalt elsewhere.
 
     Args:
-        tile_map: a :class:`~torchrl_upms.envs.maps.TileMap` (read: ``extent``,
+        tile_map: a :class:`~torchrl_upms.envs.lane.maps.tile_map.TileMap` (read: ``extent``,
             ``tile_size``, ``width``, ``height``, ``kind_index``, ``orientation``).
         pixels_per_metre: the resolution.
 
@@ -118,7 +118,7 @@ def render_texture(tile_map, pixels_per_metre: float = 200.0) -> torch.Tensor:
         RGB ``[3, H_px, W_px]`` float in ``[0, 1]``; pixel rows follow ``z``, columns ``x``.
 
     Examples:
-        >>> from torchrl_upms.envs.maps import load_map
+        >>> from torchrl_upms.envs.lane.maps.tile_map import load_map
         >>> image = render_texture(load_map("udem1"), 20.0)
         >>> image.shape, bool(image.min() >= 0), bool(image.max() <= 1)
         (torch.Size([3, 82, 94]), True, True)

@@ -26,7 +26,6 @@ from typing import Any
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
-from torchrl_upms.aggregation import LabelRule
 from torchrl_upms.mixing import (
     AggreVaTePolicy,
     BetaMixPolicy,
@@ -41,6 +40,7 @@ from torchrl_upms.mixing import (
     TeacherPolicy,
     ThriftyDAggerPolicy,
 )
+from torchrl_upms.trainers.aggregation import LabelRule
 
 # Overrides that change the label rule rather than the policy's parameters.
 LABEL_OVERRIDES = ("self_label", "label_every_step")

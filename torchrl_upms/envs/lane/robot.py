@@ -20,7 +20,7 @@ import math
 
 import torch
 
-from torchrl_upms.envs.heading import heading_vector, wrap_angle
+from torchrl_upms.envs.lane.maps.heading import heading_vector, wrap_angle
 
 MAX_SPEED = 1.2  # m/s at v = 1 (and the wheel speed limit)
 MAX_YAW_RATE = 2 * math.pi  # rad/s at omega = 1

@@ -1,6 +1,6 @@
 """Learner networks: the UPMS authors' kind of small residual CNN, and an MLP.
 
-Both come wrapped in :class:`~torchrl_upms.uncertainty.MCDropoutUncertainty` by the
+Both come wrapped in :class:`~torchrl_upms.modules.uncertainty.MCDropoutUncertainty` by the
 ``make_*_learner`` factories, so they write ``("learner", "action")`` and
 ``("learner", "uncertainty")``.
 """
@@ -15,7 +15,7 @@ from tensordict import NestedKey
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.uncertainty import MCDropoutUncertainty, deterministic_prefix
+from torchrl_upms.modules.uncertainty import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
 

@@ -11,7 +11,7 @@ Examples:
     >>> import tempfile
     >>> from pathlib import Path
     >>> from torchrl_upms.envs import LaneFollowingEnv
-    >>> from torchrl_upms.models import make_camera_learner
+    >>> from torchrl_upms.modules.models import make_camera_learner
     >>> out = Path(tempfile.mkdtemp()) / "eval.mp4"
     >>> env = LaneFollowingEnv("loop_empty", num_envs=2, obs="camera", seed=0)
     >>> path = record_evaluation(make_camera_learner(), env, out, horizon=8)
@@ -35,7 +35,7 @@ from torchrl.record import VideoRecorder
 from torchrl.record.loggers import Logger
 
 from torchrl_upms import keys
-from torchrl_upms.evaluation import evaluate
+from torchrl_upms.collectors.evaluation import evaluate
 
 FRAME: NestedKey = ("video", "frame")  # uint8 [*B, H, W, 3]
 FRAME_HEIGHT = 120
@@ -161,8 +161,8 @@ def record_evaluation(
     start_poses: torch.Tensor | None = None,
     fps: int = 30,
 ) -> Path:
-    """Runs the learner alone on ``env`` (as :func:`~torchrl_upms.evaluation.evaluate`) and
-    writes the video to ``path`` (an ``.mp4``); returns the path."""
+    """Runs the learner alone on ``env`` (as :func:`~torchrl_upms.collectors.evaluation.evaluate`)
+    and writes the video to ``path`` (an ``.mp4``); returns the path."""
     path = Path(path)
     if path.suffix != ".mp4":
         raise ValueError(f"The video path must end in .mp4, got {path}.")

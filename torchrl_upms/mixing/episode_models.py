@@ -10,8 +10,9 @@ stay in the trainer's process (they are extra state, not buffers).
 
 The trainer calls, per episode: ``observe(batch)`` for every batch, then (after the learner's
 fit) ``fit(dataset, learner)``, whose returned numbers are added to the episode's metrics.
-An algorithm declares its models with one factory (:attr:`~torchrl_upms.algorithms.Algorithm.
-models`), so a new rule stays one registry entry.
+An algorithm declares its models with one factory
+(:attr:`~torchrl_upms.trainers.algorithms.Algorithm. models`), so a new rule stays one registry
+entry.
 
 Examples:
     >>> import torch
@@ -201,8 +202,9 @@ def learner_inputs(learner: nn.Module, tensordict: TensorDictBase) -> list[torch
 @torch.no_grad()
 def learner_features(learner: nn.Module, tensordict: TensorDictBase) -> torch.Tensor:
     """What a rule's model reads of a state: the learner's trunk output when it has one
-    (``learner.features``, e.g. the CNN of :func:`~torchrl_upms.models.make_camera_learner`),
-    else its inputs; flattened and concatenated to ``[*B, F]`` float32 (uint8 images / 255).
+    (``learner.features``, e.g. the CNN
+    of :func:`~torchrl_upms.modules.models.make_camera_learner`), else its inputs; flattened and
+    concatenated to ``[*B, F]`` float32 (uint8 images / 255).
     """
     batch = tensordict.batch_size
     inputs = learner_inputs(learner, tensordict)
