@@ -30,8 +30,8 @@ from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.modules.explorers import UniformExplorer
 from torchrl_upms.modules.models import make_camera_learner, make_state_learner
-from torchrl_upms.record.reports import EpisodeTally
 from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.tally import EpisodeTally
 
 
 def main() -> None:

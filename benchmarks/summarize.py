@@ -7,7 +7,8 @@
 import argparse
 from pathlib import Path
 
-from torchrl_upms.record.reports import plot_fig3, read_metrics_csv, summarize, summary_markdown
+from torchrl_upms.record.fig3 import plot_fig3
+from torchrl_upms.record.reports import read_metrics_csv, summarize, summary_markdown
 from torchrl_upms.trainers.algorithms import TABLE_ORDER
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -36,14 +36,14 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_upms._utils.allocator import keep_freed_memory
-from torchrl_upms.config import add_flags, from_flags
+from torchrl_upms.cli.flags import add_flags, from_flags
 from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.record.fig3 import plot_fig3
 from torchrl_upms.record.reports import (
-    plot_fig3,
     read_metrics_csv,
     summarize,
     summary_markdown,

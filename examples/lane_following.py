@@ -21,8 +21,9 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.cli.flags import add_flags, algorithms_flag, from_flags, require_positive
 from torchrl_upms.cli.teaching import Teaching, add_teacher_flags, check_teacher_flags
-from torchrl_upms.config import TrainerConfig, add_flags, from_flags, require_positive
+from torchrl_upms.config import TrainerConfig
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import (
     ENV_KINDS,
@@ -36,15 +37,15 @@ from torchrl_upms.envs.lane.signals import STATE_DIM
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.modules.explorers import EXPLORERS, make_explorer
 from torchrl_upms.modules.models import MC_MODES, make_camera_learner, make_state_learner
+from torchrl_upms.record.fig3 import plot_fig3
 from torchrl_upms.record.reports import (
     per_episode_table,
-    plot_fig3,
     summarize,
     summary_markdown,
     write_metrics_csv,
 )
 from torchrl_upms.record.video import record_evaluation
-from torchrl_upms.trainers.algorithms import algorithm_names, algorithms_flag, make_algorithm
+from torchrl_upms.trainers.algorithms import algorithm_names, make_algorithm
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 

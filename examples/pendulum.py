@@ -26,21 +26,16 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.cli.flags import add_flags, algorithms_flag, from_flags, require_positive
 from torchrl_upms.cli.teaching import Teaching, add_teacher_flags, check_teacher_flags
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.collectors.local_ray import start_local_ray
-from torchrl_upms.config import (
-    BackendConfig,
-    TrainerConfig,
-    add_flags,
-    from_flags,
-    require_positive,
-)
+from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.record.reports import write_metrics_csv
-from torchrl_upms.trainers.algorithms import algorithm_names, algorithms_flag
+from torchrl_upms.trainers.algorithms import algorithm_names
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 

@@ -19,8 +19,8 @@ from torchrl_upms.collectors.local_ray import start_local_ray
 from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.modules.models import make_camera_learner
-from torchrl_upms.record.reports import EPISODE_METRICS, EpisodeTally
 from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.tally import EPISODE_METRICS, EpisodeTally
 
 HORIZON = 40
 

@@ -7,14 +7,15 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_upms import keys
+from torchrl_upms.record.fig3 import plot_fig3
 from torchrl_upms.record.reports import (
-    EpisodeTally,
-    plot_fig3,
+    CSV_COLUMNS,
     read_metrics_csv,
     summarize,
     summary_markdown,
     write_metrics_csv,
 )
+from torchrl_upms.trainers.tally import EPISODE_METRICS, EpisodeTally
 
 
 def batch(queried, source, oob=None, penalty=None):
@@ -80,6 +81,25 @@ class TestSummary:
     def test_markdown(self):
         text = summary_markdown(summarize(rows("upms", 0, [(10, 0, 2)])), seeds=1)
         assert "| upms |" in text and "10.00 +- 0.00" in text and "n/a" in text
+
+
+class TestCsv:
+    def test_every_tallied_metric_but_frames_is_a_column(self):
+        assert set(EPISODE_METRICS) - set(CSV_COLUMNS) == {"frames"}
+
+
+class TestFig3:
+    def test_no_backend_switch(self, tmp_path):
+        # A notebook user's backend stays what it was: the figure draws on its own canvas.
+        import matplotlib
+
+        before = matplotlib.get_backend()
+        matplotlib.use("svg")  # any non-Agg backend stands for the user's
+        try:
+            plot_fig3(rows("upms", 0, [(1, 0, 0)]), tmp_path / "fig3.png")
+            assert matplotlib.get_backend() == "svg"
+        finally:
+            matplotlib.use(before)
 
 
 def test_csv_roundtrip_and_fig3(tmp_path):

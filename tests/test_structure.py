@@ -52,6 +52,49 @@ def module_imports() -> dict[str, set[str]]:
     }
 
 
+# The layers, bottom up (ARCHITECTURE.md): a module imports its own layer or those below.
+LAYERS = {
+    "_utils": 0,
+    "keys": 1,
+    "contracts": 1,
+    "config": 1,
+    "modules": 2,
+    "mixing": 3,
+    "collectors": 4,
+    "record": 5,
+    "trainers": 6,
+    "cli": 8,
+}
+SIDE = {"envs", "human"}  # plug in from the side: the core never imports them
+
+
+def layer_of(module: str):
+    top = module.split(".")[1]
+    return top if top in SIDE else LAYERS[top]
+
+
+def all_imports() -> dict[str, set[str]]:
+    """Every ``torchrl_upms`` import (lazy ones too) of every module but the package's face;
+    ``from torchrl_upms import keys`` counts as ``torchrl_upms.keys``."""
+    graph = {}
+    for path in PACKAGE.rglob("*.py"):
+        name = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        name = name.removesuffix(".__init__")
+        if name == "torchrl_upms":
+            continue
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("torchrl_upms"):
+                if node.module == "torchrl_upms":
+                    deps.update(f"torchrl_upms.{a.name}" for a in node.names)
+                else:
+                    deps.add(node.module)
+            elif isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names if a.name.startswith("torchrl_upms."))
+        graph[name] = deps
+    return graph
+
+
 def lane_trainer(tmp_path, algorithm="upms-ne-sl", learner=None, **kwargs):
     torch.manual_seed(0)
     env = with_teacher_state(LaneFollowingEnv(num_envs=2, obs="state", seed=0))
@@ -129,6 +172,30 @@ class TestImports:
             if name not in state:
                 visit(name, [name])
 
+    def test_imports_point_down(self):
+        # Every import, lazy ones included, goes to the importer's layer or one below; the
+        # side packages (envs, human) read the core up to the mixing rules, and only the
+        # command line (the top) imports them.
+        offenders = []
+        for name, deps in all_imports().items():
+            here = layer_of(name)
+            for dep in deps:
+                there = layer_of(dep)
+                if here in SIDE:
+                    ok = there in SIDE or there <= LAYERS["mixing"]
+                elif there in SIDE:
+                    ok = here == LAYERS["cli"]
+                else:
+                    ok = there <= here
+                if not ok:
+                    offenders.append(f"{name} -> {dep}")
+        assert not offenders, offenders
+
+    def test_every_package_has_a_layer(self):
+        tops = {p.stem for p in PACKAGE.iterdir() if p.name != "__pycache__"}
+        tops -= {"__init__", "py"}  # the face, and py.typed
+        assert tops == set(LAYERS) | SIDE, tops ^ (set(LAYERS) | SIDE)
+
     def test_core_imports_no_env(self):
         core = [n for n in module_imports() if ".envs" not in n and n != "torchrl_upms"]
         for name in core:
@@ -177,10 +244,15 @@ class TestLossAndEvaluation:
         torch.testing.assert_close(loss, expected)
 
     def test_loss_keys_are_configurable(self):
-        loss = ImitationLoss(make_state_learner(3))
+        torch.manual_seed(0)
+        learner = make_state_learner(3).eval()  # no dropout: the prediction is deterministic
+        loss = ImitationLoss(learner)
         loss.set_keys(label="expert")
-        batch = TensorDict({"observation": torch.randn(2, 3), "expert": torch.zeros(2, 2)}, [2])
-        assert loss(batch)["loss_imitation"] >= 0
+        assert "expert" in loss.in_keys and keys.LABEL not in loss.in_keys
+        obs, expert = torch.randn(2, 3), torch.randn(2, 2)
+        batch = TensorDict({"observation": obs, "expert": expert}, [2])  # no "label" key
+        expected = (learner.predict(obs) - expert).pow(2).mean()
+        torch.testing.assert_close(loss(batch)["loss_imitation"], expected)
 
     def test_horizon_zero_and_negative(self):
         env = LaneFollowingEnv(num_envs=1, obs="state", seed=0)
@@ -224,8 +296,8 @@ class TestTrainerRuns:
         split = lane_trainer(tmp_path / "b", backend=BackendConfig(max_frames_per_batch=16))
         assert split.num_envs == 2
         rows = split.train()
+        steps = split._collector.steps_per_batch  # read before close() drops the collector
         split.close()
-        steps = split._collector.steps_per_batch if split._collector else 8
         assert steps == 8  # 2 envs x 8 steps = 16 frames: 4 batches per episode
         for a, b in zip(one, rows, strict=True):
             assert a["interventions"] == b["interventions"] and a["frames"] == b["frames"] == 64

@@ -2,14 +2,11 @@
 
 :class:`TrainerConfig` holds the protocol (episodes, horizon, training phase, seeds,
 evaluation, checkpoints); :class:`BackendConfig` where the envs run. Each field's ``help`` is
-its documentation and the examples' ``--flag`` text (:func:`add_flags` / :func:`from_flags`):
-one place per default.
+its documentation and the command line's ``--flag`` text
+(:func:`torchrl_upms.cli.flags.add_flags`): one place per default.
 
 Examples:
-    >>> import argparse
-    >>> parser = argparse.ArgumentParser()
-    >>> add_flags(parser, TrainerConfig)
-    >>> config = from_flags(TrainerConfig, parser.parse_args(["--episodes", "3"]))
+    >>> config = TrainerConfig(episodes=3)
     >>> config.episodes, config.horizon
     (3, 512)
     >>> TrainerConfig(horizon=0)
@@ -20,7 +17,6 @@ Examples:
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
@@ -120,38 +116,6 @@ def with_overrides(config: TrainerConfig | None, overrides: dict) -> TrainerConf
             f"Unknown settings {unknown}; the TrainerConfig fields are {sorted(names)}."
         )
     return dataclasses.replace(config or TrainerConfig(), **overrides)
-
-
-def add_flags(parser: argparse.ArgumentParser, config_cls: type, skip: tuple = ()) -> None:
-    """Adds one ``--flag`` per field of ``config_cls`` (``dict`` fields and ``skip`` left out)."""
-    for f in dataclasses.fields(config_cls):
-        meta = f.metadata
-        if f.name in skip or meta.get("flag", True) is False or "dict" in str(f.type):
-            continue
-        kind = str if "str" in str(f.type) else float if "float" in str(f.type) else int
-        parser.add_argument(
-            "--" + f.name.replace("_", "-"),
-            type=kind,
-            default=f.default,
-            choices=meta.get("choices"),
-            help=meta.get("help"),
-        )
-
-
-def require_positive(parser: argparse.ArgumentParser, args: argparse.Namespace, *names) -> None:
-    """``parser.error`` (exit 2, the flag and value named) for a flag among ``names`` below 1
-    (None, an unset optional flag, passes)."""
-    for name in names:
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-
-
-def from_flags(config_cls: type, args: argparse.Namespace, **fixed) -> Any:
-    """``config_cls`` from the parsed flags :func:`add_flags` added (and ``fixed`` values)."""
-    names = {f.name for f in dataclasses.fields(config_cls)}
-    values = {k: v for k, v in vars(args).items() if k in names}
-    return config_cls(**{**values, **fixed})
 
 
 def episode_range(config: TrainerConfig, start: int, name: str):

@@ -23,7 +23,8 @@ from pathlib import Path
 
 from torchrl.envs import EnvBase
 
-from torchrl_upms.config import BackendConfig, add_flags, from_flags
+from torchrl_upms.cli.flags import add_flags, from_flags
+from torchrl_upms.config import BackendConfig
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.input import InputDevice, ScriptedInput
 from torchrl_upms.human.mapping import CommandMapping

@@ -8,10 +8,10 @@ Examples:
     (3.0, 0.0)
 """
 
+from torchrl_upms.record.fig3 import plot_fig3
 from torchrl_upms.record.loggers import make_logger
 from torchrl_upms.record.reports import (
     per_episode_table,
-    plot_fig3,
     read_metrics_csv,
     summarize,
     summary_markdown,

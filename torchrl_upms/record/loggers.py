@@ -47,3 +47,10 @@ def make_logger(kind: str, log_dir: str | os.PathLike, name: str) -> Logger:
         uri = os.environ.get("MLFLOW_TRACKING_URI") or (Path(log_dir) / "mlruns").resolve().as_uri()
         kwargs["mlflow_kwargs"] = {"tracking_uri": uri}
     return get_logger(kind, str(log_dir), name, **kwargs)
+
+
+def log_row(logger, row: dict, step: int) -> None:
+    """Logs every numeric value of a metrics ``row`` to a torchrl ``Logger`` at ``step``."""
+    for name, value in row.items():
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            logger.log_scalar(name, float(value), step=step)

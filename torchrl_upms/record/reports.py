@@ -1,11 +1,7 @@
-"""The paper's safety metrics per episode, a Table-I-style summary, and Fig. 3.
-
-* interventions: steps where the teacher was queried (gave its action);
-* safety violations: out-of-bounds events (``("next", "out_of_bounds")``);
-* penalties: steps with ``("next", "penalty")`` (opposite lane or wrong direction).
-
-An env that does not write ``"penalty"`` or ``"out_of_bounds"`` gets ``None`` for those
-metrics (unavailable, not zero).
+"""The reports of a run's metrics rows (one per algorithm, seed and episode, as the trainer
+tallies them: :class:`~torchrl_upms.trainers.tally.EpisodeTally`): the Table-I-style summary
+(mean +- std across seeds), its Markdown, the console's per-episode table and the metrics CSV.
+The paper's Fig. 3 is :func:`~torchrl_upms.record.fig3.plot_fig3`.
 """
 
 from __future__ import annotations
@@ -15,84 +11,6 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
-
-from torchrl_upms import keys
-
-EPISODE_METRICS = (
-    "interventions",
-    "safety_violations",
-    "penalties",
-    "teacher_steps",
-    "learner_steps",
-    "explorer_steps",
-    "reward",
-    "frames",
-)
-
-
-class EpisodeTally:
-    """Accumulates the per-episode metrics over the batches of one episode.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> tally = EpisodeTally()
-        >>> tally.add(TensorDict({
-        ...     ("teacher", "queried"): torch.tensor([[True], [False]]),
-        ...     ("mix", "source"): torch.tensor([[0], [1]]),
-        ...     ("next", "reward"): torch.ones(2, 1),
-        ... }, [2]))
-        >>> result = tally.result()
-        >>> result["interventions"], result["penalties"]
-        (1, None)
-    """
-
-    def __init__(self) -> None:
-        self.totals: dict[str, float | int | None] = {name: 0 for name in EPISODE_METRICS}
-        self.totals["reward"] = 0.0
-        self._available = {"safety_violations": True, "penalties": True}
-
-    @classmethod
-    def over(cls, batches: Iterable[TensorDictBase]) -> dict[str, float | int | None]:
-        """The metrics of an episode's ``batches`` (e.g. ``collector.episode(i)``)."""
-        tally = cls()
-        for batch in batches:
-            tally.add(batch)
-        return tally.result()
-
-    def add(self, batch: TensorDictBase) -> None:
-        present = set(batch.keys(True, True))
-        t = self.totals
-        t["frames"] += batch.numel()
-        t["interventions"] += int(batch.get(keys.TEACHER_QUERIED).sum())
-        source = batch.get(keys.MIX_SOURCE)
-        t["teacher_steps"] += int((source == keys.SOURCE_TEACHER).sum())
-        t["learner_steps"] += int((source == keys.SOURCE_LEARNER).sum())
-        t["explorer_steps"] += int((source == keys.SOURCE_EXPLORER).sum())
-        reward = keys.next_key(keys.REWARD)
-        if reward in present:
-            t["reward"] += float(batch.get(reward).sum())
-        for name, key in (("safety_violations", keys.OUT_OF_BOUNDS), ("penalties", keys.PENALTY)):
-            nkey = keys.next_key(key)
-            if nkey in present and self._available[name]:
-                t[name] += int(batch.get(nkey).sum())
-            else:
-                self._available[name] = False
-
-    def result(self) -> dict[str, float | int | None]:
-        out = dict(self.totals)
-        for name, ok in self._available.items():
-            if not ok:
-                out[name] = None
-        return out
-
-
-def log_row(logger, row: dict, step: int) -> None:
-    """Logs every numeric value of a metrics ``row`` to a torchrl ``Logger`` at ``step``."""
-    for name, value in row.items():
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            logger.log_scalar(name, float(value), step=step)
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -181,52 +99,6 @@ def summary_markdown(summary: dict, seeds: int | None = None) -> str:
     return "\n".join(lines)
 
 
-def plot_fig3(rows: Iterable[dict], path: str | Path) -> Path:
-    """The paper's Fig. 3: out-of-bounds, penalties and interventions per episode.
-
-    One line per algorithm (mean across seeds, per robot), three panels, saved as a PNG.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    series: dict[str, dict[int, dict[str, list[float]]]] = {}
-    for row in rows:
-        robots = float(row.get("num_envs", 1) or 1)
-        by_ep = series.setdefault(row["algorithm"], {}).setdefault(int(row["episode"]), {})
-        for name in ("safety_violations", "penalties", "interventions"):
-            value = row.get(name)
-            if value not in (None, ""):
-                by_ep.setdefault(name, []).append(float(value) / robots)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    titles = {
-        "safety_violations": "out-of-bounds",
-        "penalties": "penalties",
-        "interventions": "interventions",
-    }
-    for ax, (name, title) in zip(axes, titles.items(), strict=True):
-        for alg, by_ep in series.items():
-            eps = sorted(e for e in by_ep if name in by_ep[e])
-            if eps:
-                ax.plot(
-                    eps,
-                    [sum(by_ep[e][name]) / len(by_ep[e][name]) for e in eps],
-                    marker="o",
-                    label=alg,
-                )
-        ax.set_title(f"{title} per episode")
-        ax.set_xlabel("episode")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 def per_episode_table(metrics: dict, episode: int, header: bool = False) -> str:
     """One aligned line of the per-episode table the examples print."""
     cols = [
@@ -259,12 +131,20 @@ def per_episode_table(metrics: dict, episode: int, header: bool = False) -> str:
     return "  ".join(cells)
 
 
+# The CSV's schema, spelled out (a tally metric added is not a silent format change): every
+# episode metric of the tally but ``frames``, then the dataset, the loss and the evaluation.
 CSV_COLUMNS = (
     "algorithm",
     "seed",
     "episode",
     "num_envs",
-    *EPISODE_METRICS[:-1],
+    "interventions",
+    "safety_violations",
+    "penalties",
+    "teacher_steps",
+    "learner_steps",
+    "explorer_steps",
+    "reward",
     "dataset_size",
     "loss",
     "eval_out_of_bounds",

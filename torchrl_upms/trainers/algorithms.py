@@ -171,15 +171,6 @@ def parse_algorithms(spec: str) -> list[str]:
     return names
 
 
-def algorithms_flag(parser, spec: str) -> list[str]:
-    """:func:`parse_algorithms` for a command line: a bad name or an empty list is
-    ``parser.error`` (exit 2, the known names listed) before any work."""
-    try:
-        return parse_algorithms(spec)
-    except ValueError as err:
-        parser.error(str(err))
-
-
 def make_algorithm(name: str, **overrides) -> Algorithm:
     """The registered algorithm ``name`` with parameters overridden.
 

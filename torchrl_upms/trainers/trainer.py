@@ -27,12 +27,12 @@ from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, wit
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
 from torchrl_upms.mixing.episode_models import episode_models, module_device
 from torchrl_upms.modules.explorers import make_explorer
-from torchrl_upms.record.loggers import make_logger
-from torchrl_upms.record.reports import EpisodeTally, log_row
+from torchrl_upms.record.loggers import log_row, make_logger
 from torchrl_upms.trainers.aggregation import AggregatedDataset
 from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
+from torchrl_upms.trainers.tally import EpisodeTally
 from torchrl_upms.trainers.training_phase import train_epochs
 
 

@@ -1,0 +1,85 @@
+"""The paper's safety metrics of one episode, tallied over its batches.
+
+* interventions: steps where the teacher was queried (gave its action);
+* safety violations: out-of-bounds events (``("next", "out_of_bounds")``);
+* penalties: steps with ``("next", "penalty")`` (opposite lane or wrong direction).
+
+An env that does not write ``"penalty"`` or ``"out_of_bounds"`` gets ``None`` for those
+metrics (unavailable, not zero).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from tensordict import TensorDictBase
+
+from torchrl_upms import keys
+
+EPISODE_METRICS = (
+    "interventions",
+    "safety_violations",
+    "penalties",
+    "teacher_steps",
+    "learner_steps",
+    "explorer_steps",
+    "reward",
+    "frames",
+)
+
+
+class EpisodeTally:
+    """Accumulates the per-episode metrics over the batches of one episode.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> tally = EpisodeTally()
+        >>> tally.add(TensorDict({
+        ...     ("teacher", "queried"): torch.tensor([[True], [False]]),
+        ...     ("mix", "source"): torch.tensor([[0], [1]]),
+        ...     ("next", "reward"): torch.ones(2, 1),
+        ... }, [2]))
+        >>> result = tally.result()
+        >>> result["interventions"], result["penalties"]
+        (1, None)
+    """
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float | int | None] = {name: 0 for name in EPISODE_METRICS}
+        self.totals["reward"] = 0.0
+        self._available = {"safety_violations": True, "penalties": True}
+
+    @classmethod
+    def over(cls, batches: Iterable[TensorDictBase]) -> dict[str, float | int | None]:
+        """The metrics of an episode's ``batches`` (e.g. ``collector.episode(i)``)."""
+        tally = cls()
+        for batch in batches:
+            tally.add(batch)
+        return tally.result()
+
+    def add(self, batch: TensorDictBase) -> None:
+        present = set(batch.keys(True, True))
+        t = self.totals
+        t["frames"] += batch.numel()
+        t["interventions"] += int(batch.get(keys.TEACHER_QUERIED).sum())
+        source = batch.get(keys.MIX_SOURCE)
+        t["teacher_steps"] += int((source == keys.SOURCE_TEACHER).sum())
+        t["learner_steps"] += int((source == keys.SOURCE_LEARNER).sum())
+        t["explorer_steps"] += int((source == keys.SOURCE_EXPLORER).sum())
+        reward = keys.next_key(keys.REWARD)
+        if reward in present:
+            t["reward"] += float(batch.get(reward).sum())
+        for name, key in (("safety_violations", keys.OUT_OF_BOUNDS), ("penalties", keys.PENALTY)):
+            nkey = keys.next_key(key)
+            if nkey in present and self._available[name]:
+                t[name] += int(batch.get(nkey).sum())
+            else:
+                self._available[name] = False
+
+    def result(self) -> dict[str, float | int | None]:
+        out = dict(self.totals)
+        for name, ok in self._available.items():
+            if not ok:
+                out[name] = None
+        return out
