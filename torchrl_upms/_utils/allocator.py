@@ -4,12 +4,10 @@ glibc's ``malloc`` serves a large block (above its mmap threshold, which adapts 
 with a fresh ``mmap`` and returns it to the kernel on ``free``; a heap that grows past the trim
 threshold is also shrunk on ``free``. A training step of the camera learner allocates and
 frees ~5 MB activations dozens of times, so every step page-faults its memory in again
-(~1,950 faults per 8 MB block). Raising both thresholds keeps freed blocks in the process for
-reuse: on this project's 2-core machine a minibatch of 32 went from 13.35 to 12.44 ms
-(``benchmarks/train_step.py``, medians of interleaved fresh processes), a training phase of 5
-epochs over 2,048 rows from 4.35 to 3.67 s (medians of 3 interleaved runs). The arithmetic
-is untouched (same results, bit for bit); the process keeps up to ``trim_mib`` of freed
-memory instead of returning it.
+(about two thousand faults per 8 MB block). Raising both thresholds keeps freed blocks in the
+process for reuse (what that saves per training step: ``benchmarks/train_step.py``, results in
+``benchmarks/RESULTS.md``). The arithmetic is untouched (same results, bit for bit); the
+process keeps up to ``trim_mib`` of freed memory instead of returning it.
 
 The examples and benchmarks call it first; call it once at the start of your own script.
 """

@@ -56,7 +56,7 @@ class ResidualBlock(nn.Module):
 class LaneCNNTrunk(nn.Module):
     """Standardise -> 5x5/2 conv (32) -> 3x3/2 max-pool -> residual block -> flatten.
 
-    Runs channels-last (about 40% faster on CPU for training than NCHW, measured here): the
+    Runs channels-last (the CPU convolution kernels' preferred layout for training): the
     input is converted, the weights stay contiguous (so TorchRL's Ray weight sync, which
     receives into them over ``torch.distributed``, can write them).
     """

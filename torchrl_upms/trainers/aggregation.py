@@ -92,7 +92,7 @@ class AggregatedDataset:
         storage: ``"memory"`` (``LazyTensorStorage``) or ``"memmap"`` (``LazyMemmapStorage``,
             on disk under ``scratch_dir``).
         scratch_dir: where a memmap storage lives.
-        seed: the seed of the shuffling generator used by :meth:`epoch`.
+        seed: the seed of the shuffling generator used by :meth:`epochs`.
         device: where the minibatches go (the learner's device): a memory storage lives
             there; a memmap storage stays on disk and its minibatches are moved.
 

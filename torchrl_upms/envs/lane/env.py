@@ -81,12 +81,11 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         texture_resolution: texture pixels per metre.
         compile_signals: run the step's lane measurements, pose check and state vector
             through ``torch.compile`` (:class:`~torchrl_upms._utils.compiled.CompiledOrEager`: eager
-            if it fails): about 1.8x the state steps/s at 256 envs, 1.7x at one env, +12% with
-            the camera at 64 (``benchmarks/RESULTS.md``), for ~15 s of compilation in a fresh
-            process (less from the compile cache). Values equal eager up to float rounding,
-            so a seed's counts are not the eager env's. (TorchRL's own ``compile=True``
-            compiles the whole ``step_and_maybe_reset`` instead: measured no faster for the
-            state, 20% slower with the camera, and with no fallback.)
+            if it fails): faster steps for seconds of compilation in a fresh process (the
+            rates: ``benchmarks/simulator_rate.py``, ``benchmarks/RESULTS.md``). Values equal
+            eager up to float rounding, so a seed's counts are not the eager env's.
+            (TorchRL's own ``compile=True`` compiles the whole ``step_and_maybe_reset``
+            instead, with no fallback; RESULTS.md compares the two.)
 
     Reset with explicit start poses by passing ``("robot", "start_pose")`` ``[*B, 3]``
     (``x, z, angle``) in the reset tensordict, or schedule them for every later reset with

@@ -35,7 +35,8 @@ from torchrl_upms.envs.lane.maps.heading import (
     tangent_right,
     wrap_angle,
 )
-from torchrl_upms.envs.lane.maps.tile_map import LANE_OFFSET, TileMap
+from torchrl_upms.envs.lane.maps.route import RouteProjection
+from torchrl_upms.envs.lane.maps.tile_map import LANE_OFFSET, LanePose, TileMap
 
 STATE_DIM = 7
 STATE_LOOKAHEAD = (0.15, 0.30)  # m along the route, for the state observation
@@ -50,9 +51,9 @@ class LaneMeasurement:
 
     pos: torch.Tensor
     angle: torch.Tensor
-    route: object  # the map's route projection (s, offset, point, tangent)
+    route: RouteProjection
     heading_error: torch.Tensor
-    lane: object  # the map's lane pose (dist, angle_rad, dot_dir, ...)
+    lane: LanePose
 
 
 class LaneSignals:
