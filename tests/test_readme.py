@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_upms.trainers.algorithms import REGISTRY
+from torchrl_upms.trainers.registry import REGISTRY
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)

@@ -10,9 +10,8 @@ stay in the trainer's process (they are extra state, not buffers).
 
 The trainer calls, per episode: ``observe(batch)`` for every batch, then (after the learner's
 fit) ``fit(dataset, learner)``, whose returned numbers are added to the episode's metrics.
-An algorithm declares its models with one factory
-(:attr:`~torchrl_upms.trainers.algorithms.Algorithm. models`), so a new rule stays one registry
-entry.
+A rule's models are its ``EpisodeModel`` submodules, found by :func:`episode_models` (nothing
+to declare elsewhere), so a new rule stays one registry entry.
 
 Examples:
     >>> import torch

@@ -29,8 +29,9 @@ from torchrl_upms.mixing.episode_models import episode_models, module_device
 from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.loggers import log_row, make_logger
 from torchrl_upms.trainers.aggregation import AggregatedDataset
-from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
+from torchrl_upms.trainers.algorithms import make_algorithm
 from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.trainers.registry import Algorithm
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
 from torchrl_upms.trainers.tally import EpisodeTally
 from torchrl_upms.trainers.training_phase import train_epochs
@@ -43,7 +44,7 @@ class InteractiveTrainer:
         env: the training env, or a callable making it (then seeded with ``config.seed``:
             here for the direct backend, in every worker for the others).
         teacher, learner: the teacher and learner modules (the mixing policy's contracts).
-        algorithm: a registered name or an :class:`~torchrl_upms.trainers.algorithms.Algorithm`.
+        algorithm: a registered name or an :class:`~torchrl_upms.trainers.registry.Algorithm`.
         config: the protocol's settings (:class:`~torchrl_upms.config.TrainerConfig`);
             ``**overrides`` replace single fields (``episodes=3``).
         backend: where the envs run (:class:`~torchrl_upms.config.BackendConfig`); with
