@@ -32,7 +32,7 @@ class WorkerDied(RuntimeError):
     """A collector worker process is dead (the message names it and its exit code)."""
 
 
-def describe(index: int, proc) -> str:
+def _describe(index: int, proc) -> str:
     code = proc.exitcode
     if code is not None and code < 0:
         try:
@@ -44,14 +44,14 @@ def describe(index: int, proc) -> str:
     return f"worker {index} (pid {proc.pid}) {how}"
 
 
-def dead_workers(procs: Sequence) -> list[str]:
+def _dead_workers(procs: Sequence) -> list[str]:
     """A description of every worker of ``procs`` that is no longer alive."""
-    return [describe(i, p) for i, p in enumerate(procs) if not p.is_alive()]
+    return [_describe(i, p) for i, p in enumerate(procs) if not p.is_alive()]
 
 
 def check_workers(procs: Sequence, when: str) -> None:
     """Raises :class:`WorkerDied` if a worker of ``procs`` is dead."""
-    dead = dead_workers(procs)
+    dead = _dead_workers(procs)
     if dead:
         raise WorkerDied(f"{'; '.join(dead)} {when}")
 
@@ -73,7 +73,7 @@ def watch_workers(procs: Sequence, when: str, interval: float = 0.5):
 
     def watch(target: int) -> None:
         while not stop.wait(interval):
-            dead = dead_workers(procs)
+            dead = _dead_workers(procs)
             if dead:
                 state["dead"] = dead
                 signal.pthread_kill(target, WATCH_SIGNAL)
@@ -87,7 +87,7 @@ def watch_workers(procs: Sequence, when: str, interval: float = 0.5):
     try:
         yield
     except BROKEN_PIPES as err:
-        dead = dead_workers(procs)
+        dead = _dead_workers(procs)
         detail = "; ".join(dead) if dead else "a worker's pipe closed"
         raise WorkerDied(f"{detail} {when} ({type(err).__name__}: {err})") from err
     finally:

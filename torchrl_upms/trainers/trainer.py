@@ -100,9 +100,9 @@ class InteractiveTrainer:
         if not isinstance(env, EnvBase) and not backend.remote:  # as the workers' envs are
             self.env.set_seed(config.seed)
         self.teacher, self.learner = teacher, learner
-        self.eval_env, self.eval_seed = eval_env, config.eval_seed
-        evaluation = eval_env is not None and Evaluation.from_config(eval_env, config, eval_metrics)
-        self.evaluation = evaluation or None
+        self.evaluation = None
+        if eval_env is not None:
+            self.evaluation = Evaluation.from_config(eval_env, config, eval_metrics)
         self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
         self.loss = ImitationLoss(learner)
         name = f"{self.algorithm.name}-seed{config.seed}"
@@ -168,11 +168,15 @@ class InteractiveTrainer:
         self.stop_requested = False
         torch.manual_seed(self.config.seed)
         if self._collector is None:  # workers make their envs and are seeded from config.seed
-            env, seed, local = (self._env_factory, self.config.seed, self.env)
-            if not self.backend.remote:
-                env, seed, local = self.env, None, None
-            kwargs = {"horizon": self.config.horizon, "backend": self.backend, "seed": seed}
-            self._collector = InteractiveCollector(env, self.policy, local_env=local, **kwargs)
+            remote = self.backend.remote
+            self._collector = InteractiveCollector(
+                self._env_factory if remote else self.env,
+                self.policy,
+                horizon=self.config.horizon,
+                backend=self.backend,
+                seed=self.config.seed if remote else None,
+                local_env=self.env,
+            )
         resumable = resume and self.checkpoint is not None and self.checkpoint.exists()
         start = self.load_checkpoint() + 1 if resumable else 0
         for episode in episode_range(self.config, start, self.algorithm.name):
