@@ -11,6 +11,7 @@ import pytest
 from torchrl.envs import Transform
 
 from torchrl_upms import BackendConfig
+from torchrl_upms._utils.compat import collector_worker_processes
 from torchrl_upms.collectors.interactive import InteractiveCollector
 from torchrl_upms.collectors.workers import WorkerDied, watch_workers
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
@@ -66,7 +67,7 @@ class TestDeadWorkers:
         col = collector(horizon=8)
         try:
             list(col.episode(0))
-            victim = col.collector.procs[1]
+            victim = collector_worker_processes(col.collector)[1]
             os.kill(victim.pid, signal.SIGKILL)  # the workers idle: the trainer's training phase
             victim.join(10)
             err, took = run_until_error(col, 1)
@@ -85,7 +86,7 @@ class TestDeadWorkers:
     def test_killed_during_the_episode(self, phase, horizon, reset_seconds, worker):
         col = collector(horizon=horizon, reset_seconds=reset_seconds)
         try:
-            victim = col.collector.procs[worker]
+            victim = collector_worker_processes(col.collector)[worker]
             timer = kill_later(victim.pid, 1.0)
             err, took = run_until_error(col, 0)
             timer.join()

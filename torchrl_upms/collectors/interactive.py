@@ -27,6 +27,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
+from torchrl_upms._utils.compat import collector_worker_processes, ray_remote_collectors
 from torchrl_upms.collectors.workers import watch_workers
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.contracts import find_start_pose_env
@@ -176,7 +177,9 @@ class InteractiveCollector:
         """Process workers are watched while the collector waits on them (no wait on a dead
         one: :func:`~torchrl_upms.collectors.workers.watch_workers`)."""
         procs = (
-            getattr(self.collector, "procs", None) if self.backend.backend == "process" else None
+            collector_worker_processes(self.collector)
+            if self.backend.backend == "process"
+            else None
         )
         return watch_workers(procs, when) if procs else contextlib.nullcontext()
 
@@ -184,7 +187,7 @@ class InteractiveCollector:
         if self.backend.backend == "ray":  # RayCollector has no reset(): reset each actor's
             import ray
 
-            ray.get([worker.reset.remote() for worker in self.collector.remote_collectors])
+            ray.get([worker.reset.remote() for worker in ray_remote_collectors(self.collector)])
         else:
             self.collector.reset()
 

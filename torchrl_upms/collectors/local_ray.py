@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import os
 
+from torchrl_upms._utils.compat import ray_temp_dir_options
+
 
 def start_local_ray(
     num_collectors: int = 2, *, temp_dir: str | None = None, memory: int | None = None
@@ -37,13 +39,12 @@ def start_local_ray(
         import ray
     except ImportError as err:
         raise ImportError("backend='ray' needs ray: install the ray extra.") from err
-    kwargs = {"_temp_dir": temp_dir} if temp_dir is not None else {}
     ray.init(
         address="local",
         num_cpus=int(num_collectors),
         include_dashboard=False,
         log_to_driver=False,
-        **kwargs,
+        **ray_temp_dir_options(temp_dir),
     )
     remote = {"num_cpus": 1}
     if memory is not None:

@@ -35,6 +35,7 @@ from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform
 
 from torchrl_upms import keys
+from torchrl_upms._utils.compat import car_racing_hull, car_racing_tiles_visited, car_racing_track
 from torchrl_upms.envs.lane.keys import LANE_POSE
 from torchrl_upms.envs.lane.maps.heading import wrap_angle
 from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
@@ -83,9 +84,9 @@ class PrivilegedCarRacing(gym.Wrapper):
         self._on_road = True
 
     def _privileged(self, frame: np.ndarray) -> dict:
-        car = self.env.unwrapped.car
-        x, y = car.hull.position
-        angle = car.hull.angle
+        hull = car_racing_hull(self.env)
+        x, y = hull.position
+        angle = hull.angle
         forward = np.array([-math.sin(angle), math.cos(angle)])
         right = np.array([math.cos(angle), math.sin(angle)])
         points = self._track[:, 2:4]
@@ -102,7 +103,6 @@ class PrivilegedCarRacing(gym.Wrapper):
         index = (nearest + 1 + np.arange(self.points_ahead)) % n
         ahead = offsets[index]
         local = np.stack([ahead @ forward, ahead @ right], -1).astype(np.float32)
-        unwrapped = self.env.unwrapped
         on_road = abs(lateral) <= TRACK_HALF_WIDTH
         left_road = self._on_road and not on_road
         self._on_road = on_road
@@ -111,10 +111,11 @@ class PrivilegedCarRacing(gym.Wrapper):
             "track": {
                 "ahead": local,
                 "progress": np.array(
-                    [unwrapped.tile_visited_count / len(unwrapped.track)], np.float32
+                    [car_racing_tiles_visited(self.env) / len(car_racing_track(self.env))],
+                    np.float32,
                 ),
             },
-            "car": {"speed": np.array([np.linalg.norm(car.hull.linearVelocity)], np.float32)},
+            "car": {"speed": np.array([np.linalg.norm(hull.linearVelocity)], np.float32)},
             "lane": {
                 "pose": np.array([lateral, heading_error, math.cos(heading_error)], np.float32)
             },
@@ -123,7 +124,7 @@ class PrivilegedCarRacing(gym.Wrapper):
 
     def reset(self, **kwargs):
         frame, info = self.env.reset(**kwargs)
-        self._track = np.asarray(self.env.unwrapped.track, dtype=np.float64)
+        self._track = np.asarray(car_racing_track(self.env), dtype=np.float64)
         self._on_road = True
         return self._privileged(frame), info
 

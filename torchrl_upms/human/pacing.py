@@ -22,6 +22,8 @@ import time
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform, TransformedEnv
 
+from torchrl_upms._utils.compat import wrapped_env
+
 
 def env_frame_rate(env: EnvBase) -> float | None:
     """The env's steps per second: a ``frame_rate`` attribute of the env or of the env under
@@ -35,7 +37,7 @@ def env_frame_rate(env: EnvBase) -> float | None:
     while env is not None:
         rate = vars(env).get("frame_rate") if hasattr(env, "__dict__") else None
         if rate is None:
-            gym_env = vars(env).get("_env") if hasattr(env, "__dict__") else None
+            gym_env = wrapped_env(env)
             metadata = getattr(gym_env, "metadata", None) or {}
             rate = metadata.get("render_fps")
         if rate is not None:

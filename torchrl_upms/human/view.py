@@ -29,6 +29,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform, TransformedEnv
 
 from torchrl_upms import keys
+from torchrl_upms._utils.compat import wrapped_env
 from torchrl_upms.human.pygame_window import import_pygame, window
 
 PANEL = (320, 240)
@@ -57,7 +58,7 @@ def find_render(env: EnvBase | None) -> Callable[[], object] | None:
             if "pixels_per_metre" in inspect.signature(render).parameters:  # the lane envs
                 return functools.partial(env.render, pixels_per_metre=TOPDOWN_PIXELS_PER_METRE)
             return env.render
-        gym_env = vars(env).get("_env")
+        gym_env = wrapped_env(env)
         if getattr(gym_env, "render_mode", None) == "rgb_array":
             return gym_env.render
         env = env.base_env if isinstance(env, TransformedEnv) else None

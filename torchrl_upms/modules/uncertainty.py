@@ -26,6 +26,8 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.data import Composite, TensorSpec
 
+from torchrl_upms._utils.compat import is_batch_or_instance_norm, is_dropout
+
 REDUCTIONS = ("mean", "max", "sum")
 CHUNK_ELEMENTS = 1 << 20  # 4 MiB of float32 input per chunk of the expanded batch
 # PyTorch's CPU matrix product takes another kernel for 1-3 rows (a matrix-vector path) that
@@ -106,7 +108,7 @@ def _flatten_batch(x: torch.Tensor, ndim: int) -> torch.Tensor:
 
 def dropout_layers(module: nn.Module) -> list[nn.Module]:
     """The dropout layers ``module`` holds (any ``p``)."""
-    return [m for m in module.modules() if isinstance(m, nn.modules.dropout._DropoutNd)]
+    return [m for m in module.modules() if is_dropout(m)]
 
 
 def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
@@ -125,9 +127,7 @@ def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
         return []
     prefix = []
     for layer in module:
-        if dropout_layers(layer) or any(
-            isinstance(m, nn.modules.batchnorm._NormBase) for m in layer.modules()
-        ):
+        if dropout_layers(layer) or any(is_batch_or_instance_norm(m) for m in layer.modules()):
             break
         prefix.append(layer)
     return prefix

@@ -25,10 +25,13 @@ from torchrl.data import (
 )
 
 from torchrl_upms import keys
+from torchrl_upms._utils.compat import storage_tensordict
 from torchrl_upms.config import STORAGES
 
 TEACHER_LABEL_RULES = ("queried", "acting")
-EMPTY_SAMPLER = {"len_storage": 0, "_sample_list": None, "drop_last": False, "_ran_out": False}
+# A fresh sampler's state (no order drawn), from its public state_dict(): loading it makes the
+# buffer's sampler forget the order it drew for an epoch nobody reads.
+EMPTY_SAMPLER = SamplerWithoutReplacement(drop_last=False).state_dict()
 
 
 @dataclass(frozen=True)
@@ -205,7 +208,7 @@ class AggregatedDataset:
         """The bytes of the storage's tensors (what :meth:`dump` writes, at most)."""
         if not len(self):
             return 0
-        storage = self.buffer.storage._storage
+        storage = storage_tensordict(self.buffer.storage)
         return sum(v.numel() * v.element_size() for v in storage.values(True, True))
 
     def all(self) -> TensorDictBase:
