@@ -268,6 +268,7 @@ class TestCalibration:
         policy = CalibratedRationalMixPolicy(teacher(), make_state_learner(2), quantile=0.75)
         policy.calibration.observe(batch(1024, source=keys.SOURCE_LEARNER))
         policy.calibration.fit(None, policy.learner)
+        policy.set_episode(1)  # the rule takes the fitted k and eps when an episode starts
         td = policy(TensorDict({"observation": torch.rand(4096, 2) - 1}, [4096]))  # T absent
         assert not td[keys.MIX_ALPHA_TEACHER].any()
         share = float(td[keys.MIX_IMPOSSIBLE].float().mean())

@@ -1,7 +1,8 @@
 """Mixing rules: who acts at each step, teacher, learner or explorer.
 
-* :mod:`~torchrl_upms.mixing.base`: :class:`MixPolicyBase` (the shared mechanics),
-  :class:`Decision`, :func:`confidence`;
+* :mod:`~torchrl_upms.mixing.base`: :class:`MixPolicyBase` (the shared mechanics);
+* :mod:`~torchrl_upms.mixing.decision`: :class:`Decision` (what a rule decided, and its
+  constructors) and :func:`confidence`;
 * :mod:`~torchrl_upms.mixing.upms`: :func:`rational_weights` and :class:`RationalMixPolicy`
   (UPMS);
 * :mod:`~torchrl_upms.mixing.baselines`: DAgger and kin on the same machinery;
@@ -10,9 +11,13 @@
   :mod:`~torchrl_upms.mixing.safety_critic`) train after every episode;
 * :mod:`~torchrl_upms.mixing.calibrated`: UPMS with ``k`` and ``eps`` calibrated to the
   learner (:mod:`~torchrl_upms.mixing.calibration`).
+
+What several rules share (checks, the seed of a rule's model, the teacher state) is private,
+in ``mixing/_shared.py``; :func:`check_uncertainty` is exported from it.
 """
 
-from torchrl_upms.mixing.base import Decision, MixPolicyBase, check_uncertainty, confidence
+from torchrl_upms.mixing._shared import check_uncertainty
+from torchrl_upms.mixing.base import MixPolicyBase
 from torchrl_upms.mixing.baselines import (
     AggreVaTePolicy,
     BetaMixPolicy,
@@ -22,6 +27,7 @@ from torchrl_upms.mixing.baselines import (
     TeacherPolicy,
 )
 from torchrl_upms.mixing.calibrated import CalibratedRationalMixPolicy
+from torchrl_upms.mixing.decision import Decision, confidence
 from torchrl_upms.mixing.query import TeacherQuery
 from torchrl_upms.mixing.safe_dagger import LazyDAggerPolicy, SafeDAggerPolicy
 from torchrl_upms.mixing.thrifty import ThriftyDAggerPolicy

@@ -10,24 +10,20 @@ acts, and writes the executed ``"action"`` with every ``("mix", ...)`` key on ev
 
 from __future__ import annotations
 
-import contextlib
-import math
-import numbers
-from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec
-from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_upms import keys
 from torchrl_upms.contracts import LazyTeacher
+from torchrl_upms.mixing._shared import check_action, check_uncertainty, named_batch_errors
+from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery, select_rows
 
 QUERY_RULES = ("attentive", "acting", "every")
-DEFAULT_K = 30.0  # the paper's safety coefficient
 # What the mixing policy itself writes or reads from its teacher and learner.
 PRODUCED = (
     keys.TEACHER_UNCERTAINTY,
@@ -44,134 +40,27 @@ MIX_KEYS = (
 )
 
 
-@dataclass
-class Decision:
-    """What a rule decided for each row (all ``[*B, 1]``)."""
-
-    source: torch.Tensor  # int64: 0 teacher, 1 learner, 2 explorer
-    p_teacher: torch.Tensor  # the probability the teacher acts under this rule
-    alpha_teacher: torch.Tensor
-    alpha_learner: torch.Tensor
-    impossible: torch.Tensor  # bool
-
-
-def check_k(k: float) -> float:
-    """``k`` as a float, or a ``ValueError``: it must be a number > 0 (``inf``: a hard gate)."""
-    if isinstance(k, bool) or not isinstance(k, numbers.Real) or not k > 0:  # NaN fails too
-        raise ValueError(f"k must be a number > 0 (inf: a hard 0 / 1 gate), got {k!r}.")
-    return float(k)
-
-
-def check_values(u: torch.Tensor, name: str = "the uncertainty") -> None:
-    """Raises a ``ValueError`` naming ``name`` if ``u`` holds NaN or negative values."""
-    if not bool((u >= 0).all()):
-        if bool(torch.isnan(u).any()):
-            raise ValueError(f"{name} contains NaN; uncertainties must be >= 0 (inf allowed).")
-        raise ValueError(
-            f"{name} contains negative values (min {u.min().item():.4g}); uncertainties must "
-            "be >= 0."
-        )
-
-
-def confidence(u: torch.Tensor, k: float = DEFAULT_K, *, validate: bool = True) -> torch.Tensor:
-    """The confidence ``f(U) = 1 - tanh(k * U)`` of an uncertainty ``U >= 0``.
-
-    Computed as ``2 * sigmoid(-2 k U)``, which equals ``1 - tanh(k U)`` but keeps full
-    relative precision for large ``U`` (so ratios of small confidences stay exact), and gives
-    ``f(0) = 1`` and ``f(inf) = 0``. ``k = inf`` is the hard gate ``f(0) = 1``, else 0.
-
-    Args:
-        u: uncertainties, any shape, ``>= 0`` (``inf`` allowed).
-        k: the safety coefficient (saturation / threshold; 30 in the paper), ``> 0``.
-        validate: check ``u`` (NaN or negative values raise); callers that checked it already
-            pass False.
-
-    Raises:
-        ValueError: ``k`` is not > 0, or ``u`` holds NaN or negative values.
-
-    Examples:
-        >>> confidence(torch.tensor([0.0, 0.01, float("inf")]))
-        tensor([1.0000, 0.7087, 0.0000])
-        >>> confidence(torch.tensor([0.0, 1e-9]), k=float("inf"))
-        tensor([1., 0.])
-        >>> confidence(torch.tensor([-0.5]))
-        Traceback (most recent call last):
-        ...
-        ValueError: the uncertainty contains negative values (min -0.5); uncertainties must be >= 0.
-    """
-    k = check_k(k)
-    u = torch.as_tensor(u)
-    if not u.is_floating_point():
-        u = u.float()
-    if validate:
-        check_values(u)
-    scaled = u * k
-    if k == math.inf:  # inf * 0 is NaN: U = 0 is full confidence at any k
-        scaled = torch.where(u == 0, torch.zeros_like(u), scaled)
-    return 2.0 * torch.sigmoid(-2.0 * scaled)
-
-
-def check_uncertainty(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
-    """Reads an uncertainty and checks it is ``[*B, 1]``, not NaN and not negative.
-
-    Raises:
-        KeyError: the key is missing (named).
-        ValueError: wrong shape (both shapes given), NaN or negative values (key named).
-    """
-    u = tensordict.get(key, None)
-    if u is None:
-        raise KeyError(
-            f"The mixing policy needs {key!r} in the tensordict, but it is missing "
-            f"(present: {sorted(map(str, tensordict.keys(True, True)))})."
-        )
-    expected = (*tensordict.batch_size, 1)
-    if tuple(u.shape) != expected:
-        raise ValueError(
-            f"{key!r} must have shape [*batch, 1] = {list(expected)}, got {list(u.shape)}."
-        )
-    check_values(u, repr(key))
-    return u
-
-
-ACTION_KEYS = {
-    keys.SOURCE_TEACHER: keys.TEACHER_ACTION,
-    keys.SOURCE_LEARNER: keys.LEARNER_ACTION,
-    keys.SOURCE_EXPLORER: keys.EXPLORER_ACTION,
-}
-
-
-def check_action(action: torch.Tensor, source: torch.Tensor) -> None:
-    """Raises a ``ValueError`` naming the key and rows if an action to execute is NaN."""
-    bad = torch.isnan(action).reshape(*source.shape[:-1], -1).any(-1)
-    if bool(bad.any()):
-        rows = bad.reshape(-1).nonzero().flatten()
-        who = int(source.reshape(-1)[rows[0]])
-        raise ValueError(
-            f"The action to execute is NaN on {len(rows)} rows (first: flat row "
-            f"{int(rows[0])}), where it comes from {ACTION_KEYS[who]!r}: the "
-            f"{('teacher', 'learner', 'explorer')[who]} gave NaN."
-        )
-
-
-@contextlib.contextmanager
-def named_batch_errors(role: str, module, batch: torch.Size):
-    """Turns tensordict's bare "batch dimension mismatch" inside ``module`` into an error that
-    names the module and the batch it was given."""
-    try:
-        yield
-    except RuntimeError as err:
-        if "batch dimension mismatch" not in str(err):
-            raise
-        raise ValueError(
-            f"The {role} ({type(module).__name__}) wrote a value whose leading dimensions are "
-            f"not the batch {list(batch)}: {err}"
-        ) from err
-
-
-def is_deterministic() -> bool:
-    """True under a non-random exploration type (DETERMINISTIC, MODE, MEAN, MEDIAN)."""
-    etype = exploration_type()
-    return etype is not None and etype != ExplorationType.RANDOM
+def policy_keys(teacher, learner, explorer) -> tuple[list[NestedKey], list[NestedKey]]:
+    """A mixing policy's ``in_keys`` (what its parts read, less what they write for each other)
+    and ``out_keys``."""
+    in_keys: list[NestedKey] = []
+    for module in (teacher, learner, explorer):
+        for key in getattr(module, "in_keys", []):
+            if key not in in_keys and key not in PRODUCED:
+                in_keys.append(key)
+    extra = [k for k in getattr(learner, "out_keys", []) if k not in PRODUCED]
+    out_keys = [
+        keys.TEACHER_UNCERTAINTY,
+        keys.TEACHER_ACTION,
+        keys.TEACHER_QUERIED,
+        keys.LEARNER_ACTION,
+        keys.LEARNER_UNCERTAINTY,
+        *extra,
+        *MIX_KEYS,
+        keys.ACTION,
+        keys.next_key(keys.TEACHER_IN_CONTROL),
+    ]
+    return in_keys, out_keys
 
 
 def mix_spec(action_spec: TensorSpec | None) -> Composite:
@@ -201,14 +90,6 @@ def learner_action_spec(learner: TensorDictModuleBase) -> TensorSpec | None:
                 return spec[key]
         return None
     return spec if isinstance(spec, TensorSpec) else None
-
-
-def teacher_only(u_t: torch.Tensor) -> Decision:
-    """The teacher acts on every row (the protocol's first episode)."""
-    ones = torch.ones_like(u_t)
-    source = torch.full(u_t.shape, keys.SOURCE_TEACHER, dtype=torch.int64, device=u_t.device)
-    zeros = torch.zeros_like(u_t, dtype=torch.bool)
-    return Decision(source, ones, ones, torch.zeros_like(u_t), zeros)
 
 
 class MixPolicyBase(TensorDictModuleBase):
@@ -252,24 +133,7 @@ class MixPolicyBase(TensorDictModuleBase):
         # the schedule to policy copies in process or Ray workers (see set_episode).
         self.register_buffer("schedule", torch.tensor([0, -1, 0], dtype=torch.int64))
         self._schedule_seen = (0, -1, 0)
-        in_keys: list[NestedKey] = []
-        for module in (teacher, learner, explorer):
-            for key in getattr(module, "in_keys", []):
-                if key not in in_keys and key not in PRODUCED:
-                    in_keys.append(key)
-        self.in_keys = in_keys
-        extra = [k for k in getattr(learner, "out_keys", []) if k not in PRODUCED]
-        self.out_keys = [
-            keys.TEACHER_UNCERTAINTY,
-            keys.TEACHER_ACTION,
-            keys.TEACHER_QUERIED,
-            keys.LEARNER_ACTION,
-            keys.LEARNER_UNCERTAINTY,
-            *extra,
-            *MIX_KEYS,
-            keys.ACTION,
-            keys.next_key(keys.TEACHER_IN_CONTROL),
-        ]
+        self.in_keys, self.out_keys = policy_keys(teacher, learner, explorer)
         self._spec = mix_spec(action_spec or learner_action_spec(learner))
 
     @property
@@ -310,15 +174,29 @@ class MixPolicyBase(TensorDictModuleBase):
         teacher's); the label keeps the teacher's own action. The identity by default."""
         return action
 
+    def weighed_uncertainty(self, tensordict: TensorDictBase, u_t: torch.Tensor) -> torch.Tensor:
+        """Hook: the teacher's uncertainty the rule weighs, from the one it reported (the
+        graded calibrated rule makes an absent teacher's ``inf`` finite). :meth:`forward`
+        writes it to ``("teacher", "uncertainty")``; the query rule reads the reported one.
+        The reported one by default."""
+        return u_t
+
+    def advance(self, rule_state: Any) -> None:
+        """Hook: keeps the rule's state for the next step (``Decision.rule_state``), once the
+        step is taken. A rule whose decisions carry a state overrides it."""
+        raise NotImplementedError(
+            f"{type(self).__name__}.decide returned a rule_state, but {type(self).__name__} "
+            "does not override advance() to keep it."
+        )
+
     # ------------------------------------------------------------------ rule
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
-        """Picks the source of every row. Subclasses implement it.
+        """Picks the source of every row. Subclasses implement it, free of side effects: it
+        reads the policy and ``tensordict`` and changes neither (it may draw random numbers);
+        a rule's per-episode state is set in :meth:`on_episode_start`, its per-step state goes
+        back in ``Decision.rule_state`` (see :meth:`advance`).
 
         ``query(mask)`` returns the teacher's actions, asking it on the ``mask`` rows (a rule
         that needs them to decide, as EnsembleDAgger; the rows asked count as queried).
@@ -352,9 +230,13 @@ class MixPolicyBase(TensorDictModuleBase):
             )
         query = TeacherQuery(self.teacher, tensordict, like=learner_action)
         if self.teacher_only:
-            decision, wanted = teacher_only(u_t), torch.ones_like(u_t, dtype=torch.bool)
+            decision = Decision.teacher_everywhere(u_t)
+            wanted = torch.ones_like(u_t, dtype=torch.bool)
         else:
-            decision, wanted = self.decide(tensordict, u_t, u_l, query), self._wanted(u_t)
+            weighed = self.weighed_uncertainty(tensordict, u_t)
+            if weighed is not u_t:
+                tensordict.set(keys.TEACHER_UNCERTAINTY, weighed)
+            decision, wanted = self.decide(tensordict, weighed, u_l, query), self._wanted(u_t)
         source = decision.source
         teacher_acts = source == keys.SOURCE_TEACHER
         teacher_action = query((teacher_acts | wanted).reshape(batch))
@@ -375,6 +257,8 @@ class MixPolicyBase(TensorDictModuleBase):
         tensordict.set(keys.MIX_IMPOSSIBLE, decision.impossible)
         tensordict.set(keys.ACTION, action)
         tensordict.set(keys.next_key(keys.TEACHER_IN_CONTROL), teacher_acts)
+        if decision.rule_state is not None:
+            self.advance(decision.rule_state)
         return tensordict
 
     def _explore(self, tensordict, explores: torch.Tensor, like: torch.Tensor) -> torch.Tensor:

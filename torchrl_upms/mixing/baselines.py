@@ -13,22 +13,10 @@ from tensordict import TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.contracts import TakeoverTeacher
-from torchrl_upms.mixing.base import Decision, MixPolicyBase, confidence, is_deterministic
+from torchrl_upms.mixing._shared import is_deterministic
+from torchrl_upms.mixing.base import MixPolicyBase
+from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery
-
-
-def _decision(source: torch.Tensor, p_teacher: torch.Tensor, u_t, u_l) -> Decision:
-    return Decision(
-        source=source,
-        p_teacher=p_teacher.to(torch.float32),
-        alpha_teacher=confidence(u_t, validate=False),  # forward() checked them
-        alpha_learner=confidence(u_l, validate=False),
-        impossible=torch.zeros_like(source, dtype=torch.bool),
-    )
-
-
-def _pick(teacher_acts: torch.Tensor) -> torch.Tensor:
-    return torch.where(teacher_acts, keys.SOURCE_TEACHER, keys.SOURCE_LEARNER)
 
 
 class TeacherPolicy(MixPolicyBase):
@@ -50,14 +38,10 @@ class TeacherPolicy(MixPolicyBase):
         super().__init__(teacher, learner, **kwargs)
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         acts = torch.ones_like(u_t, dtype=torch.bool)
-        return _decision(_pick(acts), torch.ones_like(u_t), u_t, u_l)
+        return Decision.gate(acts, u_t, u_l)
 
 
 class BetaMixPolicy(MixPolicyBase):
@@ -83,17 +67,13 @@ class BetaMixPolicy(MixPolicyBase):
         self.beta = self.p ** max(self.episode - 1, 0)
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         if is_deterministic():
             acts = torch.full_like(u_t, self.beta >= 0.5, dtype=torch.bool)
         else:
             acts = torch.rand_like(u_t) < self.beta
-        return _decision(_pick(acts), torch.full_like(u_t, self.beta), u_t, u_l)
+        return Decision.gate(acts, u_t, u_l, p_teacher=torch.full_like(u_t, self.beta))
 
 
 class AggreVaTePolicy(BetaMixPolicy):
@@ -116,24 +96,23 @@ class AggreVaTePolicy(BetaMixPolicy):
         self._t = self._step = None
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         mixed = super().decide(tensordict, u_t, u_l, query)
-        if self._t is None or self._t.shape != u_t.shape:
+        t, step = self._t, self._step
+        if t is None or t.shape != u_t.shape:  # the episode's first step: draw the switch times
             if self.horizon is None:
                 raise RuntimeError("AggreVaTePolicy needs set_episode(episode, horizon) first.")
-            self._t = torch.randint(0, self.horizon, u_t.shape, device=u_t.device)
-            self._step = torch.zeros_like(self._t)
-        step, t = self._step, self._t
+            t = torch.randint(0, self.horizon, u_t.shape, device=u_t.device)
+            step = torch.zeros_like(t)
         source = torch.where(step < t, mixed.source, keys.SOURCE_TEACHER)
         source = torch.where(step == t, keys.SOURCE_EXPLORER, source)
         p_teacher = torch.where(step < t, mixed.p_teacher, (step > t).float())
-        self._step = step + 1
-        return _decision(source, p_teacher, u_t, u_l)
+        return Decision.by_rule(source, p_teacher, u_t, u_l, rule_state=(t, step + 1))
+
+    def advance(self, rule_state: tuple[torch.Tensor, torch.Tensor]) -> None:
+        """Keeps the switch times and the step count once the step is taken."""
+        self._t, self._step = rule_state
 
 
 class DropoutDAggerPolicy(MixPolicyBase):
@@ -149,11 +128,7 @@ class DropoutDAggerPolicy(MixPolicyBase):
         self.threshold = float(threshold)
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         variance = tensordict.get(keys.LEARNER_VARIANCE, None)
         if variance is None:
@@ -161,7 +136,7 @@ class DropoutDAggerPolicy(MixPolicyBase):
                 f"DropoutDAggerPolicy reads {keys.LEARNER_VARIANCE!r}, which is missing."
             )
         acts = (variance > self.threshold).any(-1, keepdim=True)
-        return _decision(_pick(acts), acts.float(), u_t, u_l)
+        return Decision.gate(acts, u_t, u_l)
 
 
 class EnsembleDAggerPolicy(MixPolicyBase):
@@ -177,17 +152,13 @@ class EnsembleDAggerPolicy(MixPolicyBase):
         self.tau, self.chi = float(tau), float(chi)
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         everywhere = torch.ones(tensordict.batch_size, dtype=torch.bool, device=u_t.device)
         expert = query(everywhere)
         gap = (tensordict.get(keys.LEARNER_ACTION) - expert).norm(dim=-1, keepdim=True)
         learner_ok = (gap <= self.tau) & (u_l <= self.chi)
-        return _decision(_pick(~learner_ok), (~learner_ok).float(), u_t, u_l)
+        return Decision.gate(~learner_ok, u_t, u_l)
 
 
 class TakeoverPolicy(MixPolicyBase):
@@ -204,13 +175,9 @@ class TakeoverPolicy(MixPolicyBase):
     """
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         acts = torch.isfinite(u_t)
         if isinstance(self.teacher, TakeoverTeacher):
             acts = acts & self.teacher.gate(tensordict).reshape(u_t.shape).to(acts.device)
-        return _decision(_pick(acts), acts.float(), u_t, u_l)
+        return Decision.gate(acts, u_t, u_l)

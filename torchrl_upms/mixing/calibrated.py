@@ -15,10 +15,8 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_upms import keys
-from torchrl_upms.mixing.base import Decision
+from torchrl_upms.mixing._shared import default_seed
 from torchrl_upms.mixing.calibration import UncertaintyCalibration
-from torchrl_upms.mixing.query import TeacherQuery
 from torchrl_upms.mixing.upms import RationalMixPolicy
 from torchrl_upms.modules.teachers import graded_uncertainty, has_gate_ratio
 
@@ -36,6 +34,10 @@ class CalibratedRationalMixPolicy(RationalMixPolicy):
         calibration_seed: the calibration's MC draws (default: ``torch.initial_seed()``).
         **kwargs: passed to :class:`RationalMixPolicy` (``k`` and ``eps`` are the values
             before the first calibration).
+
+    ``k``, ``eps`` and the graded scale ``u_half`` are taken from the calibration when an
+    episode starts (:meth:`~torchrl_upms.mixing.base.MixPolicyBase.set_episode`), so a fit
+    takes effect from the next episode on.
 
     Examples:
         >>> import torch
@@ -66,17 +68,23 @@ class CalibratedRationalMixPolicy(RationalMixPolicy):
                 f"gate, 1 at the gate); {type(teacher).__name__} has none: give GatedTeacher a "
                 "ratio=."
             )
-        seed = torch.initial_seed() % 2**31 if calibration_seed is None else calibration_seed
-        self.calibration = UncertaintyCalibration(learner, quantile=quantile, seed=seed)
+        self.calibration = UncertaintyCalibration(
+            learner, quantile=quantile, seed=default_seed(calibration_seed), k=self.k, eps=self.eps
+        )
         self.graded = bool(graded)
+        self.u_half = float(self.calibration.u_half)
 
-    def decide(
-        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
-    ) -> Decision:
-        self.k, self.eps = float(self.calibration.k), float(self.calibration.eps)
-        if self.graded:
-            ratio = self.teacher.gate_ratio(tensordict).reshape(u_t.shape)
-            graded = graded_uncertainty(ratio, float(self.calibration.u_half))
-            u_t = torch.where(torch.isinf(u_t), graded, u_t)
-            tensordict.set(keys.TEACHER_UNCERTAINTY, u_t)
-        return super().decide(tensordict, u_t, u_l, query)
+    def on_episode_start(self) -> None:
+        """Takes ``k``, ``eps`` and ``u_half`` from the calibration (fitted after the last
+        episode; in a worker, received with the weights)."""
+        super().on_episode_start()
+        calibration = self.calibration
+        self.k, self.eps = float(calibration.k), float(calibration.eps)
+        self.u_half = float(calibration.u_half)
+
+    def weighed_uncertainty(self, tensordict: TensorDictBase, u_t: torch.Tensor) -> torch.Tensor:
+        """With ``graded``, an absent teacher's ``U_T`` falls with its distance to the gate."""
+        if not self.graded:
+            return u_t
+        ratio = self.teacher.gate_ratio(tensordict).reshape(u_t.shape)
+        return torch.where(torch.isinf(u_t), graded_uncertainty(ratio, self.u_half), u_t)

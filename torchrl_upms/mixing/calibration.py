@@ -45,9 +45,9 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
-from torchrl_upms.mixing.base import DEFAULT_K, confidence
+from torchrl_upms.mixing._shared import chunked
+from torchrl_upms.mixing.decision import DEFAULT_K, confidence
 from torchrl_upms.mixing.episode_models import EpisodeModel, module_device
-from torchrl_upms.mixing.safety_critic import chunked
 from torchrl_upms.mixing.upms import DEFAULT_EPS
 
 HALF = math.atanh(0.5)  # f(U) = 1/2 at k U = atanh(1/2)
@@ -62,19 +62,27 @@ class UncertaintyCalibration(EpisodeModel):
             uncertainty.
         max_rows: learner-driven states kept (the most recent).
         seed: the MC draws of the measurement (the run's global RNG is left alone).
+        k, eps: the values before the first fit (``u_half`` follows from ``k``).
     """
 
     def __init__(
-        self, learner: nn.Module, *, quantile: float = 0.9, max_rows: int = 4096, seed: int = 0
+        self,
+        learner: nn.Module,
+        *,
+        quantile: float = 0.9,
+        max_rows: int = 4096,
+        seed: int = 0,
+        k: float = DEFAULT_K,
+        eps: float = DEFAULT_EPS,
     ) -> None:
         super().__init__(max_rows)
         if not 0.0 < quantile < 1.0:
             raise ValueError(f"quantile must be in (0, 1), got {quantile!r}.")
         self.quantile, self.seed = float(quantile), int(seed)
         self.in_keys = list(learner.in_keys)
-        self.register_buffer("k", torch.tensor(DEFAULT_K))
-        self.register_buffer("eps", torch.tensor(DEFAULT_EPS))
-        self.register_buffer("u_half", torch.tensor(HALF / DEFAULT_K))
+        self.register_buffer("k", torch.tensor(float(k)))
+        self.register_buffer("eps", torch.tensor(float(eps)))
+        self.register_buffer("u_half", torch.tensor(HALF / float(k)))
 
     def observe(self, batch: TensorDictBase) -> None:
         flat = batch.reshape(-1)

@@ -18,42 +18,11 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded
 
 from torchrl_upms import keys
-from torchrl_upms.mixing.base import Decision, MixPolicyBase, confidence
+from torchrl_upms.mixing._shared import default_seed, in_control, require_spec
+from torchrl_upms.mixing.base import MixPolicyBase
+from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.discrepancy import DiscrepancyClassifier
 from torchrl_upms.mixing.query import TeacherQuery
-
-
-def require_spec(policy_cls: type, observation_spec) -> None:
-    """A rule with a model sized from the observations cannot guess them."""
-    if observation_spec is None:
-        raise ValueError(
-            f"{policy_cls.__name__} needs observation_spec (the env's unbatched observation "
-            "spec, e.g. env.observation_spec_unbatched) to size its model; the trainer passes "
-            "it."
-        )
-
-
-def rule_decision(teacher_acts: torch.Tensor, u_t: torch.Tensor, u_l: torch.Tensor) -> Decision:
-    """A deterministic rule's :class:`Decision` (the alphas for information)."""
-    source = torch.where(teacher_acts, keys.SOURCE_TEACHER, keys.SOURCE_LEARNER)
-    return Decision(
-        source=source,
-        p_teacher=teacher_acts.float(),
-        alpha_teacher=confidence(u_t, validate=False),
-        alpha_learner=confidence(u_l, validate=False),
-        impossible=torch.zeros_like(teacher_acts),
-    )
-
-
-def in_control(tensordict: TensorDictBase, rule: str) -> torch.Tensor:
-    """``("teacher", "in_control")`` as bool ``[*B, 1]``, or a KeyError naming the fix."""
-    value = tensordict.get(keys.TEACHER_IN_CONTROL, None)
-    if value is None:
-        raise KeyError(
-            f"{rule} reads {keys.TEACHER_IN_CONTROL!r} (who drove last step), which is missing: "
-            "append teacher_state_primer() to the env (with_teacher_state(env))."
-        )
-    return value.reshape(*tensordict.batch_size, 1).bool()
 
 
 class SafeDAggerPolicy(MixPolicyBase):
@@ -93,14 +62,14 @@ class SafeDAggerPolicy(MixPolicyBase):
     ) -> None:
         require_spec(type(self), observation_spec)
         super().__init__(teacher, learner, **kwargs)
-        seed = torch.initial_seed() % 2**31 if classifier_seed is None else classifier_seed
+        seed = default_seed(classifier_seed)
         self.classifier = DiscrepancyClassifier(learner, observation_spec, tau=tau, seed=seed)
 
     def decide(
         self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         unsafe = self.classifier.probability(tensordict) > 0.5
-        return rule_decision(unsafe, u_t, u_l)
+        return Decision.gate(unsafe, u_t, u_l)
 
 
 class LazyDAggerPolicy(SafeDAggerPolicy):
@@ -141,7 +110,7 @@ class LazyDAggerPolicy(SafeDAggerPolicy):
         c = self.classifier.probability(tensordict)
         held = in_control(tensordict, type(self).__name__)
         teacher_acts = torch.where(held, c >= self.beta_r, c > self.beta_h)
-        return rule_decision(teacher_acts, u_t, u_l)
+        return Decision.gate(teacher_acts, u_t, u_l)
 
     def executed(self, action: torch.Tensor, teacher_acts: torch.Tensor) -> torch.Tensor:
         if self.noise_std == 0 or self.teacher_only:

@@ -35,6 +35,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from torchrl_upms import keys
+from torchrl_upms.mixing._shared import chunked
 from torchrl_upms.mixing.episode_models import (
     EpisodeModel,
     feature_size,
@@ -46,11 +47,6 @@ from torchrl_upms.mixing.episode_models import (
 
 UNSAFE_NEXT = "unsafe_next"  # bool: s' is out of bounds
 DONE_NEXT = "done_next"  # bool: the episode ended at s'
-
-
-def chunked(fn, rows: TensorDictBase, size: int = 1024) -> torch.Tensor:
-    """``fn`` over ``rows`` in chunks of ``size`` (bounded memory for image rows)."""
-    return torch.cat([fn(rows[i : i + size]) for i in range(0, len(rows), size)])
 
 
 class SafetyCritic(EpisodeModel):

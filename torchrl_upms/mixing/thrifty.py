@@ -14,9 +14,10 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_upms import keys
-from torchrl_upms.mixing.base import Decision, MixPolicyBase
+from torchrl_upms.mixing._shared import default_seed, in_control, require_spec
+from torchrl_upms.mixing.base import MixPolicyBase
+from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery
-from torchrl_upms.mixing.safe_dagger import in_control, require_spec, rule_decision
 from torchrl_upms.mixing.safety_critic import SafetyCritic
 
 
@@ -65,7 +66,7 @@ class ThriftyDAggerPolicy(MixPolicyBase):
         action = self.spec.get(keys.ACTION, None)
         if action is None:
             raise ValueError("ThriftyDAggerPolicy needs action_spec (it sizes the critic).")
-        seed = torch.initial_seed() % 2**31 if critic_seed is None else critic_seed
+        seed = default_seed(critic_seed)
         self.critic = SafetyCritic(
             learner, observation_spec, action.shape[-1], alpha_h=alpha_h, gamma=gamma, seed=seed
         )
@@ -81,4 +82,4 @@ class ThriftyDAggerPolicy(MixPolicyBase):
         expert = query(held)  # the teacher drives these rows: its action is known
         gap = ((learner_action - expert) ** 2).sum(-1, keepdim=True)
         hand_back = (gap < critic.delta_r) & (risk < critic.beta_r)
-        return rule_decision(torch.where(held, ~hand_back, called), u_t, u_l)
+        return Decision.gate(torch.where(held, ~hand_back, called), u_t, u_l)

@@ -20,15 +20,9 @@ from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
 from torchrl_upms.contracts import LazyTeacher
-from torchrl_upms.mixing.base import (
-    DEFAULT_K,
-    Decision,
-    MixPolicyBase,
-    check_k,
-    check_values,
-    confidence,
-    is_deterministic,
-)
+from torchrl_upms.mixing._shared import check_k, check_values, is_deterministic
+from torchrl_upms.mixing.base import MixPolicyBase
+from torchrl_upms.mixing.decision import DEFAULT_K, Decision, confidence, pick
 from torchrl_upms.mixing.query import TeacherQuery
 
 ON_IMPOSSIBLE = ("teacher", "learner", "raise")
@@ -190,11 +184,7 @@ class RationalMixPolicy(MixPolicyBase):
         self.eps = float(eps)
 
     def decide(
-        self,
-        tensordict: TensorDictBase,
-        u_t: torch.Tensor,
-        u_l: torch.Tensor,
-        query: TeacherQuery,
+        self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
     ) -> Decision:
         alpha_t, alpha_l, p_teacher, impossible = rational_weights(
             u_t,
@@ -218,7 +208,7 @@ class RationalMixPolicy(MixPolicyBase):
             fallback = self.on_impossible == "teacher"
             teacher_acts = torch.where(impossible, fallback, teacher_acts)
             p_teacher = torch.where(impossible, float(fallback), p_teacher)
-        source = torch.where(teacher_acts, keys.SOURCE_TEACHER, keys.SOURCE_LEARNER)
+        source = pick(teacher_acts)
         if self.explorer is not None and not deterministic:
             source = self._rational_sampling(source, teacher_acts, p_teacher, alpha_t, alpha_l)
         return Decision(source, p_teacher, alpha_t, alpha_l, impossible)
