@@ -1,15 +1,39 @@
 """Atomic, verified checkpoint directories: write a new one beside the last, then swap it in.
 
-:func:`write_checkpoint` fills ``<path>.tmp`` (``state.pt`` from the parts' ``state_dict()``
-plus whatever the caller dumps into the directory), writes ``manifest.json`` last (the size
-and SHA-256 of every file: the mark of a complete checkpoint), then renames the last complete
-checkpoint to ``<path>.old`` and the new one to ``path``. The previous checkpoint is kept as
-``<path>.old``, so there is always one to fall back to. :func:`checkpoint_to_resume` checks
-every file against its manifest and takes the newest complete, intact one (``path``, then a
-complete ``<path>.tmp`` left by a crash between the renames, then ``<path>.old``), warning
-about each one it skips, and raises :class:`CorruptCheckpointError` (naming the files) when
-none is intact. A full disk is reported as ``ENOSPC`` with the path, and leaves no partial
-directory.
+This is the layer ``torchrl.checkpoint`` lacks; what goes into the directory (the parts'
+state dicts, the aggregated rows, the random state) is written by torchrl's adapters
+(:mod:`torchrl_upms.trainers.run_checkpoint`).
+
+:func:`write_checkpoint` fills ``<path>.tmp`` (``state.pt`` from ``state`` plus whatever the
+caller dumps into the directory), writes ``manifest.json`` last (the size and SHA-256 of every
+file: the mark of a complete checkpoint), then renames the last complete checkpoint to
+``<path>.old`` and the new one to ``path``. The previous checkpoint is kept as ``<path>.old``,
+so there is always one to fall back to. :func:`checkpoint_to_resume` checks every file against
+its manifest and takes the newest complete, intact one (``path``, then a complete
+``<path>.tmp`` left by a crash between the renames, then ``<path>.old``), warning about each
+one it skips, and raises :class:`CorruptCheckpointError` (naming the files) when none is
+intact. A full disk is reported as ``ENOSPC`` with the path, and leaves no partial directory.
+
+Why not torchrl's own container (``torchrl/checkpoint/_checkpoint.py``, 0.14.1):
+
+- ``Checkpoint.save`` stages in ``.<name>.stage-<uuid>`` and publishes with
+  ``Checkpoint._publish_path``: the previous checkpoint is renamed to
+  ``.<name>.backup-<uuid>`` and deleted once the new one is in. No previous checkpoint is
+  kept to fall back to, a crash between its two renames leaves no ``<name>`` (only the
+  randomly named backup and stage, which ``Checkpoint.load`` never looks for), and nothing
+  is flushed (``fsync``) before the renames.
+- Its ``manifest.json`` lists each component's files by name only: no size, no checksum.
+  ``Checkpoint.manifest`` reads that file alone, so a truncated, zeroed or garbled payload
+  passes it: the damage shows at load at best, and not at all where the format survives it
+  (zeroed memmap rows load as zeros).
+- It checks no free space: a memory-mapped dump on a full disk does not raise, it kills the
+  process (``SIGBUS``).
+- Its layout (``components/<index>-<name>/``) and staging names are not this directory's
+  (``state.pt``, ``<part>/``, ``dataset/``, ``<path>.tmp``, ``<path>.old``), which the
+  checkpoints already written, the examples' ``--resume`` and the fault tests rely on.
+- ``CheckpointRotation`` keeps ``<prefix>-<step:012d>`` entries of that layout and takes the
+  newest by step, checking only its manifest, so a damaged newest one would be taken; the
+  swap here keeps exactly two, under fixed names, and the newest intact one wins.
 
 Examples:
     >>> import tempfile, torch
@@ -20,6 +44,8 @@ Examples:
     ['bias', 'weight']
     >>> sorted(p.name for p in path.iterdir())
     ['manifest.json', 'state.pt']
+    >>> verify_checkpoint(path)
+    []
 """
 
 from __future__ import annotations
@@ -224,86 +250,3 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         return torch.load(file, weights_only=False)
     except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as err:
         raise CorruptCheckpointError(f"{file} cannot be read: {type(err).__name__}: {err}") from err
-
-
-class RngStates:
-    """The random state a resumed run needs: torch's global generator and the envs' own
-    (:class:`~torchrl_upms.contracts.StartPoseEnv`), with ``state_dict`` /
-    ``load_state_dict``."""
-
-    def __init__(self, envs: list) -> None:
-        self.envs = envs
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"torch": torch.get_rng_state(), "envs": [e.rng_state() for e in self.envs]}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        torch.set_rng_state(state["torch"])
-        for env, saved in zip(self.envs, state["envs"], strict=True):
-            env.set_rng_state(saved)
-
-
-class Checkpointer:
-    """Saves and restores named stateful parts (anything with ``state_dict`` /
-    ``load_state_dict``) and dumped parts (``dump(dir)`` / ``load(dir)``, e.g. the aggregated
-    dataset) in one atomic checkpoint directory, with extra values beside them.
-
-    Args:
-        path: the checkpoint directory.
-        parts: name -> stateful part (saved in ``state.pt``).
-        dumped: name -> part written to its own subdirectory.
-
-    Examples:
-        >>> import tempfile, torch
-        >>> from pathlib import Path
-        >>> net = torch.nn.Linear(2, 1)
-        >>> ckpt = Checkpointer(Path(tempfile.mkdtemp()) / "ckpt", {"net": net})
-        >>> _ = ckpt.save(episode=3)
-        >>> ckpt.load()["episode"]
-        3
-    """
-
-    def __init__(
-        self, path: str | Path, parts: dict[str, Any], dumped: dict[str, Any] | None = None
-    ):
-        self.path = Path(path)
-        self.parts, self.dumped = parts, dict(dumped or {})
-
-    def exists(self) -> bool:
-        """Whether a complete checkpoint is there to resume from."""
-        return checkpoint_to_resume(self.path) is not None
-
-    def save(self, **extra: Any) -> Path:
-        """Writes every part and ``extra`` atomically."""
-        state = {"parts": {name: p.state_dict() for name, p in self.parts.items()}, **extra}
-
-        def dump(folder: Path) -> None:
-            for name, part in self.dumped.items():
-                part.dump(folder / name)
-
-        size = sum(getattr(part, "nbytes", lambda: 0)() for part in self.dumped.values())
-        return write_checkpoint(self.path, state, dump, dump_bytes=size)
-
-    def peek(self) -> dict[str, Any]:
-        """The extra values of the last complete checkpoint, restoring nothing."""
-        path = checkpoint_to_resume(self.path)
-        if path is None:
-            raise FileNotFoundError(f"No checkpoint at {self.path} (nor {self.path}.old).")
-        return {k: v for k, v in read_checkpoint(path).items() if k != "parts"}
-
-    def load(self) -> dict[str, Any]:
-        """Restores every part from the last complete checkpoint; returns the extra values."""
-        path = checkpoint_to_resume(self.path)
-        if path is None:
-            raise FileNotFoundError(f"No checkpoint at {self.path} (nor {self.path}.old).")
-        state = read_checkpoint(path)
-        for name, part in self.parts.items():
-            if name not in state["parts"]:  # a part added since that checkpoint was written
-                warnings.warn(
-                    f"{path} holds no {name!r}; it keeps its current state.", stacklevel=2
-                )
-                continue
-            part.load_state_dict(state["parts"][name])
-        for name, part in self.dumped.items():
-            part.load(path / name)
-        return {k: v for k, v in state.items() if k != "parts"}
