@@ -581,7 +581,8 @@ class TestTeachingThroughTheTrainer:
 
     def test_queries_only_during_takeover(self, tmp_path):
         rows, trainer, _ = teaching_run(tmp_path, PostingKeyboard(self.schedule(5, 17)), episodes=2)
-        assert rows[0]["interventions"] == self.H  # episode 0: the protocol asks everywhere
+        # Episode 0 is the teacher's, but nobody held SPACE: nothing is a label.
+        assert rows[0]["teacher_steps"] == self.H and rows[0]["interventions"] == 0
         assert rows[1]["interventions"] == 12 == rows[1]["teacher_steps"]
         labels = trainer.dataset.all()
         assert (
@@ -612,3 +613,45 @@ class TestTeachingThroughTheTrainer:
         replay = ScriptedInput.from_file(tmp_path / "a" / "inputs.jsonl")
         again, _, _ = teaching_run(tmp_path / "b", replay, record=False, algorithm="upms")
         assert again == live
+
+
+class TestTeacherOnlyEpisode:
+    """The protocol's episode 0 is the teacher's: a person's steps are labels only where they
+    held the takeover (no row carries the no-key command nobody gave)."""
+
+    H = 32
+    # Poll 0 is the collector's first call; episode e's steps are polls e * H + 1 .. (e + 1) * H.
+    HELD = [*range(4, 12), *range(20, 23), *range(H + 6, H + 10)]
+
+    def held_in(self, episode: int) -> int:
+        return sum(episode * self.H < i <= (episode + 1) * self.H for i in self.HELD)
+
+    @pytest.mark.parametrize("algorithm", ["hg-dagger", "dagger", "upms", "upms-sl"])
+    def test_only_takeover_steps_are_labelled(self, tmp_path, algorithm):
+        source = ScriptedInput.hold(self.HELD, command=(-1.0, 0.0), total=1 + 2 * self.H)
+        recorder = InputRecorder(source, tmp_path / "inputs.jsonl")  # a replay of a recording
+        for _ in range(1 + 2 * self.H):
+            recorder.poll()
+        recorder.close()
+        replay = ScriptedInput.from_file(tmp_path / "inputs.jsonl")
+        rows, trainer, _ = teaching_run(
+            tmp_path, replay, episodes=2, horizon=self.H, record=False, algorithm=algorithm
+        )
+        assert rows[0]["teacher_steps"] == self.H  # the teacher acted on every step
+        data = trainer.dataset.all()
+        taught = data[data["label_source"].reshape(-1) == 0]
+        for episode in (0, 1):
+            assert rows[episode]["interventions"] == self.held_in(episode)
+            mine = taught[taught["episode"].reshape(-1) == episode]
+            assert len(mine) == self.held_in(episode), (episode, len(mine))
+        assert self.held_in(0) == 11 and self.held_in(1) == 4
+        left = CommandMapping.lane()((-1.0, 0.0))
+        assert torch.equal(taught["label"], left.expand(len(taught), 2))  # the command given
+
+    def test_nobody_taking_over_labels_nothing(self, tmp_path):
+        rows, trainer, session = teaching_run(
+            tmp_path, ScriptedInput([], when_done="neutral"), episodes=1, record=False
+        )
+        assert rows[0]["teacher_steps"] == self.H
+        assert rows[0]["interventions"] == 0 and len(trainer.dataset) == 0
+        assert session.view.interventions == 0  # the window counts what the person gave

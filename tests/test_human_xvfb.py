@@ -93,6 +93,17 @@ def focus(display: str) -> None:
 
 
 class TestKeyboardInAWindow:
+    def test_the_display_check_passes_on_a_real_display(self, display):
+        code = (
+            "from torchrl_upms.human.pygame_window import require_display, video_driver\n"
+            "require_display('this test')\nprint(video_driver())\n"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code], env=child_env(display), capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert done.stdout.splitlines()[-1] == "x11"
+
     def test_held_keys_are_the_interventions(self, display, tmp_path):
         out = tmp_path / "live"
         shot = tmp_path / "live_view.png"
@@ -100,7 +111,14 @@ class TestKeyboardInAWindow:
         recording = out / "inputs" / "hg-dagger-seed0.jsonl"
         wait_for(recording.exists, "the window", proc=proc)
         focus(display)
-        # Episode 0 (the teacher's alone) takes H + 1 polls; press 10 steps into episode 1.
+        # Episode 0 (the teacher's alone, after the collector's first poll): hold 10 steps;
+        # only those are labels.
+        wait_for(lambda: polls(recording) >= 1 + 5, "episode 0", proc=proc)
+        demo_at = polls(recording)
+        xdotool(display, "keydown", "space", "keydown", "Left")
+        wait_for(lambda: polls(recording) >= demo_at + 10, "10 held steps", proc=proc)
+        xdotool(display, "keyup", "Left", "keyup", "space")
+        # Episode 0 takes H + 1 polls; press 10 steps into episode 1.
         wait_for(lambda: polls(recording) >= H + 1 + 10, "episode 1", proc=proc)
         pressed_at = polls(recording)
         xdotool(display, "keydown", "space", "keydown", "Left")
@@ -118,7 +136,12 @@ class TestKeyboardInAWindow:
 
         states = [json.loads(line) for line in recording.read_text().splitlines()]
         assert sum(s["takeover"] for s in states[H + 1 :]) == interventions
-        assert all(s["command"][0] == -1.0 for s in states[H + 1 :] if s["takeover"])
+        assert all(s["command"][0] == -1.0 for s in states if s["takeover"])
+        # Episode 0: the teacher acted on every step, but only the held ones are labels.
+        demo = sum(s["takeover"] for s in states[1 : H + 1])
+        assert abs(demo - 10) <= 2, demo
+        assert int(rows[0]["teacher_steps"]) == H
+        assert int(rows[0]["interventions"]) == demo == int(rows[0]["dataset_size"])
         # The screenshot (a takeover frame of episode 1) is not blank.
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         from torchrl_upms.human.pygame_window import import_pygame

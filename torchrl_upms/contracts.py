@@ -4,6 +4,8 @@
   expensive, possibly human) action is asked only on the rows that need it.
 * :class:`TakeoverTeacher`: a teacher that says where it wants to take over (``gate``);
   HG-DAgger's rule asks it.
+* :class:`IntermittentTeacher`: a teacher whose action is a label only where it gave one (a
+  person: while they hold the takeover); the trainer aggregates nothing else of it.
 * :class:`TrainableLearner`: a learner with ``predict(*inputs)``, the prediction a loss fits.
 * :class:`StartPoseEnv`: an env whose resets can be scheduled to shared start poses (so every
   algorithm starts from the same ones) and whose start-pose generator can be checkpointed.
@@ -46,6 +48,22 @@ class TakeoverTeacher(Protocol):
 
     def gate(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Bool ``[*B, 1]``: where the teacher wants control now (no hysteresis)."""
+        ...
+
+
+@runtime_checkable
+class IntermittentTeacher(Protocol):
+    """A teacher whose action is a label only on the rows where it gave one.
+
+    A person is one: while they do not hold the takeover, the action their device maps (the
+    no-key command) is a command nobody gave. The trainer clears ``("teacher", "queried")``
+    on the other rows of every collected batch, so they are neither aggregated nor counted
+    as interventions (in the protocol's teacher-only episode too).
+    """
+
+    def gave_label(self, batch: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B]`` over a collected batch ``[*env batch, T]``: where its action is a
+        command it gave."""
         ...
 
 

@@ -13,7 +13,9 @@
 ``--teacher human`` reads ``--input keyboard|gamepad|replay`` (``--replay`` the recording, or
 the ``inputs/`` folder of a run), takes over in ``--takeover hold|toggle`` mode and records
 every poll to ``OUT/inputs/RUN.jsonl``; ``--teacher simulated-human`` reads the
-:class:`~torchrl_upms.human.flaws.HumanFlaws` flags.
+:class:`~torchrl_upms.human.flaws.HumanFlaws` flags. A live person needs a window they see:
+:func:`check_teacher_flags` exits (``parser.error``) naming the fix when SDL has no display,
+before the example writes anything; a replay, and a gamepad with ``--no-view``, need none.
 """
 
 from __future__ import annotations
@@ -61,6 +63,23 @@ def check_teacher_flags(parser: argparse.ArgumentParser, args: argparse.Namespac
         parser.error("--replay is read with --input replay only")
     if getattr(args, "backend", "direct") != "direct":
         parser.error("--teacher human runs in this process: --backend direct")
+    if args.input != "replay" and (args.input == "keyboard" or not args.no_view):
+        check_display(parser, args)
+
+
+def check_display(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """A live person needs a window they see (the keyboard's keys arrive there): no display
+    (SDL's ``dummy`` or ``offscreen`` driver) is an error naming the fix, before any work."""
+    from torchrl_upms.human.pygame_window import DISPLAY_FIX, require_display
+
+    needs = "the keyboard's window" if args.input == "keyboard" else "the live view"
+    fix = DISPLAY_FIX + "; or replay a recording without a window: --input replay --replay PATH"
+    if args.input == "gamepad":
+        fix += "; or teach with the gamepad and no window: --no-view"
+    try:
+        require_display(f"--teacher human --input {args.input} ({needs})", fix)
+    except (ImportError, RuntimeError) as err:
+        parser.error(str(err))
 
 
 class Teaching:

@@ -87,7 +87,7 @@ class GamepadInput:
 
     def __init__(self, index: int = 0, layout: GamepadLayout | None = None) -> None:
         pygame = self.pygame = import_pygame()
-        window()
+        window(headless=True)  # the event queue (Start, Back, the keyboard's P and ESC)
         pygame.joystick.init()
         count = pygame.joystick.get_count()
         if count == 0:

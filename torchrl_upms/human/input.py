@@ -110,7 +110,7 @@ class ScriptedInput:
     @classmethod
     def hold(
         cls,
-        steps: range,
+        steps: Iterable[int],
         *,
         command: Sequence[float] = (0.0, 0.0),
         total: int,

@@ -18,6 +18,15 @@ One person drives one robot: a batched env needs ``env_index`` (the robot they d
 other rows have ``U_T = inf`` and their actions come from ``others`` (e.g. the scripted
 teacher), if given.
 
+A person's command is a label only where they gave it: the teacher is an
+:class:`~torchrl_upms.contracts.IntermittentTeacher`, and :meth:`HumanTeacher.gave_label`
+marks the rows where they held the takeover. In the protocol's teacher-only episode 0 the
+teacher acts on every step (no key: the mapping's no-key command, on the lane envs the
+cruise speed straight ahead), but the trainer aggregates, and counts as interventions, only
+the steps the person drove; the same holds under a rule that queries every row (DAgger).
+The run never waits for the person: every episode has the same controls, and a step they
+do not drive is simply not a demonstration.
+
 TorchRL's collector calls the policy once when it is built (to learn its outputs): that call
 polls the device too, so a run's recording starts with one poll before episode 0's steps,
 and a replay consumes it the same way.
@@ -66,6 +75,10 @@ class HumanTeacher(TeacherBase):
         [inf, 0.0]
         >>> teacher.action_step(td)["teacher", "action"]  # right: omega < 0
         tensor([[ 0.5000, -1.0000]])
+        >>> u = torch.tensor([[[torch.inf], [0.0]]])  # released, then held
+        >>> batch = TensorDict({("teacher", "uncertainty"): u}, [1, 2])
+        >>> teacher.gave_label(batch)  # a collected [1 robot, 2 steps] batch
+        tensor([[False,  True]])
     """
 
     def __init__(
@@ -97,6 +110,18 @@ class HumanTeacher(TeacherBase):
         else:
             other_action = getattr(others, "action_in_keys", other_keys) if others else []
             self.action_in_keys = None if other_action is None else [HUMAN_ROW, *other_action]
+
+    def gave_label(self, batch: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B]`` over a collected batch ``[*env batch, T]``: the person held the
+        takeover (``U_T == 0`` on their row), or the row is another robot's (``others``)."""
+        u = batch.get(keys.TEACHER_UNCERTAINTY).reshape(batch.batch_size)
+        given = u == 0
+        if self.env_index is None:
+            return given
+        robots = batch.batch_size[:-1]
+        mine = torch.zeros(robots.numel(), dtype=torch.bool, device=u.device)
+        mine[self.env_index] = True
+        return given | ~mine.reshape(*robots, 1).expand(batch.batch_size)
 
     def on_quit(self, callback: Callable[[], None]) -> None:
         """Calls ``callback()`` once, when the person asks to stop."""

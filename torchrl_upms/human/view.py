@@ -135,8 +135,9 @@ class LiveView(Transform):
         if self.policy is not None:
             self.episode = int(getattr(self.policy, "episode", self.episode))
         queried = tensordict.get(keys.TEACHER_QUERIED, None)
-        if queried is not None:
+        if queried is not None:  # a person is asked only while they drive (gave_label)
             asked = int(queried.reshape(-1)[self.env_index])
+            asked *= self.teacher is None or bool(self.teacher.active)
             self.episode_interventions += asked
             self.interventions += asked
         self.draw(tensordict)

@@ -8,6 +8,10 @@ aggregated set (:class:`~torchrl_upms.trainers.losses.ImitationLoss`, AdaGrad at
 (:class:`~torchrl_upms.mixing.episode_models.EpisodeModel`: SafeDAgger's classifier,
 ThriftyDAgger's critic, the calibration of UPMS) see every batch and are fitted after it. A
 checkpoint is written, then the metrics are logged.
+
+An :class:`~torchrl_upms.contracts.IntermittentTeacher` (a person) labels only the rows where
+it gave its command: elsewhere ``("teacher", "queried")`` is cleared before the batch is
+tallied and aggregated (:func:`keep_given_labels`).
 """
 
 from __future__ import annotations
@@ -17,14 +21,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
+from torchrl_upms import keys
 from torchrl_upms.collectors.evaluation import Evaluation
 from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
-from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
+from torchrl_upms.contracts import EvalMetricsFn, IntermittentTeacher, draw_start_poses
 from torchrl_upms.mixing.episode_models import episode_models, module_device
 from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.loggers import make_logger
@@ -34,6 +40,17 @@ from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
 from torchrl_upms.trainers.training_phase import train_epochs
+
+
+def keep_given_labels(teacher: TensorDictModuleBase, batch: TensorDictBase) -> TensorDictBase:
+    """``batch`` with ``("teacher", "queried")`` cleared where an
+    :class:`~torchrl_upms.contracts.IntermittentTeacher` gave no command (in place; any other
+    teacher's batch is returned as is)."""
+    if isinstance(teacher, IntermittentTeacher):
+        queried = batch.get(keys.TEACHER_QUERIED)
+        given = teacher.gave_label(batch).reshape(queried.shape).to(queried.device)
+        batch.set(keys.TEACHER_QUERIED, queried & given)
+    return batch
 
 
 class InteractiveTrainer:
@@ -189,6 +206,7 @@ class InteractiveTrainer:
     def _run_episode(self, episode: int) -> dict[str, Any]:
         tally, added = EpisodeTally(), 0
         for batch in self._collector.episode(episode, self.start_poses(episode)):
+            batch = keep_given_labels(self.teacher, batch)
             tally.add(batch)
             added += self.dataset.extend(batch, episode)
             self.models.observe(batch)
