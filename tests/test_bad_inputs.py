@@ -229,3 +229,236 @@ class TestLoggers:
             pytest.skip("wandb and mlflow are both installed")
         with pytest.raises(ImportError, match=f"pip install {missing[0]}"):
             make_logger(missing[0], "runs", "x")
+
+
+# --------------------------------------------------------------------------- constructors
+def _constructors():
+    """name -> a factory taking the keyword arguments under test (good defaults otherwise)."""
+    from torch import nn
+    from torchrl.data import Bounded
+
+    from torchrl_upms.envs.car_racing import (
+        ResizeFrames,
+        make_car_racing_env,
+        make_car_racing_teacher,
+    )
+    from torchrl_upms.envs.duckietown import DuckietownSimEnv, make_duckietown_env
+    from torchrl_upms.envs.lane.camera import GroundCamera
+    from torchrl_upms.envs.lane.env import LaneFollowingEnv
+    from torchrl_upms.envs.lane.maps.tile_map import load_map
+    from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
+    from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+    from torchrl_upms.human.flaws import HumanFlaws
+    from torchrl_upms.human.pacing import RealTimePacing
+    from torchrl_upms.human.simulated import SimulatedHuman
+    from torchrl_upms.modules.explorers import GaussianExplorer, UniformExplorer
+    from torchrl_upms.modules.models import make_camera_learner
+    from torchrl_upms.modules.teachers import GatedTeacher
+    from torchrl_upms.modules.uncertainty import EnsembleUncertainty
+
+    box = Bounded(-1.0, 1.0, shape=(2,))
+
+    def net():
+        return nn.Sequential(nn.Linear(3, 8), nn.Dropout(0.1), nn.Linear(8, 2))
+
+    def gated(**kw):
+        return GatedTeacher(**{"act": lambda td: td, "should_intervene": lambda td: td, **kw})
+
+    return {
+        "LaneFollowingEnv": lambda **kw: LaneFollowingEnv("loop_empty", obs="state", **kw),
+        "GroundCamera": lambda **kw: GroundCamera(
+            **{"tile_map": load_map("loop_empty"), "size": (60, 80), **kw}
+        ),
+        "make_pendulum_env": make_pendulum_env,
+        "make_pendulum_teacher": make_pendulum_teacher,
+        "make_car_racing_env": make_car_racing_env,
+        "ResizeFrames": lambda **kw: ResizeFrames(**{"size": (64, 64), **kw}),
+        "make_car_racing_teacher": make_car_racing_teacher,
+        "DuckietownSimEnv": DuckietownSimEnv,  # the checks run before the simulator starts
+        "make_duckietown_env": make_duckietown_env,
+        "PurePursuitTeacher": lambda **kw: PurePursuitTeacher("loop_empty", **kw),
+        "GatedTeacher": gated,
+        "UniformExplorer": lambda **kw: UniformExplorer(**{"action_spec": box, **kw}),
+        "GaussianExplorer": lambda **kw: GaussianExplorer(**{"action_spec": box, **kw}),
+        "MCDropoutUncertainty": lambda **kw: MCDropoutUncertainty(**{"module": net(), **kw}),
+        "EnsembleUncertainty": lambda **kw: EnsembleUncertainty(**{"modules": [net()] * 2, **kw}),
+        "make_state_learner": lambda **kw: make_state_learner(**{"obs_dim": 7, **kw}),
+        "make_camera_learner": make_camera_learner,
+        "SimulatedHuman": lambda **kw: SimulatedHuman(
+            **{"teacher": gated(sticky=False), "action_dim": 2, **kw}
+        ),
+        "SimulatedHuman.from_flaws": lambda **kw: SimulatedHuman.from_flaws(
+            **{"teacher": gated(), "flaws": HumanFlaws(), "frame_rate": 30.0, **kw}
+            | ({"action_spec": box} if "action_spec" not in kw else {})
+        ),
+        "HumanFlaws": HumanFlaws,
+        "RealTimePacing": lambda **kw: RealTimePacing(**{"frame_rate": 30.0, **kw}),
+        "TrainerConfig": TrainerConfig,
+        "BackendConfig": BackendConfig,
+    }
+
+
+CONSTRUCTORS = _constructors()
+V, T = ValueError, TypeError
+BAD = [  # (constructor, argument, bad value, error, the name the message holds)
+    ("LaneFollowingEnv", "max_yaw_rate", -2.0, V, None),  # would mirror the steering
+    ("LaneFollowingEnv", "max_yaw_rate", NAN, V, None),  # every step out of bounds
+    ("LaneFollowingEnv", "max_yaw_rate", INF, V, None),
+    ("LaneFollowingEnv", "max_yaw_rate", "2", T, None),
+    ("LaneFollowingEnv", "max_speed", 0.0, V, None),
+    ("LaneFollowingEnv", "max_speed", True, T, None),
+    ("LaneFollowingEnv", "frame_rate", NAN, V, None),
+    ("LaneFollowingEnv", "texture_resolution", -1.0, V, None),
+    ("LaneFollowingEnv", "num_envs", True, T, None),
+    ("LaneFollowingEnv", "num_envs", 2.0, T, None),
+    ("LaneFollowingEnv", "seed", "abc", T, None),
+    ("LaneFollowingEnv", "seed", 1.5, T, None),
+    ("LaneFollowingEnv", "start_noise", (0.03, NAN), V, "start_noise[1]"),
+    ("LaneFollowingEnv", "start_noise", (-0.03, 0.1), V, "start_noise[0]"),
+    ("LaneFollowingEnv", "start_noise", 0.1, T, None),
+    ("LaneFollowingEnv", "domain_rand", "yes", T, None),
+    ("LaneFollowingEnv", "compile_signals", 1, T, None),
+    ("GroundCamera", "texture_resolution", NAN, V, None),
+    ("GroundCamera", "size", (4, 80), V, "camera_size[0]"),
+    ("GroundCamera", "tile_map", "loop_empty", T, None),
+    ("make_pendulum_env", "num_envs", 0, V, None),
+    ("make_pendulum_env", "num_envs", True, T, None),
+    ("make_pendulum_teacher", "sticky", "no", T, None),
+    ("make_car_racing_env", "image_size", (0, 64), V, "image_size[0]"),
+    ("make_car_racing_env", "max_episode_steps", -1, V, None),
+    ("make_car_racing_env", "points_ahead", 2.5, T, None),
+    ("ResizeFrames", "size", (64,), V, None),
+    ("make_car_racing_teacher", "always", "x", T, None),
+    ("DuckietownSimEnv", "frame_skip", 0, V, None),
+    ("DuckietownSimEnv", "seed", "a", T, None),
+    ("DuckietownSimEnv", "yaw_gain", -1.0, V, None),
+    ("DuckietownSimEnv", "camera_size", (60, 4), V, "camera_size[1]"),
+    ("make_duckietown_env", "num_envs", 0, V, None),
+    ("PurePursuitTeacher", "speed", 1.5, V, None),
+    ("PurePursuitTeacher", "lookahead", 0.0, V, None),
+    ("PurePursuitTeacher", "threshold", NAN, V, None),
+    ("PurePursuitTeacher", "max_yaw_rate", -1.0, V, None),
+    ("PurePursuitTeacher", "sticky", "y", T, None),
+    ("PurePursuitTeacher", "tile_map", 3, T, None),
+    ("GatedTeacher", "act", 3, T, None),
+    ("GatedTeacher", "should_intervene", None, T, None),
+    ("GatedTeacher", "ratio", 1.0, T, None),
+    ("GatedTeacher", "sticky", 1, T, None),
+    ("GatedTeacher", "in_keys", "observation", T, None),
+    ("UniformExplorer", "action_spec", "box", T, None),
+    ("UniformExplorer", "action_ndim", 0, V, None),
+    ("GaussianExplorer", "sigma", -0.1, V, None),
+    ("GaussianExplorer", "sigma", NAN, V, None),
+    ("GaussianExplorer", "sigma", INF, V, None),
+    ("GaussianExplorer", "action_ndim", True, T, None),
+    ("MCDropoutUncertainty", "num_samples", 0, V, None),
+    ("MCDropoutUncertainty", "num_samples", 2.5, T, None),
+    ("MCDropoutUncertainty", "num_samples", True, T, None),
+    ("MCDropoutUncertainty", "chunk_elements", 0, V, None),
+    ("MCDropoutUncertainty", "module", "net", T, None),
+    ("MCDropoutUncertainty", "require_dropout", "yes", T, None),
+    ("MCDropoutUncertainty", "reduction", "median", V, None),
+    ("MCDropoutUncertainty", "prefix", 3, T, None),
+    ("EnsembleUncertainty", "modules", [torch.nn.Linear(3, 2), "x"], T, "modules[1]"),
+    ("EnsembleUncertainty", "reduction", "median", V, None),
+    ("make_state_learner", "obs_dim", 0, V, None),
+    ("make_state_learner", "obs_dim", "7", T, None),
+    ("make_state_learner", "dropout", 1.0, V, None),
+    ("make_state_learner", "dropout", NAN, V, None),
+    ("make_state_learner", "num_samples", 0, V, None),
+    ("make_state_learner", "hidden", (64, 0), V, "hidden[1]"),
+    ("make_state_learner", "action_dim", True, T, None),
+    ("make_camera_learner", "camera_size", (4, 80), V, "camera_size[0]"),
+    ("make_camera_learner", "mc", "none", V, None),
+    ("make_camera_learner", "dropout", -0.1, V, None),
+    ("SimulatedHuman", "delay_steps", -1, V, None),
+    ("SimulatedHuman", "delay_steps", 1.5, T, None),
+    ("SimulatedHuman", "action_delay_steps", True, T, None),
+    ("SimulatedHuman", "noise_std", INF, V, None),
+    ("SimulatedHuman", "lapse_prob", NAN, V, None),
+    ("SimulatedHuman", "action_spec", "box", T, None),
+    ("SimulatedHuman", "seed", "s", T, None),
+    ("SimulatedHuman.from_flaws", "frame_rate", 0.0, V, None),
+    ("SimulatedHuman.from_flaws", "flaws", {"reaction_delay": 0.3}, T, None),
+    ("HumanFlaws", "reaction_delay", NAN, V, None),
+    ("HumanFlaws", "motor_delay", True, T, None),
+    ("HumanFlaws", "lapse_duration", "1", T, None),
+    ("RealTimePacing", "frame_rate", 0, V, None),
+    ("RealTimePacing", "frame_rate", INF, V, None),
+    ("RealTimePacing", "frame_rate", "30", T, None),
+    ("TrainerConfig", "seed", "abc", T, None),
+    ("TrainerConfig", "seed", 1.5, T, None),
+    ("TrainerConfig", "start_pose_seed", None, T, None),
+    ("TrainerConfig", "episodes", True, T, None),
+    ("TrainerConfig", "eval_horizon", 0, V, None),
+    ("TrainerConfig", "progress", "yes", T, None),
+    ("TrainerConfig", "log_dir", 3, T, None),
+    ("TrainerConfig", "checkpoint_dir", 3, T, None),
+    ("BackendConfig", "num_collectors", True, T, None),
+    ("BackendConfig", "max_frames_per_batch", 0, V, None),
+    ("BackendConfig", "options", [], T, None),
+]
+
+
+class TestEveryConstructorChecksItsNumbers:
+    @pytest.mark.parametrize(
+        "constructor, argument, value, error, named",
+        BAD,
+        ids=[f"{c}-{a}={v!r}" for c, a, v, _, _ in BAD],
+    )
+    def test_bad_value_is_named(self, constructor, argument, value, error, named):
+        with pytest.raises(error) as raised:
+            CONSTRUCTORS[constructor](**{argument: value})
+        assert (named or argument) in str(raised.value)
+
+    def test_every_constructor_is_tested(self):
+        assert {c for c, *_ in BAD} == set(CONSTRUCTORS)
+
+    @pytest.mark.parametrize("value", [float(2 * math.pi), 3, 1e-3])
+    def test_good_numbers_pass(self, value):
+        env = CONSTRUCTORS["LaneFollowingEnv"](max_yaw_rate=value, num_envs=1, seed=0)
+        assert env.max_yaw_rate == float(value)
+
+
+class TestTrainerChecksBeforeAnyFolder:
+    def trainer(self, tmp_path, **kwargs):
+        args = {
+            "env": make_env("lane", "loop_empty", num_envs=1, obs="state", seed=0),
+            "teacher": make_teacher("lane", "loop_empty"),
+            "learner": make_state_learner(7),
+            "algorithm": "upms-ne",
+            **kwargs,
+        }
+        folders = {"log_dir": str(tmp_path / "logs"), "checkpoint_dir": str(tmp_path / "ckpt")}
+        return InteractiveTrainer(**args, **folders, progress=False)
+
+    @pytest.mark.parametrize(
+        "argument, value, error",
+        [
+            ("seed", "abc", TypeError),
+            ("seed", 0.5, TypeError),
+            ("episodes", NAN, TypeError),
+            ("horizon", 0, ValueError),
+            ("config", {"episodes": 2}, TypeError),
+            ("backend", "direct", TypeError),
+            ("algorithm", 3, TypeError),
+            ("teacher", "script", TypeError),
+            ("learner", None, TypeError),
+            ("optimizer", "adam", TypeError),
+            ("explorer", 3, TypeError),
+            ("eval_env", "lane", TypeError),
+            ("eval_metrics", 1.0, TypeError),
+            ("env", "lane", TypeError),
+        ],
+    )
+    def test_bad_argument_makes_no_folder(self, tmp_path, argument, value, error):
+        with pytest.raises(error, match=argument):
+            self.trainer(tmp_path, **{argument: value})
+        assert list(tmp_path.iterdir()) == []
+
+    def test_a_good_trainer_makes_its_folders(self, tmp_path):
+        """The check above can fail: a trainer that starts writes under tmp_path."""
+        trainer = self.trainer(tmp_path, episodes=1, horizon=4, epochs=0)
+        trainer.train()
+        trainer.close()
+        assert (tmp_path / "ckpt").is_dir()

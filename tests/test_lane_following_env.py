@@ -58,19 +58,19 @@ class TestSpecs:
         check_env_specs(env)
 
     @pytest.mark.parametrize(
-        "kwargs,match",
+        "kwargs,error,match",
         [
-            ({"map_name": "nowhere"}, "Unknown map 'nowhere'.*loop_empty.*udem1"),
-            ({"obs": "lidar"}, "obs='lidar'.*camera.*state"),
-            ({"camera_size": (60,)}, r"camera_size=\(60,\)"),
-            ({"camera_size": (4, 80)}, "camera_size"),
-            ({"camera_size": (60.0, 80)}, "camera_size"),
-            ({"respawn": "never"}, "respawn='never'.*start.*none"),
-            ({"num_envs": 0}, "num_envs"),
+            ({"map_name": "nowhere"}, ValueError, "Unknown map 'nowhere'.*loop_empty.*udem1"),
+            ({"obs": "lidar"}, ValueError, "obs='lidar'.*camera.*state"),
+            ({"camera_size": (60,)}, ValueError, r"camera_size.*got \(60,\)"),
+            ({"camera_size": (4, 80)}, ValueError, r"camera_size\[0\]"),
+            ({"camera_size": (60.0, 80)}, TypeError, r"camera_size\[0\]"),
+            ({"respawn": "never"}, ValueError, "respawn='never'.*start.*none"),
+            ({"num_envs": 0}, ValueError, "num_envs"),
         ],
     )
-    def test_bad_constructor_input(self, kwargs, match):
-        with pytest.raises(ValueError, match=match):
+    def test_bad_constructor_input(self, kwargs, error, match):
+        with pytest.raises(error, match=match):
             LaneFollowingEnv(**kwargs)
 
 

@@ -22,8 +22,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from torchrl_upms.checks import check_bool, check_choice, check_instance, check_int
 
 BACKENDS = ("direct", "process", "ray")
 # torchrl's loggers (torchrl_upms.record.loggers)
@@ -37,10 +41,8 @@ def _flag(default, help: str, **extra) -> Any:
     return field(default=default, metadata={"help": help, **extra})
 
 
-def _at_least(config, name: str, low: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ValueError(f"{type(config).__name__}.{name} must be >= {low}, got {value!r}.")
+def _int_field(config, name: str, low: int | None, optional: bool = False) -> None:
+    check_int(f"{type(config).__name__}.{name}", getattr(config, name), low, optional=optional)
 
 
 @dataclass
@@ -65,14 +67,17 @@ class TrainerConfig:
 
     def __post_init__(self) -> None:
         for name, low in [("episodes", 1), ("horizon", 1), ("epochs", 0), ("batch_size", 1)]:
-            _at_least(self, name, low)
-        _at_least(self, "eval_every", 1)
-        if self.eval_horizon is not None:
-            _at_least(self, "eval_horizon", 1)
-        if self.logger not in LOGGERS:
-            raise ValueError(f"TrainerConfig.logger={self.logger!r} is not one of {LOGGERS}.")
-        if self.storage not in STORAGES:
-            raise ValueError(f"TrainerConfig.storage={self.storage!r} is not one of {STORAGES}.")
+            _int_field(self, name, low)
+        _int_field(self, "eval_every", 1)
+        _int_field(self, "eval_horizon", 1, optional=True)
+        _int_field(self, "seed", None)  # before any folder is made (torch.manual_seed reads it)
+        _int_field(self, "start_pose_seed", None)
+        check_choice("TrainerConfig.logger", self.logger, LOGGERS)
+        check_choice("TrainerConfig.storage", self.storage, STORAGES)
+        folder = (str, os.PathLike)
+        check_instance("TrainerConfig.checkpoint_dir", self.checkpoint_dir, folder, optional=True)
+        check_instance("TrainerConfig.log_dir", self.log_dir, folder)
+        check_bool("TrainerConfig.progress", self.progress)
 
     @property
     def eval_seed(self) -> int:
@@ -93,10 +98,10 @@ class BackendConfig:
     )
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"BackendConfig.backend={self.backend!r} is not one of {BACKENDS}.")
-        _at_least(self, "num_collectors", 1)
-        _at_least(self, "max_frames_per_batch", 1)
+        check_choice("BackendConfig.backend", self.backend, BACKENDS)
+        _int_field(self, "num_collectors", 1)
+        _int_field(self, "max_frames_per_batch", 1)
+        check_instance("BackendConfig.options", self.options, Mapping, optional=True)
         if self.backend == "direct" and self.options:
             raise ValueError("BackendConfig.options need backend='process' or 'ray'.")
 

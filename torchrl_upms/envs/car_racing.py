@@ -35,6 +35,7 @@ from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_bool, check_int, check_size
 from torchrl_upms.envs.lane.keys import LANE_POSE
 from torchrl_upms.envs.lane.maps.heading import wrap_angle
 from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
@@ -61,6 +62,7 @@ class PrivilegedCarRacing(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, points_ahead: int = POINTS_AHEAD) -> None:
+        check_int("points_ahead", points_ahead, low=1)
         super().__init__(env)
         self.points_ahead = int(points_ahead)
         pixels = env.observation_space
@@ -143,6 +145,7 @@ class ResizeFrames(ObservationTransform):
     """
 
     def __init__(self, size: tuple[int, int], in_key: str = keys.PIXELS) -> None:
+        check_size("size", size)
         super().__init__(in_keys=[in_key], out_keys=[in_key])
         self.size = (int(size[0]), int(size[1]))
 
@@ -193,6 +196,9 @@ def make_car_racing_env(
         (torch.Size([64, 64, 3]), torch.Size([20, 2]))
         >>> env.close()
     """
+    check_size("image_size", image_size)  # all before gymnasium makes the env
+    check_int("max_episode_steps", max_episode_steps, low=1)
+    check_int("points_ahead", points_ahead, low=1)
     base = gym.make(ENV_ID, max_episode_steps=max_episode_steps, **kwargs)
     env = TransformedEnv(GymWrapper(PrivilegedCarRacing(base, points_ahead)))
     env.append_transform(ResizeFrames(image_size))
@@ -258,6 +264,8 @@ def make_car_racing_teacher(*, sticky: bool = True, always: bool = False) -> Gat
         torch.Size([3])
         >>> env.close()
     """
+    check_bool("sticky", sticky)
+    check_bool("always", always)
     return GatedTeacher(
         car_racing_teacher_action,
         car_racing_should_intervene,

@@ -27,6 +27,7 @@ from torchrl.data import Bounded, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_choice, check_int, check_positive
 from torchrl_upms.envs.duckietown_compat import apply_numpy_shim
 from torchrl_upms.envs.lane.env import RESPAWN_MODES, check_camera_size, done_spec
 from torchrl_upms.envs.lane.maps.tile_map import load_map
@@ -84,8 +85,11 @@ class DuckietownSimEnv(StartPosesMixin, EnvBase):
         yaw_gain: float = YAW_GAIN,
         **sim_kwargs,
     ) -> None:
-        if respawn not in RESPAWN_MODES:
-            raise ValueError(f"respawn={respawn!r} is not one of {RESPAWN_MODES}.")
+        check_choice("respawn", respawn, RESPAWN_MODES)  # all before the simulator starts
+        camera_size = check_camera_size(camera_size)
+        check_int("frame_skip", frame_skip, low=1)
+        check_int("seed", seed, optional=True)
+        check_positive("yaw_gain", yaw_gain)
         apply_numpy_shim()
         from gym_duckietown.envs import DuckietownEnv
 
@@ -220,6 +224,7 @@ def make_duckietown_env(
     **sim_kwargs,
 ):
     """A :class:`DuckietownSimEnv`, or ``num_envs`` of them in a ``SerialEnv``."""
+    check_int("num_envs", num_envs, low=1)
 
     def make(offset: int = 0) -> DuckietownSimEnv:
         return DuckietownSimEnv(

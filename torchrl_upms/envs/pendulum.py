@@ -17,6 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import GymEnv, GymWrapper, TransformedEnv
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_bool, check_int
 from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
 
 ENV_ID = "Pendulum-v1"
@@ -64,6 +65,7 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
         >>> td["teacher", "action"].shape
         torch.Size([1])
     """
+    check_bool("sticky", sticky)
     return GatedTeacher(
         pendulum_teacher_action,
         pendulum_should_intervene,
@@ -88,8 +90,7 @@ def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
         >>> make_pendulum_env(num_envs=4).batch_size
         torch.Size([4])
     """
-    if num_envs < 1:
-        raise ValueError(f"num_envs must be >= 1, got {num_envs}.")
+    check_int("num_envs", num_envs, low=1)
     if num_envs == 1:
         base = GymEnv(ENV_ID, **kwargs)
     else:

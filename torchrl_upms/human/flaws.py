@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from torchrl_upms.checks import check_positive, check_real
+
 
 def delay_in_steps(seconds: float, frame_rate: float) -> int:
     """A reaction delay in seconds as whole env steps at ``frame_rate`` (rounded).
@@ -17,12 +19,8 @@ def delay_in_steps(seconds: float, frame_rate: float) -> int:
         >>> delay_in_steps(0.3, 30.0), delay_in_steps(0.0, 30.0)
         (9, 0)
     """
-    if not seconds >= 0 or seconds == float("inf"):
-        raise ValueError(
-            f"The reaction delay must be a finite number of seconds >= 0, got {seconds}."
-        )
-    if not frame_rate > 0 or frame_rate == float("inf"):
-        raise ValueError(f"frame_rate must be a finite number > 0, got {frame_rate}.")
+    check_real("seconds", seconds, low=0)
+    check_positive("frame_rate", frame_rate)
     return int(round(seconds * frame_rate))
 
 
@@ -48,9 +46,7 @@ class HumanFlaws:
             "lapses_per_minute",
             "lapse_duration",
         ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0 <= value < float("inf")):
-                raise ValueError(f"HumanFlaws.{name} must be finite and >= 0, got {value!r}.")
+            check_real(f"HumanFlaws.{name}", getattr(self, name), low=0)
 
     def in_steps(self, frame_rate: float) -> dict[str, int | float]:
         """The flaws in env steps at ``frame_rate``: :class:`SimulatedHuman`'s arguments.

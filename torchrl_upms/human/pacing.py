@@ -16,11 +16,12 @@ Examples:
 
 from __future__ import annotations
 
-import math
 import time
 
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform, TransformedEnv
+
+from torchrl_upms.checks import check_positive
 
 
 def env_frame_rate(env: EnvBase) -> float | None:
@@ -52,10 +53,7 @@ class RealTimePacing(Transform):
     """
 
     def __init__(self, frame_rate: float) -> None:
-        if not (isinstance(frame_rate, (int, float)) and 0 < frame_rate < math.inf):
-            raise ValueError(
-                f"RealTimePacing: frame_rate must be finite and > 0, got {frame_rate!r}."
-            )
+        check_positive("frame_rate", frame_rate)
         super().__init__(in_keys=[], out_keys=[])
         self.frame_rate = float(frame_rate)
         self.period = 1.0 / self.frame_rate

@@ -33,6 +33,13 @@ from torchrl.data import Bounded, TensorSpec
 from torchrl.envs import TensorDictPrimer
 
 from torchrl_upms import keys
+from torchrl_upms.checks import (
+    check_instance,
+    check_int,
+    check_positive,
+    check_probability,
+    check_real,
+)
 from torchrl_upms.contracts import LazyTeacher, TakeoverTeacher
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.human_keys import (
@@ -97,28 +104,25 @@ class SimulatedHuman(TeacherBase):
         action_spec: TensorSpec | None = None,
         seed: int = 0,
     ) -> None:
-        super().__init__()
         if not (isinstance(teacher, TakeoverTeacher) and isinstance(teacher, LazyTeacher)):
             raise TypeError(
                 f"SimulatedHuman wraps a gated teacher (gate(), uncertainty_step(), "
                 f"action_step()), got {type(teacher).__name__}."
             )
-        checks = {
-            "action_dim": (action_dim, isinstance(action_dim, int) and action_dim >= 1),
-            "delay_steps": (delay_steps, isinstance(delay_steps, int) and delay_steps >= 0),
-            "action_delay_steps": (
-                action_delay_steps,
-                isinstance(action_delay_steps, int) and action_delay_steps >= 0,
-            ),
-            "noise_std": (noise_std, noise_std >= 0 and noise_std < float("inf")),
-            "lapse_prob": (lapse_prob, 0 <= lapse_prob <= 1),
-            "lapse_steps": (lapse_steps, isinstance(lapse_steps, int) and lapse_steps >= 0),
-        }
-        for name, (value, ok) in checks.items():
-            if not ok:  # NaN fails every comparison, so it lands here too
-                raise ValueError(f"SimulatedHuman: {name}={value!r} is out of range.")
+        check_int("action_dim", action_dim, low=1)
+        for name, steps in [
+            ("delay_steps", delay_steps),
+            ("action_delay_steps", action_delay_steps),
+            ("lapse_steps", lapse_steps),
+        ]:
+            check_int(name, steps, low=0)
+        check_real("noise_std", noise_std, low=0)
+        check_probability("lapse_prob", lapse_prob)
+        check_instance("action_spec", action_spec, TensorSpec, optional=True)
+        check_int("seed", seed)
         if lapse_prob > 0 and lapse_steps == 0:
             raise ValueError("SimulatedHuman: lapse_prob > 0 needs lapse_steps >= 1.")
+        super().__init__()
         self.teacher = teacher
         self.action_dim = action_dim
         self.delay_steps, self.action_delay_steps = delay_steps, action_delay_steps
@@ -226,6 +230,9 @@ class SimulatedHuman(TeacherBase):
             >>> human.delay_steps, human.action_delay_steps, human.lapse_steps
             (9, 3, 30)
         """
+        check_instance("flaws", flaws, HumanFlaws)
+        check_positive("frame_rate", frame_rate)
+        check_instance("action_spec", action_spec, TensorSpec)
         return cls(
             teacher,
             action_dim=int(action_spec.shape[-1]),

@@ -14,6 +14,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, TensorSpec
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_instance, check_int, check_real
 
 
 def _unbatched(spec: TensorSpec, action_ndim: int) -> TensorSpec:
@@ -42,6 +43,8 @@ class UniformExplorer(TensorDictModuleBase):
     out_keys = [keys.EXPLORER_ACTION]
 
     def __init__(self, action_spec: TensorSpec, *, action_ndim: int = 1) -> None:
+        check_instance("action_spec", action_spec, TensorSpec)
+        check_int("action_ndim", action_ndim, low=1)
         super().__init__()
         self.action_spec = _unbatched(action_spec, action_ndim)
 
@@ -79,9 +82,11 @@ class GaussianExplorer(TensorDictModuleBase):
         in_key: NestedKey = keys.LEARNER_ACTION,
         action_ndim: int = 1,
     ) -> None:
+        check_instance("action_spec", action_spec, TensorSpec)
+        check_real("sigma", sigma, low=0)
+        check_instance("in_key", in_key, (str, tuple))
+        check_int("action_ndim", action_ndim, low=1)
         super().__init__()
-        if not sigma >= 0:
-            raise ValueError(f"sigma must be >= 0, got {sigma!r}.")
         self.action_spec = _unbatched(action_spec, action_ndim)
         self.sigma = float(sigma)
         self.in_key = in_key

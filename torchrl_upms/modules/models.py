@@ -15,6 +15,7 @@ from tensordict import NestedKey
 from torch import nn
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_choice, check_instance, check_int, check_real, check_size
 from torchrl_upms.modules.uncertainty import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
@@ -111,6 +112,14 @@ def mlp_head(in_features: int, hidden: Sequence[int], out_features: int, dropout
     return nn.Sequential(*layers)
 
 
+def check_learner_args(num_samples, dropout, action_dim, in_key) -> None:
+    """The factories' shared arguments, each named when wrong."""
+    check_int("num_samples", num_samples, low=1)
+    check_real("dropout", dropout, low=0, high=1, high_open=True)
+    check_int("action_dim", action_dim, low=1)
+    check_instance("in_key", in_key, (str, tuple))
+
+
 def make_camera_learner(
     camera_size: tuple[int, int] = (60, 80),
     *,
@@ -145,8 +154,9 @@ def make_camera_learner(
         >>> sum(p.numel() for p in learner.parameters())
         188034
     """
-    if mc not in MC_MODES:
-        raise ValueError(f"mc={mc!r} is not one of {MC_MODES}.")
+    check_choice("mc", mc, MC_MODES)
+    check_size("camera_size", camera_size, low=8)
+    check_learner_args(num_samples, dropout, action_dim, in_key)
     trunk = LaneCNNTrunk(dropout=dropout if mc == "full" else 0.0)
     with torch.no_grad():
         features = trunk(torch.zeros(1, *camera_size, 3)).shape[-1]
@@ -180,5 +190,10 @@ def make_state_learner(
         >>> learner(TensorDict({"observation": torch.randn(3, 7)}, [3]))["learner", "action"].shape
         torch.Size([3, 2])
     """
+    check_int("obs_dim", obs_dim, low=1)
+    check_instance("hidden", hidden, (list, tuple))
+    for i, width in enumerate(hidden):
+        check_int(f"hidden[{i}]", width, low=1)
+    check_learner_args(num_samples, dropout, action_dim, in_key)
     head = mlp_head(obs_dim, hidden, action_dim, dropout)
     return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], require_dropout=dropout > 0)

@@ -22,6 +22,7 @@ from torchrl.data import Binary
 from torchrl.envs import EnvBase, TensorDictPrimer, TransformedEnv
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_bool, check_callable, check_instance
 
 
 def graded_uncertainty(ratio: torch.Tensor, scale: float) -> torch.Tensor:
@@ -154,6 +155,12 @@ class GatedTeacher(TeacherBase):
         always: bool = False,
         ratio: Callable[[TensorDictBase], torch.Tensor] | None = None,
     ) -> None:
+        check_callable("act", act)
+        check_callable("should_intervene", should_intervene)
+        check_callable("ratio", ratio, optional=True)
+        check_bool("sticky", sticky)
+        check_bool("always", always)
+        check_instance("in_keys", in_keys, (list, tuple), optional=True)
         super().__init__()
         self.act = act
         self.should_intervene = should_intervene

@@ -26,6 +26,8 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.data import Composite, TensorSpec
 
+from torchrl_upms.checks import check_bool, check_choice, check_instance, check_int
+
 REDUCTIONS = ("mean", "max", "sum")
 CHUNK_ELEMENTS = 1 << 20  # 4 MiB of float32 input per chunk of the expanded batch
 # PyTorch's CPU matrix product takes another kernel for 1-3 rows (a matrix-vector path) that
@@ -42,11 +44,6 @@ def _reduce(variance: torch.Tensor, reduction: str) -> torch.Tensor:
     return variance.sum(-1, keepdim=True)
 
 
-def _check_reduction(reduction: str) -> None:
-    if reduction not in REDUCTIONS:
-        raise ValueError(f"reduction={reduction!r} is not one of {REDUCTIONS}.")
-
-
 class _UncertaintyBase(TensorDictModuleBase):
     """Shared key handling of the estimators (reads ``in_keys``, writes three keys)."""
 
@@ -57,8 +54,11 @@ class _UncertaintyBase(TensorDictModuleBase):
         reduction: str,
         action_spec: TensorSpec | None,
     ) -> None:
+        check_choice("reduction", reduction, REDUCTIONS)
+        check_instance("in_keys", in_keys, (str, list, tuple))
+        check_instance("prefix", prefix, str)
+        check_instance("action_spec", action_spec, TensorSpec, optional=True)
         super().__init__()
-        _check_reduction(reduction)
         # A sequence of keys; a lone string is one key. Nested keys go inside the sequence.
         self.in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
         self.prefix = prefix
@@ -208,10 +208,11 @@ class MCDropoutUncertainty(_UncertaintyBase):
         require_dropout: bool = True,
         chunk_elements: int | None = CHUNK_ELEMENTS,
     ) -> None:
-        if num_samples < 1:
-            raise ValueError(f"num_samples must be >= 1, got {num_samples}.")
-        if chunk_elements is not None and chunk_elements < 1:
-            raise ValueError(f"chunk_elements must be >= 1 or None, got {chunk_elements}.")
+        check_instance("module", module, nn.Module)
+        check_instance("trunk", trunk, nn.Module, optional=True)
+        check_int("num_samples", num_samples, low=1)
+        check_int("chunk_elements", chunk_elements, low=1, optional=True)
+        check_bool("require_dropout", require_dropout)
         dropouts = dropout_layers(module)
         if require_dropout and not any(m.p > 0 for m in dropouts):
             raise ValueError(
@@ -310,7 +311,9 @@ class EnsembleUncertainty(_UncertaintyBase):
         reduction: Literal["mean", "max", "sum"] = "mean",
         action_spec: TensorSpec | None = None,
     ) -> None:
-        modules = list(modules)
+        modules = list(check_instance("modules", modules, (list, tuple, nn.ModuleList)))
+        for i, module in enumerate(modules):
+            check_instance(f"modules[{i}]", module, nn.Module)
         if len(modules) < 2:
             raise ValueError(f"An ensemble needs at least 2 modules, got {len(modules)}.")
         super().__init__(in_keys, prefix, reduction, action_spec)

@@ -23,10 +23,12 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_callable, check_instance
 from torchrl_upms.collectors.evaluation import Evaluation
 from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
 from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
@@ -51,6 +53,26 @@ def keep_given_labels(teacher: TensorDictModuleBase, batch: TensorDictBase) -> T
         given = teacher.gave_label(batch).reshape(queried.shape).to(queried.device)
         batch.set(keys.TEACHER_QUERIED, queried & given)
     return batch
+
+
+def check_trainer_arguments(
+    env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer, eval_env,
+    eval_metrics,
+) -> None:  # fmt: skip
+    """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
+    folder is made)."""
+    if not isinstance(env, EnvBase):
+        check_callable("env (an EnvBase or a factory)", env)
+    check_instance("teacher", teacher, nn.Module)
+    check_instance("learner", learner, nn.Module)
+    check_instance("algorithm", algorithm, (str, Algorithm))
+    check_instance("config", config, TrainerConfig, optional=True)
+    check_instance("backend", backend, BackendConfig, optional=True)
+    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
+    check_instance("logger", logger, Logger, optional=True)
+    check_instance("explorer", explorer, (str, nn.Module))
+    check_instance("eval_env", eval_env, EnvBase, optional=True)
+    check_callable("eval_metrics", eval_metrics, optional=True)
 
 
 class InteractiveTrainer:
@@ -107,6 +129,10 @@ class InteractiveTrainer:
         eval_metrics: EvalMetricsFn | None = None,
         **overrides: Any,
     ) -> None:
+        check_trainer_arguments(
+            env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer,
+            eval_env, eval_metrics,
+        )  # fmt: skip
         self.config = config = with_overrides(config, overrides)
         self.backend = backend = backend or BackendConfig()
         check_env_for_backend(env, backend)

@@ -22,6 +22,7 @@ import math
 import torch
 import torch.nn.functional as F
 
+from torchrl_upms.checks import check_instance, check_positive, check_size
 from torchrl_upms.envs.lane.maps.tile_map import CAMERA_FORWARD, TileMap
 
 CAMERA_HEIGHT = 0.108
@@ -30,6 +31,11 @@ CAMERA_FOV_Y_DEG = 75.0
 MAX_VIEW_DIST = 6.0  # m: farther ground points render as haze
 SKY = (0.62, 0.72, 0.85)
 TEXTURE_RESOLUTION = 200.0  # texture pixels per metre
+
+
+def check_camera_size(camera_size) -> tuple[int, int]:
+    """``(H, W)`` as ints, each >= 8, or an error naming the value."""
+    return check_size("camera_size", camera_size, low=8)
 
 
 def camera_ground_points(
@@ -76,8 +82,10 @@ class GroundCamera:
         texture_resolution: float = TEXTURE_RESOLUTION,
         device: str | torch.device = "cpu",
     ) -> None:
+        check_instance("tile_map", tile_map, TileMap)
+        check_positive("texture_resolution", texture_resolution)
         self.map = tile_map
-        self.size = (int(size[0]), int(size[1]))
+        self.size = check_camera_size(size)
         self.texture = tile_map.texture(texture_resolution).to(device).unsqueeze(0)
         forward, right, ground = camera_ground_points(*self.size)
         self.forward, self.right, self.ground = (

@@ -18,8 +18,6 @@ bounds. For a time limit append TorchRL's ``StepCounter(max_steps)``.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
@@ -27,7 +25,15 @@ from torchrl.envs import EnvBase
 
 from torchrl_upms import keys
 from torchrl_upms._utils.compiled import CompiledOrEager
-from torchrl_upms.envs.lane.camera import TEXTURE_RESOLUTION, GroundCamera
+from torchrl_upms.checks import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_length,
+    check_positive,
+    check_real,
+)
+from torchrl_upms.envs.lane.camera import TEXTURE_RESOLUTION, GroundCamera, check_camera_size
 from torchrl_upms.envs.lane.maps.tile_map import TileMap, load_map
 from torchrl_upms.envs.lane.robot import MAX_SPEED, MAX_YAW_RATE, checked_action, differential_drive
 from torchrl_upms.envs.lane.signals import STATE_DIM, LaneSignals
@@ -38,15 +44,11 @@ OBS_MODES = ("camera", "state")
 RESPAWN_MODES = ("start", "none")
 
 
-def check_camera_size(camera_size) -> tuple[int, int]:
-    """``(H, W)`` as ints, each >= 8, or a ``ValueError`` naming the value."""
-    if (
-        not isinstance(camera_size, (tuple, list))
-        or len(camera_size) != 2
-        or not all(isinstance(s, int) and s >= 8 for s in camera_size)
-    ):
-        raise ValueError(f"camera_size={camera_size!r} must be a pair of ints (H, W), each >= 8.")
-    return int(camera_size[0]), int(camera_size[1])
+def check_start_noise(start_noise) -> None:
+    """``(offset m, heading rad)``: two finite numbers >= 0, or an error naming the value."""
+    check_length("start_noise (offset, heading)", start_noise, 2)
+    for i, value in enumerate(start_noise):
+        check_real(f"start_noise[{i}]", value, low=0)
 
 
 def done_spec(batch: tuple[int, ...], device) -> Composite:
@@ -124,15 +126,16 @@ class LaneFollowingEnv(StartPosesMixin, EnvBase):
         texture_resolution: float = TEXTURE_RESOLUTION,
         compile_signals: bool = False,
     ) -> None:
-        if obs not in OBS_MODES:
-            raise ValueError(f"obs={obs!r} is not one of {OBS_MODES}.")
-        if respawn not in RESPAWN_MODES:
-            raise ValueError(f"respawn={respawn!r} is not one of {RESPAWN_MODES}.")
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} must be an int >= 1.")
-        for name, value in [("frame_rate", frame_rate), ("max_speed", max_speed)]:
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r} must be a finite number > 0.")
+        check_choice("obs", obs, OBS_MODES)
+        check_choice("respawn", respawn, RESPAWN_MODES)
+        check_int("num_envs", num_envs, low=1)
+        check_int("seed", seed, optional=True)
+        rates = {"frame_rate": frame_rate, "max_speed": max_speed, "max_yaw_rate": max_yaw_rate}
+        for name, value in {**rates, "texture_resolution": texture_resolution}.items():
+            check_positive(name, value)  # a max_yaw_rate < 0 would mirror the steering
+        check_start_noise(start_noise)
+        check_bool("domain_rand", domain_rand)
+        check_bool("compile_signals", compile_signals)
         self.camera_size = check_camera_size(camera_size)
         self.map = map_name if isinstance(map_name, TileMap) else load_map(map_name)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))

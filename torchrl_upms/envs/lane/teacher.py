@@ -13,6 +13,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_instance, check_positive, check_real
 from torchrl_upms.envs.lane.keys import LANE_ROUTE, ROBOT_POSE
 from torchrl_upms.envs.lane.maps.heading import heading_vector, right_vector
 from torchrl_upms.envs.lane.maps.tile_map import TileMap, load_map
@@ -69,6 +70,15 @@ class PurePursuitTeacher(GatedTeacher):
         max_speed: float = MAX_SPEED,
         max_yaw_rate: float = MAX_YAW_RATE,
     ) -> None:
+        check_instance("tile_map", tile_map, (str, TileMap))
+        check_real("speed", speed, low=0, high=1)
+        for name, value in [
+            ("lookahead", lookahead),
+            ("threshold", threshold),
+            ("max_speed", max_speed),
+            ("max_yaw_rate", max_yaw_rate),
+        ]:
+            check_positive(name, value)
         self.map = load_map(tile_map) if isinstance(tile_map, str) else tile_map
         self.speed = float(speed)
         self.lookahead = float(lookahead)
