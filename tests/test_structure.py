@@ -58,6 +58,7 @@ LAYERS = {
     "keys": 1,
     "contracts": 1,
     "config": 1,
+    "checks": 1,
     "modules": 2,
     "mixing": 3,
     "collectors": 4,
