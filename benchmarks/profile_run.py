@@ -132,11 +132,11 @@ scale = wall_of["collection"] / total_profiled if total_profiled else 1.0  # to 
 parts = [
     ("mixing policy forward", inside("mixing/base.py", "forward")),
     ("  learner (MC dropout, 25 samples)", inside("uncertainty.py", "forward")),
-    ("  teacher uncertainty step", inside("teachers.py", "uncertainty_step")),
-    ("  teacher action step (asked rows)", inside("teachers.py", "action_step")),
+    ("  teacher uncertainty step", inside("modules/teachers.py", "uncertainty_step")),
+    ("  teacher action step (asked rows)", inside("modules/teachers.py", "action_step")),
     ("  the rule (decide)", inside("mixing/upms.py", "decide") or inside("baselines.py", "decide")),
-    ("env step (LaneFollowingEnv._step)", inside("envs/lane_following.py", "_step")),
-    ("  camera render", inside("envs/camera.py", "render")),
+    ("env step (LaneFollowingEnv._step)", inside("envs/lane/env.py", "_step")),
+    ("  camera render", inside("envs/lane/camera.py", "render")),
 ]
 print(
     f"{args.algorithm}, camera, udem1, {args.episodes} x {args.horizon} steps, 1 robot, "

@@ -10,8 +10,8 @@ from tensordict.nn import TensorDictModule
 from torchrl_upms import RationalMixPolicy, confidence, keys, rational_weights
 from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.envs import make_env, make_teacher
+from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
 from torchrl_upms.modules.models import make_state_learner
-from torchrl_upms.modules.uncertainty import MCDropoutUncertainty
 from torchrl_upms.trainers.algorithms import parse_algorithms
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
@@ -251,10 +251,10 @@ def _constructors():
     from torchrl_upms.human.flaws import HumanFlaws
     from torchrl_upms.human.pacing import RealTimePacing
     from torchrl_upms.human.simulated import SimulatedHuman
+    from torchrl_upms.modules.ensemble import EnsembleUncertainty
     from torchrl_upms.modules.explorers import GaussianExplorer, UniformExplorer
     from torchrl_upms.modules.models import make_camera_learner
     from torchrl_upms.modules.teachers import GatedTeacher
-    from torchrl_upms.modules.uncertainty import EnsembleUncertainty
 
     box = Bounded(-1.0, 1.0, shape=(2,))
 

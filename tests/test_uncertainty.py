@@ -8,8 +8,8 @@ from tensordict import TensorDict
 from torch import nn
 
 from torchrl_upms import EnsembleUncertainty, MCDropoutUncertainty, keys
+from torchrl_upms.modules.mc_dropout import deterministic_prefix
 from torchrl_upms.modules.models import make_camera_learner
-from torchrl_upms.modules.uncertainty import deterministic_prefix
 
 
 def mlp(p: float, n_in: int = 4, n_out: int = 2) -> nn.Module:

@@ -12,19 +12,20 @@ from torchrl_upms.mixing import (
     confidence,
     rational_weights,
 )
+from torchrl_upms.modules.ensemble import EnsembleUncertainty
 from torchrl_upms.modules.explorers import (
     EXPLORERS,
     GaussianExplorer,
     UniformExplorer,
     make_explorer,
 )
+from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
 from torchrl_upms.modules.teachers import (
     GatedTeacher,
     TeacherBase,
     teacher_state_primer,
     with_teacher_state,
 )
-from torchrl_upms.modules.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
 from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
 from torchrl_upms.trainers.algorithms import algorithm_names, make_algorithm
 from torchrl_upms.trainers.losses import ImitationLoss

@@ -120,7 +120,7 @@ class DropoutDAggerPolicy(MixPolicyBase):
     variance of any action dim exceeds ``threshold`` (0.1), else the learner.
 
     Reads ``("learner", "variance")`` (per action dim), as written by
-    :class:`~torchrl_upms.modules.uncertainty.MCDropoutUncertainty`.
+    :class:`~torchrl_upms.modules.mc_dropout.MCDropoutUncertainty`.
     """
 
     def __init__(self, teacher, learner, *, threshold: float = 0.1, **kwargs) -> None:

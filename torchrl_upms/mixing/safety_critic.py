@@ -13,7 +13,7 @@ then learns ``Q = 1`` and only novelty calls the teacher.
 
 Simplified from ThriftyDAgger (stated): novelty is the learner's own uncertainty estimator
 (the variance across an ensemble's members with
-:class:`~torchrl_upms.modules.uncertainty.EnsembleUncertainty`, as in the paper; MC-dropout variance
+:class:`~torchrl_upms.modules.ensemble.EnsembleUncertainty`, as in the paper; MC-dropout variance
 with the default learners); the critic reads the learner's features and the action, one
 network, no target network; the switch-back risk threshold equals the switch-in one.
 

@@ -6,7 +6,9 @@ Examples:
     True
 """
 
+from torchrl_upms.modules.ensemble import EnsembleUncertainty
 from torchrl_upms.modules.explorers import GaussianExplorer, UniformExplorer, make_explorer
+from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
 from torchrl_upms.modules.models import make_camera_learner, make_state_learner
 from torchrl_upms.modules.teachers import (
     GatedTeacher,
@@ -14,7 +16,6 @@ from torchrl_upms.modules.teachers import (
     teacher_state_primer,
     with_teacher_state,
 )
-from torchrl_upms.modules.uncertainty import EnsembleUncertainty, MCDropoutUncertainty
 
 __all__ = [
     "EnsembleUncertainty",

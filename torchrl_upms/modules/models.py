@@ -1,6 +1,6 @@
 """Learner networks: the UPMS authors' kind of small residual CNN, and an MLP.
 
-Both come wrapped in :class:`~torchrl_upms.modules.uncertainty.MCDropoutUncertainty` by the
+Both come wrapped in :class:`~torchrl_upms.modules.mc_dropout.MCDropoutUncertainty` by the
 ``make_*_learner`` factories, so they write ``("learner", "action")`` and
 ``("learner", "uncertainty")``.
 """
@@ -16,7 +16,7 @@ from torch import nn
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_choice, check_instance, check_int, check_real, check_size
-from torchrl_upms.modules.uncertainty import MCDropoutUncertainty, deterministic_prefix
+from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
 

@@ -1,4 +1,7 @@
-"""Learner-side uncertainty estimators: MC dropout and ensembles.
+"""Learner-side uncertainty: the estimators' shared base and the learner contract.
+
+The estimators: :class:`~torchrl_upms.modules.mc_dropout.MCDropoutUncertainty` and
+:class:`~torchrl_upms.modules.ensemble.EnsembleUncertainty`.
 
 Both read ``in_keys``, run all stochastic samples (dropout masks, or ensemble members) in one
 batched forward, and write under ``prefix`` (``"learner"`` by default):
@@ -16,25 +19,16 @@ The learner contract: any module writing ``("learner", "action")`` and
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
-from typing import Literal
 
 import torch
-from tensordict import NestedKey, TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
 from torchrl.data import Composite, TensorSpec
 
-from torchrl_upms._utils.compat import is_batch_or_instance_norm, is_dropout
-from torchrl_upms.checks import check_bool, check_choice, check_instance, check_int
+from torchrl_upms.checks import check_choice, check_instance
 
 REDUCTIONS = ("mean", "max", "sum")
-CHUNK_ELEMENTS = 1 << 20  # 4 MiB of float32 input per chunk of the expanded batch
-# PyTorch's CPU matrix product takes another kernel for 1-3 rows (a matrix-vector path) that
-# rounds differently; the deterministic prefix runs on at least this many rows, so its values
-# are the ones the plain expanded forward (25 x rows) gives, bit for bit.
-MIN_GEMM_ROWS = 4
 
 
 def _reduce(variance: torch.Tensor, reduction: str) -> torch.Tensor:
@@ -45,7 +39,7 @@ def _reduce(variance: torch.Tensor, reduction: str) -> torch.Tensor:
     return variance.sum(-1, keepdim=True)
 
 
-class _UncertaintyBase(TensorDictModuleBase):
+class UncertaintyBase(TensorDictModuleBase):
     """Shared key handling of the estimators (reads ``in_keys``, writes three keys)."""
 
     def __init__(
@@ -99,242 +93,3 @@ class _UncertaintyBase(TensorDictModuleBase):
         tensordict.set(self.variance_key, variance)
         tensordict.set(self.uncertainty_key, _reduce(variance, self.reduction))
         return tensordict
-
-
-def _flatten_batch(x: torch.Tensor, ndim: int) -> torch.Tensor:
-    return x.reshape(-1, *x.shape[ndim:])
-
-
-def dropout_layers(module: nn.Module) -> list[nn.Module]:
-    """The dropout layers ``module`` holds (any ``p``)."""
-    return [m for m in module.modules() if is_dropout(m)]
-
-
-def deterministic_prefix(module: nn.Module) -> list[nn.Module]:
-    """The leading layers of an ``nn.Sequential`` that hold no dropout (none otherwise).
-
-    They map a row to the same value in every MC sample, so they can run once per row, before
-    the batch is expanded. A subclass of ``nn.Sequential`` with its own ``forward`` gives none,
-    and the prefix stops at a batch norm (its statistics are not row by row).
-
-    Examples:
-        >>> net = nn.Sequential(nn.Linear(3, 8), nn.ReLU(), nn.Dropout(0.1), nn.Linear(8, 2))
-        >>> [type(m).__name__ for m in deterministic_prefix(net)]
-        ['Linear', 'ReLU']
-    """
-    if not isinstance(module, nn.Sequential) or type(module).forward is not nn.Sequential.forward:
-        return []
-    prefix = []
-    for layer in module:
-        if dropout_layers(layer) or any(is_batch_or_instance_norm(m) for m in layer.modules()):
-            break
-        prefix.append(layer)
-    return prefix
-
-
-def _chain(layers: list[nn.Module]):
-    """The layers applied one after the other (a slice of a Sequential, not re-registered)."""
-
-    def run(x: torch.Tensor) -> torch.Tensor:
-        for layer in layers:
-            x = layer(x)
-        return x
-
-    return run
-
-
-class MCDropoutUncertainty(_UncertaintyBase):
-    """Monte-Carlo dropout: ``num_samples`` stochastic passes in one batched forward.
-
-    The input batch is repeated ``num_samples`` times along the batch dim (an expanded batch)
-    and pushed through ``module`` once, so dropout draws an independent mask per sample and
-    row. With ``trunk`` given, the deterministic trunk (e.g. the convolutional part of a CNN)
-    runs once per row and only ``module`` (the head holding the dropout) is repeated: the fast
-    option for image learners. Within ``module``, the layers of an ``nn.Sequential`` before its
-    first dropout (:func:`deterministic_prefix`) also run once per row: for the default CNN
-    head, ``Linear(2560, 64) + ReLU`` is 97% of the head's arithmetic. The expanded batch goes
-    through in chunks of at most ``chunk_elements`` input elements, so that the activations of
-    a large batch (a convolutional ``module``) stay in cache. The prefix changes no value (bit
-    for bit, see ``MIN_GEMM_ROWS``). Chunks draw their masks in turn from the same generator:
-    with one dropout layer in the stochastic part those are the masks of one forward (values
-    equal up to float rounding), with several the same distribution. At the default
-    ``chunk_elements`` the default learners' heads fit one chunk up to 655 rows x 25 samples.
-
-    Dropout stays active while ``module`` is in training mode (TorchRL collectors do not switch
-    modules to eval). In eval mode a single deterministic pass is made and the variance is 0.
-
-    Args:
-        module: maps the inputs (or the trunk's features) to an action ``[N, A]``; holds the
-            dropout layers.
-        num_samples: the number of MC samples (25 in the paper).
-        in_keys: the keys fed to ``trunk`` (or ``module``), in order (a sequence of keys;
-            write a nested key inside it, e.g. ``[("agent", "obs")]``).
-        prefix: the key prefix of the outputs.
-        reduction: ``"mean"`` (the paper), ``"max"`` or ``"sum"`` over action dims.
-        trunk: an optional deterministic feature extractor run once per row.
-        action_spec: optional spec of the action, exposed in :attr:`spec`.
-        require_dropout: raise a ``ValueError`` when ``module`` has no dropout with ``p > 0``
-            (every sample would be the same, ``U_L = 0`` forever); False allows it on purpose.
-        chunk_elements: the most input elements of the expanded batch per forward of the
-            stochastic layers (None: one forward).
-
-    Examples:
-        >>> import torch
-        >>> from torch import nn
-        >>> from tensordict import TensorDict
-        >>> net = nn.Sequential(nn.Linear(3, 32), nn.ReLU(), nn.Dropout(0.1), nn.Linear(32, 2))
-        >>> learner = MCDropoutUncertainty(net, num_samples=25)
-        >>> td = learner(TensorDict({"observation": torch.randn(8, 3)}, [8]))
-        >>> td["learner", "action"].shape, td["learner", "uncertainty"].shape
-        (torch.Size([8, 2]), torch.Size([8, 1]))
-        >>> bool((td["learner", "uncertainty"] > 0).all())
-        True
-        >>> _ = learner.eval()
-        >>> float(learner(td)["learner", "uncertainty"].abs().max())
-        0.0
-    """
-
-    def __init__(
-        self,
-        module: nn.Module,
-        num_samples: int = 25,
-        *,
-        in_keys: Sequence[NestedKey] = ("observation",),
-        prefix: str = "learner",
-        reduction: Literal["mean", "max", "sum"] = "mean",
-        trunk: nn.Module | None = None,
-        action_spec: TensorSpec | None = None,
-        require_dropout: bool = True,
-        chunk_elements: int | None = CHUNK_ELEMENTS,
-    ) -> None:
-        check_instance("module", module, nn.Module)
-        check_instance("trunk", trunk, nn.Module, optional=True)
-        check_int("num_samples", num_samples, low=1)
-        check_int("chunk_elements", chunk_elements, low=1, optional=True)
-        check_bool("require_dropout", require_dropout)
-        dropouts = dropout_layers(module)
-        if require_dropout and not any(m.p > 0 for m in dropouts):
-            raise ValueError(
-                f"MCDropoutUncertainty needs dropout (p > 0) in `module`; "
-                f"{type(module).__name__} has {'none' if not dropouts else 'only p = 0'}, so "
-                "every sample would be the same and U_L = 0 forever. Add nn.Dropout layers "
-                "(e.g. models.mlp_head(..., dropout=0.1)), use EnsembleUncertainty, or pass "
-                "require_dropout=False for a deterministic learner (U_L = 0) on purpose."
-            )
-        super().__init__(in_keys, prefix, reduction, action_spec)
-        self.module = module
-        self.trunk = trunk
-        self.num_samples = int(num_samples)
-        self.chunk_elements = chunk_elements
-        # Not registered: the layers stay the module's own (one state_dict entry each).
-        self.__dict__["_split"] = len(deterministic_prefix(module))
-
-    def features(self, *inputs: torch.Tensor) -> list[torch.Tensor]:
-        """The trunk's output (or the inputs themselves when there is no trunk)."""
-        if self.trunk is None:
-            return list(inputs)
-        out = self.trunk(*inputs)
-        return [out] if isinstance(out, torch.Tensor) else list(out)
-
-    def predict(self, *inputs: torch.Tensor) -> torch.Tensor:
-        """One stochastic (training-mode) or deterministic (eval) pass, ``[*B, A]``.
-
-        This is what a training loss uses.
-        """
-        return self.module(*self.features(*inputs))
-
-    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
-        batch = tensordict.batch_size
-        nb = len(batch)
-        feats = [_flatten_batch(x, nb) for x in self.features(*self._inputs(tensordict))]
-        s = self.num_samples if self.module.training else 1
-        if s == 1:
-            out = self.module(*feats)
-            return out.reshape(1, *batch, out.shape[-1])
-        stochastic = self.module
-        if self._split and len(feats) == 1:  # the deterministic layers, once per row
-            layers = list(self.module)
-            x, n = feats[0], feats[0].shape[0]
-            if n < MIN_GEMM_ROWS:  # see MIN_GEMM_ROWS: pad with copies of the first row
-                x = torch.cat([x, x[:1].expand(MIN_GEMM_ROWS - n, *x.shape[1:])])
-            for layer in layers[: self._split]:
-                x = layer(x)
-            feats, rest = [x[:n]], layers[self._split :]
-            stochastic = _chain(rest)
-        feats = [x.expand(s, *x.shape).reshape(-1, *x.shape[1:]) for x in feats]
-        rows = feats[0].shape[0]
-        step = rows
-        if self.chunk_elements is not None:
-            step = max(MIN_GEMM_ROWS, self.chunk_elements // max(1, feats[0][:1].numel()))
-        # Chunks in order: their masks are drawn one after the other from the same generator.
-        outs = [stochastic(*[x[i : i + step] for x in feats]) for i in range(0, rows, step)]
-        out = outs[0] if len(outs) == 1 else torch.cat(outs)
-        return out.reshape(s, *batch, out.shape[-1])
-
-
-class EnsembleUncertainty(_UncertaintyBase):
-    """An ensemble of same-shaped networks, all run in one ``vmap``-ed forward.
-
-    The members' parameters are stacked with :meth:`TensorDict.from_modules` (a
-    ``TensorDictParams``, so they are trained by an optimizer over :meth:`parameters`), and a
-    parameter-free copy of the first member is called under ``torch.vmap`` with
-    ``randomness="different"``. Unlike ``tensordict.nn.EnsembleModule`` this pickles, so it
-    runs in multi-process collectors.
-
-    Args:
-        modules: the members (same architecture, different initialisations).
-        in_keys: the keys fed to each member, in order.
-        prefix: the key prefix of the outputs.
-        reduction: ``"mean"``, ``"max"`` or ``"sum"`` over action dims.
-        action_spec: optional spec of the action, exposed in :attr:`spec`.
-
-    Examples:
-        >>> import torch
-        >>> from torch import nn
-        >>> from tensordict import TensorDict
-        >>> nets = [nn.Sequential(nn.Linear(3, 16), nn.Tanh(), nn.Linear(16, 2)) for _ in range(5)]
-        >>> learner = EnsembleUncertainty(nets)
-        >>> td = learner(TensorDict({"observation": torch.randn(4, 3)}, [4]))
-        >>> learner.predict(td["observation"]).shape  # one prediction per member
-        torch.Size([5, 4, 2])
-        >>> bool((td["learner", "uncertainty"] > 0).all())
-        True
-    """
-
-    def __init__(
-        self,
-        modules: Sequence[nn.Module],
-        *,
-        in_keys: Sequence[NestedKey] = ("observation",),
-        prefix: str = "learner",
-        reduction: Literal["mean", "max", "sum"] = "mean",
-        action_spec: TensorSpec | None = None,
-    ) -> None:
-        modules = list(check_instance("modules", modules, (list, tuple, nn.ModuleList)))
-        for i, module in enumerate(modules):
-            check_instance(f"modules[{i}]", module, nn.Module)
-        if len(modules) < 2:
-            raise ValueError(f"An ensemble needs at least 2 modules, got {len(modules)}.")
-        super().__init__(in_keys, prefix, reduction, action_spec)
-        self.params = TensorDict.from_modules(*modules, as_module=True)
-        base = copy.deepcopy(modules[0]).to("meta")
-        # Not registered as a submodule: its (meta) parameters must not reach optimizers.
-        self.__dict__["_base"] = base
-        self.num_members = len(modules)
-
-    def train(self, mode: bool = True) -> EnsembleUncertainty:
-        super().train(mode)
-        self._base.train(mode)
-        return self
-
-    def _call(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
-        with params.to_module(self._base):
-            return self._base(*inputs)
-
-    def predict(self, *inputs: torch.Tensor) -> torch.Tensor:
-        """Every member's prediction, ``[K, *B, A]`` (what a training loss uses)."""
-        in_dims = (0,) + (None,) * len(inputs)
-        return torch.vmap(self._call, in_dims, randomness="different")(self.params, *inputs)
-
-    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
-        return self.predict(*self._inputs(tensordict))

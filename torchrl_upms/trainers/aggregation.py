@@ -13,7 +13,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -27,6 +27,7 @@ from torchrl.data import (
 from torchrl_upms import keys
 from torchrl_upms._utils.compat import storage_tensordict
 from torchrl_upms.config import STORAGES
+from torchrl_upms.contracts import IntermittentTeacher
 
 TEACHER_LABEL_RULES = ("queried", "acting")
 # A fresh sampler's state (no order drawn), from its public state_dict(): loading it makes the
@@ -276,3 +277,14 @@ class AggregatedDataset:
             raise RuntimeError(
                 f"Checkpoint at {path} holds {meta['len']} rows but {len(self)} were restored."
             )
+
+
+def keep_given_labels(teacher: Any, batch: TensorDictBase) -> TensorDictBase:
+    """``batch`` with ``("teacher", "queried")`` cleared where an
+    :class:`~torchrl_upms.contracts.IntermittentTeacher` gave no command (in place; any other
+    teacher's batch is returned as is)."""
+    if isinstance(teacher, IntermittentTeacher):
+        queried = batch.get(keys.TEACHER_QUERIED)
+        given = teacher.gave_label(batch).reshape(queried.shape).to(queried.device)
+        batch.set(keys.TEACHER_QUERIED, queried & given)
+    return batch

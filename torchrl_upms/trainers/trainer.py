@@ -11,7 +11,7 @@ checkpoint is written, then the metrics are logged.
 
 An :class:`~torchrl_upms.contracts.IntermittentTeacher` (a person) labels only the rows where
 it gave its command: elsewhere ``("teacher", "queried")`` is cleared before the batch is
-tallied and aggregated (:func:`keep_given_labels`).
+tallied and aggregated (:func:`~torchrl_upms.trainers.aggregation.keep_given_labels`).
 """
 
 from __future__ import annotations
@@ -21,62 +21,19 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
-from torch import nn
-from torchrl.envs import EnvBase
-from torchrl.record.loggers import Logger
 
-from torchrl_upms import keys
-from torchrl_upms.checks import check_callable, check_instance
-from torchrl_upms.collectors.evaluation import Evaluation
-from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
-from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
-from torchrl_upms.contracts import EvalMetricsFn, IntermittentTeacher, draw_start_poses
-from torchrl_upms.mixing.episode_models import episode_models, module_device
-from torchrl_upms.modules.explorers import make_explorer
-from torchrl_upms.record.loggers import log_row, make_logger
-from torchrl_upms.trainers.aggregation import AggregatedDataset
-from torchrl_upms.trainers.algorithms import make_algorithm
-from torchrl_upms.trainers.losses import ImitationLoss
-from torchrl_upms.trainers.registry import Algorithm
+from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.config import episode_range
+from torchrl_upms.contracts import draw_start_poses
+from torchrl_upms.record.loggers import log_row
+from torchrl_upms.trainers.aggregation import keep_given_labels
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
+from torchrl_upms.trainers.run_parts import RunParts
 from torchrl_upms.trainers.tally import EpisodeTally
 from torchrl_upms.trainers.training_phase import train_epochs
 
 
-def keep_given_labels(teacher: TensorDictModuleBase, batch: TensorDictBase) -> TensorDictBase:
-    """``batch`` with ``("teacher", "queried")`` cleared where an
-    :class:`~torchrl_upms.contracts.IntermittentTeacher` gave no command (in place; any other
-    teacher's batch is returned as is)."""
-    if isinstance(teacher, IntermittentTeacher):
-        queried = batch.get(keys.TEACHER_QUERIED)
-        given = teacher.gave_label(batch).reshape(queried.shape).to(queried.device)
-        batch.set(keys.TEACHER_QUERIED, queried & given)
-    return batch
-
-
-def check_trainer_arguments(
-    env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer, eval_env,
-    eval_metrics,
-) -> None:  # fmt: skip
-    """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
-    folder is made)."""
-    if not isinstance(env, EnvBase):
-        check_callable("env (an EnvBase or a factory)", env)
-    check_instance("teacher", teacher, nn.Module)
-    check_instance("learner", learner, nn.Module)
-    check_instance("algorithm", algorithm, (str, Algorithm))
-    check_instance("config", config, TrainerConfig, optional=True)
-    check_instance("backend", backend, BackendConfig, optional=True)
-    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
-    check_instance("logger", logger, Logger, optional=True)
-    check_instance("explorer", explorer, (str, nn.Module))
-    check_instance("eval_env", eval_env, EnvBase, optional=True)
-    check_callable("eval_metrics", eval_metrics, optional=True)
-
-
-class InteractiveTrainer:
+class InteractiveTrainer(RunParts):
     """Batched online interactive imitation learning with any registered algorithm.
 
     Args:
@@ -114,77 +71,6 @@ class InteractiveTrainer:
         64
     """
 
-    def __init__(
-        self,
-        env: EnvBase | Callable[[], EnvBase],
-        teacher: TensorDictModuleBase,
-        learner: TensorDictModuleBase,
-        algorithm: str | Algorithm,
-        config: TrainerConfig | None = None,
-        *,
-        backend: BackendConfig | None = None,
-        optimizer: torch.optim.Optimizer | None = None,
-        logger: Logger | None = None,
-        explorer: str | TensorDictModuleBase = "uniform",
-        eval_env: EnvBase | None = None,
-        eval_metrics: EvalMetricsFn | None = None,
-        **overrides: Any,
-    ) -> None:
-        check_trainer_arguments(
-            env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer,
-            eval_env, eval_metrics,
-        )  # fmt: skip
-        self.config = config = with_overrides(config, overrides)
-        self.backend = backend = backend or BackendConfig()
-        check_env_for_backend(env, backend)
-        self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
-        self._env_factory = env if backend.remote else None
-        self.env = env if isinstance(env, EnvBase) else env()
-        if not isinstance(env, EnvBase) and not backend.remote:  # as the workers' envs are
-            self.env.set_seed(config.seed)
-        self.teacher, self.learner = teacher, learner
-        self.evaluation = None
-        if eval_env is not None:
-            self.evaluation = Evaluation.from_config(eval_env, config, eval_metrics)
-        self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
-        self.loss = ImitationLoss(learner)
-        name = f"{self.algorithm.name}-seed{config.seed}"
-        self.logger = logger or make_logger(config.logger, config.log_dir, name)
-        spec = self.env.action_spec
-        self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
-        self.policy = self.algorithm.make_policy(
-            teacher,
-            learner,
-            self.explorer,
-            observation_spec=self.env.observation_spec_unbatched,
-            action_spec=self.env.full_action_spec_unbatched[self.env.action_key],
-        )
-        # The rule's own models (a classifier, a critic, a calibration): fitted after the
-        # learner every episode, checkpointed with it.
-        self.models = episode_models(self.policy)
-        self.num_envs = max(1, self.env.batch_size.numel()) * backend.workers
-        rows = config.episodes * config.horizon * self.num_envs
-        self.dataset = AggregatedDataset.from_config(
-            learner.in_keys, rows, self.algorithm, config, device=module_device(learner)
-        )
-        self.metrics: list[dict[str, Any]] = []
-        self.checkpoint = None
-        if config.checkpoint_dir is not None:
-            self.checkpoint = RunCheckpoint(
-                config.checkpoint_dir,
-                self.algorithm.name,
-                learner=learner,
-                optimizer=self.optimizer,
-                dataset=self.dataset,
-                teacher=teacher,
-                models=self.models,
-                envs=[None if backend.remote else self.env, eval_env],  # workers keep theirs
-            )
-        self.episode_hooks: list[Callable[[dict], None]] = []
-        self.training_hooks: list[Callable[[int, int], None]] = []
-        self.stop_requested = False
-        self._collector: InteractiveCollector | None = None
-
     def register_episode_hook(self, hook: Callable[[dict], None]) -> None:
         """Calls ``hook(row)`` with every episode's metrics (e.g. to print a table)."""
         self.episode_hooks.append(hook)
@@ -220,8 +106,9 @@ class InteractiveTrainer:
                 seed=self.config.seed if remote else None,
                 local_env=self.env,
             )
-        resumable = resume and self.checkpoint is not None and self.checkpoint.exists()
-        start = self.load_checkpoint() + 1 if resumable else 0
+        start = 0
+        if resume and self.checkpoint is not None and self.checkpoint.exists():
+            start = self.load_checkpoint() + 1
         for episode in episode_range(self.config, start, self.algorithm.name):
             row = self._run_episode(episode)
             self.metrics.append(row)

@@ -1,0 +1,83 @@
+"""An ensemble as a learner-side uncertainty: the members stacked and run in one ``vmap``."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torch import nn
+from torchrl.data import TensorSpec
+
+from torchrl_upms.checks import check_instance
+from torchrl_upms.modules.uncertainty import UncertaintyBase
+
+
+class EnsembleUncertainty(UncertaintyBase):
+    """An ensemble of same-shaped networks, all run in one ``vmap``-ed forward.
+
+    The members' parameters are stacked with :meth:`TensorDict.from_modules` (a
+    ``TensorDictParams``, so they are trained by an optimizer over :meth:`parameters`), and a
+    parameter-free copy of the first member is called under ``torch.vmap`` with
+    ``randomness="different"``. Unlike ``tensordict.nn.EnsembleModule`` this pickles, so it
+    runs in multi-process collectors.
+
+    Args:
+        modules: the members (same architecture, different initialisations).
+        in_keys: the keys fed to each member, in order.
+        prefix: the key prefix of the outputs.
+        reduction: ``"mean"``, ``"max"`` or ``"sum"`` over action dims.
+        action_spec: optional spec of the action, exposed in :attr:`spec`.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict import TensorDict
+        >>> nets = [nn.Sequential(nn.Linear(3, 16), nn.Tanh(), nn.Linear(16, 2)) for _ in range(5)]
+        >>> learner = EnsembleUncertainty(nets)
+        >>> td = learner(TensorDict({"observation": torch.randn(4, 3)}, [4]))
+        >>> learner.predict(td["observation"]).shape  # one prediction per member
+        torch.Size([5, 4, 2])
+        >>> bool((td["learner", "uncertainty"] > 0).all())
+        True
+    """
+
+    def __init__(
+        self,
+        modules: Sequence[nn.Module],
+        *,
+        in_keys: Sequence[NestedKey] = ("observation",),
+        prefix: str = "learner",
+        reduction: Literal["mean", "max", "sum"] = "mean",
+        action_spec: TensorSpec | None = None,
+    ) -> None:
+        modules = list(check_instance("modules", modules, (list, tuple, nn.ModuleList)))
+        for i, module in enumerate(modules):
+            check_instance(f"modules[{i}]", module, nn.Module)
+        if len(modules) < 2:
+            raise ValueError(f"An ensemble needs at least 2 modules, got {len(modules)}.")
+        super().__init__(in_keys, prefix, reduction, action_spec)
+        self.params = TensorDict.from_modules(*modules, as_module=True)
+        base = copy.deepcopy(modules[0]).to("meta")
+        # Not registered as a submodule: its (meta) parameters must not reach optimizers.
+        self.__dict__["_base"] = base
+        self.num_members = len(modules)
+
+    def train(self, mode: bool = True) -> EnsembleUncertainty:
+        super().train(mode)
+        self._base.train(mode)
+        return self
+
+    def _call(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
+        with params.to_module(self._base):
+            return self._base(*inputs)
+
+    def predict(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """Every member's prediction, ``[K, *B, A]`` (what a training loss uses)."""
+        in_dims = (0,) + (None,) * len(inputs)
+        return torch.vmap(self._call, in_dims, randomness="different")(self.params, *inputs)
+
+    def samples(self, tensordict: TensorDictBase) -> torch.Tensor:
+        return self.predict(*self._inputs(tensordict))
