@@ -115,16 +115,17 @@ class TestKeyboardInAWindow:
         # only those are labels.
         wait_for(lambda: polls(recording) >= 1 + 5, "episode 0", proc=proc)
         demo_at = polls(recording)
-        xdotool(display, "keydown", "space", "keydown", "Left")
+        xdotool(display, "keydown", "Left", "keydown", "space")  # Left held at every takeover
         wait_for(lambda: polls(recording) >= demo_at + 10, "10 held steps", proc=proc)
-        xdotool(display, "keyup", "Left", "keyup", "space")
+        demo_held = polls(recording) - demo_at
+        xdotool(display, "keyup", "space", "keyup", "Left")
         # Episode 0 takes H + 1 polls; press 10 steps into episode 1.
         wait_for(lambda: polls(recording) >= H + 1 + 10, "episode 1", proc=proc)
         pressed_at = polls(recording)
-        xdotool(display, "keydown", "space", "keydown", "Left")
+        xdotool(display, "keydown", "Left", "keydown", "space")  # Left held at every takeover
         wait_for(lambda: polls(recording) >= pressed_at + 20, "20 held steps", proc=proc)
         released_at = polls(recording)
-        xdotool(display, "keyup", "Left", "keyup", "space")
+        xdotool(display, "keyup", "space", "keyup", "Left")
         output, _ = proc.communicate(timeout=300)
         assert proc.returncode == 0, output[-3000:]
         rows = episode_rows(out)
@@ -139,7 +140,7 @@ class TestKeyboardInAWindow:
         assert all(s["command"][0] == -1.0 for s in states if s["takeover"])
         # Episode 0: the teacher acted on every step, but only the held ones are labels.
         demo = sum(s["takeover"] for s in states[1 : H + 1])
-        assert abs(demo - 10) <= 2, demo
+        assert abs(demo - demo_held) <= 2, (demo, demo_held)
         assert int(rows[0]["teacher_steps"]) == H
         assert int(rows[0]["interventions"]) == demo == int(rows[0]["dataset_size"])
         # The screenshot (a takeover frame of episode 1) is not blank.
