@@ -55,8 +55,11 @@ class InteractiveTrainer(RunParts):
             100000``).
         eval_metrics: the env's evaluation extras (:class:`~torchrl_upms.contracts.EvalMetricsFn`).
 
-    With workers, each worker's env draws its own start poses, and a resumed run restores
-    every aggregated row but not the workers' env RNGs (no data lost, not bit-identical).
+    The parts (env, policy, models, dataset, optimizer, logger, evaluation, checkpoint) are
+    built by :class:`~torchrl_upms.trainers.run_parts.RunParts`, every argument checked first;
+    this class runs the protocol over them. With workers, each worker's env draws its own
+    start poses, and a resumed run restores every aggregated row but not the workers' env RNGs
+    (no data lost, not bit-identical).
 
     Examples:
         >>> import tempfile
