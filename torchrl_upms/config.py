@@ -55,6 +55,9 @@ class TrainerConfig:
     eval_every: int = _flag(1, "evaluate after every N-th episode and after the last one")
     storage: str = _flag("memory", "aggregated rows in 'memory' or on disk ('memmap')")
     checkpoint_dir: str | None = _flag(None, "write a checkpoint there after every episode")
+    record: bool = _flag(
+        True, "with checkpoint_dir: record every collected step in CHECKPOINT_DIR/record"
+    )
     log_dir: str = _flag("runs", "where the logger writes")
     logger: str = _flag(
         "csv", "the logger: csv, tensorboard, wandb (offline) or mlflow", choices=LOGGERS
@@ -74,6 +77,7 @@ class TrainerConfig:
         check_instance("TrainerConfig.checkpoint_dir", self.checkpoint_dir, folder, optional=True)
         check_instance("TrainerConfig.log_dir", self.log_dir, folder)
         check_bool("TrainerConfig.progress", self.progress)
+        check_bool("TrainerConfig.record", self.record)
 
     @property
     def eval_seed(self) -> int:

@@ -53,6 +53,13 @@ LABEL: NestedKey = "label"  # the action to imitate
 LABEL_SOURCE: NestedKey = "label_source"  # int64: 0 teacher label, 1 self-label
 EPISODE: NestedKey = "episode"  # int64: the episode the row was collected in
 
+# The episode record's bookkeeping (torchrl_upms.record.episodes), int64 [*B, 1] each.
+RECORD_ENV: NestedKey = ("record", "env")  # the env's row in the batch (across workers)
+RECORD_STEP: NestedKey = ("record", "step")  # the step in the protocol episode, 0..horizon-1
+RECORD_EPISODE: NestedKey = ("record", "episode")  # the protocol episode
+RECORD_LEARNER_VERSION: NestedKey = ("record", "learner_version")  # acting weights' fit; -1
+RECORD_AGGREGATED: NestedKey = ("record", "aggregated")  # bool: the row got a label
+
 # Values of MIX_SOURCE (and of LABEL_SOURCE: 0 and 1).
 SOURCE_TEACHER = 0
 SOURCE_LEARNER = 1

@@ -10,8 +10,10 @@ Examples:
     >>> parser = argparse.ArgumentParser()
     >>> add_flags(parser, TrainerConfig)
     >>> config = from_flags(TrainerConfig, parser.parse_args(["--episodes", "3"]))
-    >>> config.episodes, config.horizon
-    (3, 512)
+    >>> config.episodes, config.horizon, config.record
+    (3, 512, True)
+    >>> from_flags(TrainerConfig, parser.parse_args(["--no-record"])).record
+    False
 """
 
 from __future__ import annotations
@@ -24,14 +26,20 @@ from torchrl_upms.trainers.algorithms import parse_algorithms
 
 
 def add_flags(parser: argparse.ArgumentParser, config_cls: type, skip: tuple = ()) -> None:
-    """Adds one ``--flag`` per field of ``config_cls`` (``dict`` fields and ``skip`` left out)."""
+    """Adds one ``--flag`` per field of ``config_cls`` (``dict`` fields and ``skip`` left out);
+    a ``bool`` field that defaults to True is ``--flag`` / ``--no-flag``."""
     for f in dataclasses.fields(config_cls):
         meta = f.metadata
         if f.name in skip or meta.get("flag", True) is False or "dict" in str(f.type):
             continue
+        name = "--" + f.name.replace("_", "-")
+        if str(f.type) == "bool" and f.default is True:  # --flag / --no-flag
+            action = argparse.BooleanOptionalAction
+            parser.add_argument(name, action=action, default=True, help=meta.get("help"))
+            continue
         kind = str if "str" in str(f.type) else float if "float" in str(f.type) else int
         parser.add_argument(
-            "--" + f.name.replace("_", "-"),
+            name,
             type=kind,
             default=f.default,
             choices=meta.get("choices"),

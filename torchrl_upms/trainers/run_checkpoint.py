@@ -105,6 +105,9 @@ class RunCheckpoint:
             saved when there are any.
         envs: the envs whose start-pose generators are saved (None entries are skipped:
             workers keep their own).
+        record: the run's :class:`~torchrl_upms.record.episodes.EpisodeRecord`: its row
+            count is saved with the episode (then its ``meta.json`` is written), and a load
+            rewinds it to that count (the rows of an interrupted episode are written again).
 
     Examples:
         >>> import tempfile, torch
@@ -133,6 +136,7 @@ class RunCheckpoint:
         teacher: Any = None,
         models: torch.nn.Module | None = None,
         envs: Sequence[Any] = (),
+        record: Any = None,
     ) -> None:
         self.algorithm = algorithm
         self.path = Path(directory) / "checkpoint"
@@ -143,6 +147,7 @@ class RunCheckpoint:
         if models:
             self.parts["models"] = models
         self.dataset = dataset
+        self.record = record
 
     def exists(self) -> bool:
         """Whether a complete checkpoint is there to resume from."""
@@ -151,10 +156,15 @@ class RunCheckpoint:
     def save(self, episode: int, metrics: list[dict[str, Any]]) -> Path:
         """Writes the state after ``episode`` atomically, with the metrics rows so far."""
         extra = {"episode": episode, "algorithm": self.algorithm, "metrics": metrics}
+        if self.record is not None:
+            extra["record_rows"] = self.record.rows
         size = self.dataset.nbytes() + sum(
             tensor_bytes(part.state_dict()) for part in self.parts.values()
         )
-        return write_checkpoint(self.path, extra, self._write_parts, dump_bytes=size)
+        path = write_checkpoint(self.path, extra, self._write_parts, dump_bytes=size)
+        if self.record is not None:
+            self.record.commit(episode)
+        return path
 
     def _write_parts(self, folder: Path) -> None:
         for name, part in self.parts.items():
@@ -190,4 +200,10 @@ class RunCheckpoint:
                     f"{path} holds no {name!r}; it keeps its current state.", stacklevel=2
                 )
         _load(_ROWS, self.dataset, path / _ROWS_DIR)
+        if self.record is not None:
+            if "record_rows" not in saved:  # written without a record: it starts here
+                warnings.warn(
+                    f"{path} counts no record rows: the record starts anew.", stacklevel=2
+                )
+            self.record.rewind(int(saved.get("record_rows", 0)))
         return int(saved["episode"]), list(saved["metrics"])

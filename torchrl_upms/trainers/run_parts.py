@@ -26,6 +26,7 @@ from torchrl_upms.config import BackendConfig, TrainerConfig, with_overrides
 from torchrl_upms.contracts import EvalMetricsFn
 from torchrl_upms.mixing.episode_models import episode_models, module_device
 from torchrl_upms.modules.explorers import make_explorer
+from torchrl_upms.record.episodes import EpisodeRecord
 from torchrl_upms.record.loggers import make_logger
 from torchrl_upms.trainers.aggregation import AggregatedDataset
 from torchrl_upms.trainers.algorithms import make_algorithm
@@ -52,6 +53,17 @@ def check_trainer_arguments(
     check_instance("explorer", explorer, (str, nn.Module))
     check_instance("eval_env", eval_env, EnvBase, optional=True)
     check_callable("eval_metrics", eval_metrics, optional=True)
+
+
+def make_record(env: EnvBase, algorithm: Algorithm, config: TrainerConfig, rows: int):
+    """The run's :class:`~torchrl_upms.record.episodes.EpisodeRecord` in
+    ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate)."""
+    base = getattr(env, "base_env", env)
+    info = {"algorithm": algorithm.name, "seed": config.seed, "horizon": config.horizon}
+    rate = getattr(base, "frame_rate", None)
+    info["fps"] = float(rate) if isinstance(rate, (int, float)) else None
+    path = f"{config.checkpoint_dir}/record"
+    return EpisodeRecord(path, rows, label_rule=algorithm.labels, info=info)
 
 
 class RunParts:
@@ -112,7 +124,9 @@ class RunParts:
             learner.in_keys, rows, self.algorithm, config, device=module_device(learner)
         )
         self.metrics: list[dict[str, Any]] = []
-        self.checkpoint = None
+        self.checkpoint = self.record = None
+        if config.checkpoint_dir is not None and config.record:  # every step, beside it
+            self.record = make_record(self.env, self.algorithm, config, rows)
         if config.checkpoint_dir is not None:
             self.checkpoint = RunCheckpoint(
                 config.checkpoint_dir,
@@ -123,6 +137,7 @@ class RunParts:
                 teacher=teacher,
                 models=self.models,
                 envs=[None if backend.remote else self.env, eval_env],  # workers keep theirs
+                record=self.record,
             )
         # Observers of the protocol (the trainer's register_*_hook) and its state.
         self.episode_hooks: list[Callable[[dict], None]] = []

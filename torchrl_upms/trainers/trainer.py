@@ -127,6 +127,8 @@ class InteractiveTrainer(RunParts):
             batch = keep_given_labels(self.teacher, batch)
             tally.add(batch)
             added += self.dataset.extend(batch, episode)
+            if self.record is not None:  # every row (config.record)
+                self.record.append(batch, episode)
             self.models.observe(batch)
             if self.stop_requested:  # the episode ends here (a shorter last episode)
                 break

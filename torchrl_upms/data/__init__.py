@@ -1,0 +1,14 @@
+"""A run's data out: its episode record read back as steps and trajectories, and exported to
+the formats the field shares data in (LeRobot v3.0, Minari).
+
+Examples:
+    >>> from torchrl_upms.data import load_record
+    >>> load_record("no-such-run")
+    Traceback (most recent call last):
+    ...
+    FileNotFoundError: No episode record at no-such-run: no-such-run/meta.json is missing.
+"""
+
+from torchrl_upms.data.record import Record, load_record
+
+__all__ = ["Record", "load_record"]
