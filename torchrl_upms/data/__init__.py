@@ -1,5 +1,5 @@
 """A run's data out: its episode record read back as steps and trajectories, and exported to
-the formats the field shares data in (LeRobot v3.0, Minari).
+the formats the field shares data in (LeRobot v3.0, Minari: the ``data`` extra).
 
 Examples:
     >>> from torchrl_upms.data import load_record
@@ -9,6 +9,7 @@ Examples:
     FileNotFoundError: No episode record at no-such-run: no-such-run/meta.json is missing.
 """
 
+from torchrl_upms.data.export import FORMATS, export
 from torchrl_upms.data.record import Record, load_record
 
-__all__ = ["Record", "load_record"]
+__all__ = ["FORMATS", "Record", "export", "load_record"]

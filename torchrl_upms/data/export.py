@@ -1,0 +1,67 @@
+"""``export(run_dir, out, format=...)``: a run's episode record in a format the field reads.
+
+``"lerobot"``: a LeRobotDataset v3.0 directory (:mod:`torchrl_upms.data.export_lerobot`);
+``"minari"``: a Minari dataset (:mod:`torchrl_upms.data.export_minari`). Both need the
+``data`` extra (``pyarrow``, ``datasets``, ``minari[hdf5]``, ``huggingface_hub``).
+
+Examples:
+    >>> export("no-such-run", "out", format="csv")
+    Traceback (most recent call last):
+    ...
+    ValueError: Unknown export format 'csv'; the formats are ('lerobot', 'minari').
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from torchrl_upms.data.record import load_record
+from torchrl_upms.data.target import exporting
+
+FORMATS = ("lerobot", "minari")
+
+
+def export(
+    run_dir: str | Path,
+    out: str | Path,
+    format: str = "lerobot",
+    overwrite: bool = False,
+    **options: Any,
+) -> Path:
+    """Exports the episode record of ``run_dir`` (a run's checkpoint directory, or its
+    ``record`` directory) to ``out``; returns ``out``.
+
+    Args:
+        run_dir: where the run wrote its checkpoints (``<checkpoint_dir>``).
+        out: the target directory: LeRobot's dataset root; for Minari the dataset's
+            directory, whose name ``options["dataset_id"]`` defaults to
+            (``"torchrl_upms/<algorithm>/seed<seed>-v0"``) and whose parent becomes
+            ``MINARI_DATASETS_PATH`` for loading (see :mod:`torchrl_upms.data.export_minari`).
+        format: ``"lerobot"`` or ``"minari"``.
+        overwrite: replace a non-empty ``out`` (refused otherwise).
+        **options: the format's own: ``fps`` and ``task`` for LeRobot, ``dataset_id`` for
+            Minari.
+
+    Written beside ``out`` and renamed into place at the end: a failed or killed export
+    leaves ``out`` as it was.
+
+    Raises:
+        ValueError: an unknown format; a damaged record (the file named).
+        FileNotFoundError: no record at ``run_dir`` (the missing file named).
+        FileExistsError: ``out`` is not empty and ``overwrite`` is False.
+    """
+    if format not in FORMATS:
+        raise ValueError(f"Unknown export format {format!r}; the formats are {FORMATS}.")
+    record = load_record(run_dir)
+    out = Path(out)
+    with exporting(out, overwrite=overwrite) as tmp:
+        if format == "lerobot":
+            from torchrl_upms.data.export_lerobot import write_lerobot
+
+            write_lerobot(record, tmp, **options)
+        else:
+            from torchrl_upms.data.export_minari import write_minari
+
+            write_minari(record, tmp, **options)
+    return out
