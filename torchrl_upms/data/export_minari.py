@@ -34,7 +34,7 @@ from torchrl_upms.data.record import Record
 def datasets_path(path: Path) -> Iterator[None]:
     """``MINARI_DATASETS_PATH`` set to ``path`` inside the block."""
     before = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(path).resolve())  # minari needs it absolute
     try:
         yield
     finally:
