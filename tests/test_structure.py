@@ -64,6 +64,7 @@ LAYERS = {
     "collectors": 4,
     "record": 5,
     "trainers": 6,
+    "data": 7,
     "cli": 8,
 }
 SIDE = {"envs", "human"}  # plug in from the side: the core never imports them

@@ -1,0 +1,92 @@
+"""``torchrl-upms eval``: a run's final learner (``load_learner``) scored alone.
+
+By default on the evaluation the run recorded in its ``config.json`` (its env recipe, horizon
+and held-out starts: the scores of the run's last evaluation, reproduced); flags replace the
+map, the number of envs, any argument of the env recipe, the horizon or the seeds.
+
+    torchrl-upms eval --run runs/lane_following/checkpoints/upms-seed0
+    torchrl-upms eval --run RUN --map loop_empty --num-envs 8 --seeds 1 2 3
+    torchrl-upms eval --run RUN --env-kwargs '{"compile_signals": true}'
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+from typing import Any
+
+import torch
+
+from torchrl_upms.cli.scoring import score
+from torchrl_upms.data.learner_io import load_learner
+from torchrl_upms.data.run_config import read_run_config
+
+
+def parse_args(argv: list[str] | None, prog: str | None) -> tuple[argparse.Namespace, Any]:
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Score a run's final learner alone on an env recipe.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--run", required=True, help="the run's folder (config.json, learner.pt)")
+    parser.add_argument("--map", default=None, help="another map (default: the run's)")
+    parser.add_argument("--num-envs", type=int, default=None, help="robots (default: the run's)")
+    parser.add_argument(
+        "--env-kwargs", default=None, help="a JSON object replacing env recipe arguments"
+    )
+    parser.add_argument("--horizon", type=int, default=None, help="steps (default: the run's)")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="held-out starts (default: the run's)"
+    )
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
+    parser.add_argument("--json", action="store_true", help="print the scores as JSON")
+    return parser.parse_args(argv), parser
+
+
+def with_changes(evaluation: dict, args: argparse.Namespace, parser) -> dict:
+    """The recorded evaluation with the flags' changes (a map: the env's and the metrics')."""
+    evaluation = copy.deepcopy(evaluation)
+    changes = {}
+    if args.env_kwargs is not None:
+        try:
+            changes = json.loads(args.env_kwargs)
+        except json.JSONDecodeError as err:
+            parser.error(f"--env-kwargs is not JSON: {err}")
+        if not isinstance(changes, dict):
+            parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    if args.num_envs is not None:
+        changes["num_envs"] = args.num_envs
+    if args.map is not None:
+        changes["map_name"] = args.map
+        if evaluation.get("metrics") and "map_name" in evaluation["metrics"]["kwargs"]:
+            evaluation["metrics"]["kwargs"]["map_name"] = args.map
+    evaluation["env"]["kwargs"].update(changes)
+    return evaluation
+
+
+def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
+    args, parser = parse_args(argv, prog)
+    for name in ("num_envs", "horizon", "threads"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    try:  # a folder that is not a finished run: exit 2, the missing file named
+        learner = load_learner(args.run)
+        evaluation = read_run_config(args.run).get("evaluation")
+    except (FileNotFoundError, ValueError) as err:
+        parser.error(str(err))
+    if not evaluation:
+        parser.error(f"{args.run}/config.json records no evaluation ('evaluation').")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    evaluation = with_changes(evaluation, args, parser)
+    scores = score(learner, evaluation, horizon=args.horizon, seeds=args.seeds)
+    if args.json:
+        print(json.dumps(scores))
+        return
+    env, horizon = evaluation["env"], args.horizon or evaluation["horizon"]
+    print(f"{args.run}: the learner alone on {env['factory'].rpartition('.')[2]}({env['kwargs']})")
+    print(f"{horizon} steps from the starts of seeds {args.seeds or evaluation['seeds']}\n")
+    print("| metric | value |\n|---|---|")
+    for name, value in scores.items():
+        print(f"| {name} | {'n/a' if value is None else f'{value:.4f}'} |")

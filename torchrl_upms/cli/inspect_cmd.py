@@ -1,0 +1,85 @@
+"""``torchrl-upms inspect``: a run's episodes, from its folder's ``config.json`` and
+``metrics.csv``: who drove (teacher, learner, explorer steps), the interventions (steps the
+teacher was asked), the safety violations and penalties, and the learner's evaluation.
+
+    torchrl-upms inspect --run runs/lane_following/checkpoints/upms-seed0
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+from torchrl_upms.data.run_config import read_run_config
+
+# (metrics.csv column, table header); the steps of who drove first.
+COLUMNS = (
+    ("episode", "episode"),
+    ("steps", "steps"),
+    ("teacher_steps", "teacher"),
+    ("learner_steps", "learner"),
+    ("explorer_steps", "explorer"),
+    ("interventions", "interventions"),
+    ("safety_violations", "violations"),
+    ("penalties", "penalties"),
+    ("dataset_size", "aggregated"),
+    ("eval_return", "eval return"),
+)
+DROVE = ("teacher_steps", "learner_steps", "explorer_steps")
+TOTALS = ("steps", "teacher_steps", "learner_steps", "explorer_steps", "interventions",
+          "safety_violations", "penalties")  # fmt: skip
+
+
+def read_rows(run_dir: Path) -> list[dict]:
+    """The run's episodes (its ``metrics.csv``); a missing file is named."""
+    path = run_dir / "metrics.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"No metrics.csv in {run_dir}: the run did not finish ({path}).")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:  # every step was driven by one of them
+        row["steps"] = str(sum(int(row[name]) for name in DROVE))
+    return rows
+
+
+def cell(value: str | None, name: str) -> str:
+    """A table cell: ``n/a`` where the env has no such signal, floats rounded."""
+    if value in (None, ""):
+        return "n/a"
+    return f"{float(value):.1f}" if name == "eval_return" else value
+
+
+def table(rows: list[dict]) -> str:
+    """The episodes as a Markdown table, with a totals row."""
+    lines = ["| " + " | ".join(h for _, h in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(cell(r.get(c), c) for c, _ in COLUMNS) + " |" for r in rows]
+    totals = []
+    for name, _ in COLUMNS:
+        values = [r.get(name) for r in rows]
+        known = name in TOTALS and all(v not in (None, "") for v in values)
+        totals.append(str(sum(int(v) for v in values)) if known else "")
+    totals[0] = "total"
+    return "\n".join([*lines, "| " + " | ".join(totals) + " |"])
+
+
+def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="A run's episodes: who drove, interventions, violations.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--run", required=True, help="the run's folder (config.json, metrics.csv)")
+    args = parser.parse_args(argv)
+    run_dir = Path(args.run)
+    try:  # not a run's folder: exit 2, the missing file named
+        settings, rows = read_run_config(run_dir), read_rows(run_dir)
+    except (FileNotFoundError, ValueError) as err:
+        parser.error(str(err))
+    algorithm, trainer = settings["algorithm"], settings["trainer"]
+    env = settings.get("env") or {"factory": "?", "kwargs": {}}
+    print(f"{run_dir}: {algorithm['name']} ({algorithm['description']}), seed {trainer['seed']}")
+    print(f"env {env['factory'].rpartition('.')[2]}({env['kwargs']})")
+    print(f"{len(rows)} of {trainer['episodes']} episodes x {trainer['horizon']} steps")
+    print(f"torchrl_upms {settings['versions']['torchrl_upms']}, commit {settings['git_commit']}\n")
+    print(table(rows))

@@ -1,0 +1,83 @@
+"""``torchrl-upms``: one installed command to train, teach, evaluate and inspect.
+
+    torchrl-upms train lane --obs state --episodes 2   # a recipe: lane, pendulum, car-racing
+    torchrl-upms teach --input keyboard                # the lane recipe, you as the teacher
+    torchrl-upms eval --run runs/lane_following/checkpoints/upms-seed0
+    torchrl-upms inspect --run runs/lane_following/checkpoints/upms-seed0
+
+Every recipe takes the flags of its example (``examples/*.py``) and writes each run's folder
+``OUT/checkpoints/<algorithm>-seed<seed>/`` (:mod:`~torchrl_upms.cli.run_folder`), which
+``eval`` and ``inspect`` read. ``torchrl-upms COMMAND --help`` lists a command's flags.
+
+Examples:
+    >>> main(["inspect", "--help"])
+    Traceback (most recent call last):
+    ...
+    SystemExit: 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# The training recipes: the name on the command line -> the module with its main(argv).
+RECIPES = {
+    "lane": "torchrl_upms.cli.recipes.lane",
+    "pendulum": "torchrl_upms.cli.recipes.pendulum",
+    "car-racing": "torchrl_upms.cli.recipes.car_racing",
+}
+PROG = "torchrl-upms"
+
+
+def _recipe(name: str):
+    return importlib.import_module(RECIPES[name])
+
+
+def train(argv: list[str]) -> None:
+    """``train RECIPE FLAGS``: one of :data:`RECIPES` with its example's flags."""
+    parser = argparse.ArgumentParser(
+        prog=f"{PROG} train",
+        description="Train with a recipe (its flags: torchrl-upms train RECIPE --help).",
+    )
+    parser.add_argument("recipe", choices=RECIPES, help="lane following, Pendulum or CarRacing")
+    parser.add_argument("flags", nargs=argparse.REMAINDER, help="the recipe's flags")
+    args = parser.parse_args(argv)
+    _recipe(args.recipe).main(args.flags, prog=f"{PROG} train {args.recipe}")
+
+
+def teach(argv: list[str]) -> None:
+    """``teach FLAGS``: the lane recipe with ``--teacher human`` by default."""
+    _recipe("lane").main(argv, prog=f"{PROG} teach", defaults={"teacher": "human"})
+
+
+def evaluate(argv: list[str]) -> None:
+    """``eval --run DIR``: a run's saved learner scored (:mod:`~torchrl_upms.cli.eval_cmd`)."""
+    importlib.import_module("torchrl_upms.cli.eval_cmd").main(argv, prog=f"{PROG} eval")
+
+
+def inspect(argv: list[str]) -> None:
+    """``inspect --run DIR``: a run's episodes (:mod:`~torchrl_upms.cli.inspect_cmd`)."""
+    importlib.import_module("torchrl_upms.cli.inspect_cmd").main(argv, prog=f"{PROG} inspect")
+
+
+COMMANDS = {"train": train, "teach": teach, "eval": evaluate, "inspect": inspect}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The command line: ``torchrl-upms COMMAND FLAGS`` (``argv``: default ``sys.argv[1:]``)."""
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Train, teach, evaluate and inspect safe interactive imitation learning.",
+        epilog=__doc__.split("\n\n")[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("command", choices=COMMANDS, help="train, teach, eval or inspect")
+    parser.add_argument("flags", nargs=argparse.REMAINDER, help="the command's flags")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    COMMANDS[args.command](args.flags)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""A saved learner scored on an env recipe: the evaluation a run's ``config.json`` records.
+
+The recorded evaluation is ``{"env": recipe, "horizon": int, "seeds": [int, ...],
+"metrics": recipe or None}``: the learner alone is scored from each seed's held-out starts
+(:class:`~torchrl_upms.collectors.evaluation.Evaluation`: start poses drawn with the seed, or
+``env.set_seed(seed)``) and the scores are averaged over the seeds. Env and metrics factories
+are restricted to :data:`ENV_FACTORIES` and :data:`METRICS_FACTORIES` (or ``factories=``).
+
+Examples:
+    >>> from torchrl_upms.data.recipes import recipe
+    >>> from torchrl_upms.modules.models import make_state_learner
+    >>> evaluation = {
+    ...     "env": recipe("torchrl_upms.envs.make.make_env", kind="lane", map_name="loop_empty",
+    ...                   num_envs=2, obs="state", seed=0),
+    ...     "horizon": 8, "seeds": [100_000],
+    ...     "metrics": recipe("torchrl_upms.cli.scoring.lane_metrics", map_name="loop_empty")}
+    >>> scores = score(make_state_learner(7).eval(), evaluation)
+    >>> sorted(scores)[:3]
+    ['eval_laps', 'eval_mean_abs_dist', 'eval_out_of_bounds']
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from torch import nn
+
+from torchrl_upms.collectors.evaluation import Evaluation
+from torchrl_upms.data.recipes import build
+from torchrl_upms.envs.lane.maps import load_map
+from torchrl_upms.envs.lane.signals import LaneEvalMetrics
+
+ENV_FACTORIES = (
+    "torchrl_upms.envs.make.make_env",
+    "torchrl_upms.envs.pendulum.make_pendulum_env",
+    "torchrl_upms.envs.car_racing.make_car_racing_env",
+)
+METRICS_FACTORIES = ("torchrl_upms.cli.scoring.lane_metrics",)
+
+
+def lane_metrics(map_name: str) -> LaneEvalMetrics:
+    """The lane envs' evaluation extras (laps, lane error) on the map ``map_name``."""
+    return LaneEvalMetrics(load_map(map_name))
+
+
+def _mean(values: list[float | None]) -> float | None:
+    return None if any(v is None for v in values) else sum(values) / len(values)
+
+
+def score(
+    learner: nn.Module,
+    evaluation: Mapping[str, Any],
+    *,
+    factories: Mapping[str, Callable] | None = None,
+    horizon: int | None = None,
+    seeds: list[int] | None = None,
+    **env_overrides: Any,
+) -> dict[str, float | None]:
+    """The mean of the evaluation's scores over its seeds.
+
+    Args:
+        learner: writes ``("learner", "action")``.
+        evaluation: the recorded evaluation (see the module's docs).
+        factories: env or metrics factories of your own, by their dotted names.
+        horizon, seeds: replace the recorded ones.
+        env_overrides: replace arguments of the env recipe (e.g. ``num_envs=8``).
+    """
+    missing = {"env", "horizon", "seeds"} - set(evaluation)
+    if missing:
+        raise ValueError(f"The evaluation {dict(evaluation)} lacks {sorted(missing)}.")
+    env = build(evaluation["env"], ENV_FACTORIES, factories, **env_overrides)
+    spec = evaluation.get("metrics")
+    metrics = None if spec is None else build(spec, METRICS_FACTORIES, factories)
+    horizon = evaluation["horizon"] if horizon is None else horizon
+    seeds = list(evaluation["seeds"] if seeds is None else seeds)
+    if not seeds:
+        raise ValueError("score(seeds=[]): give at least one evaluation seed.")
+    runs = [Evaluation(env, horizon, int(seed), metrics=metrics)(learner) for seed in seeds]
+    env.close()
+    return {name: _mean([r[name] for r in runs]) for name in runs[0]}

@@ -1,0 +1,134 @@
+"""A run's ``config.json``: every setting, the algorithm, the recipes, the versions, the commit.
+
+Written into the run's folder when the run starts (:func:`write_run_config`), so a crashed run
+still tells how it was made; read back by :func:`read_run_config`. The learner and env
+recipes (:mod:`~torchrl_upms.data.recipes`) rebuild the learner
+(:func:`~torchrl_upms.data.learner_io.load_learner`) and its evaluation env.
+
+Examples:
+    >>> import tempfile
+    >>> from torchrl_upms.config import TrainerConfig
+    >>> from torchrl_upms.trainers.algorithms import make_algorithm
+    >>> settings = run_config(
+    ...     algorithm=make_algorithm("upms"), config=TrainerConfig(episodes=2),
+    ...     learner={"factory": "torchrl_upms.modules.models.make_state_learner",
+    ...              "kwargs": {"obs_dim": 7}})
+    >>> run_dir = tempfile.mkdtemp()
+    >>> _ = write_run_config(run_dir, settings)
+    >>> saved = read_run_config(run_dir)
+    >>> saved["algorithm"]["name"], saved["trainer"]["episodes"], "torch" in saved["versions"]
+    ('upms', 2, True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import os
+import platform
+import subprocess
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+CONFIG_FILE = "config.json"
+FORMAT_VERSION = 1
+
+
+def versions() -> dict[str, str]:
+    """The versions of Python and of the packages a run depends on."""
+    out = {"python": platform.python_version()}
+    for name in ("torch", "torchrl", "tensordict", "torchrl_upms"):
+        out[name] = str(getattr(importlib.import_module(name), "__version__", "unknown"))
+    return out
+
+
+def git_commit() -> str | None:
+    """The commit of the package's source folder when it is a git checkout, else None."""
+    source = Path(importlib.import_module("torchrl_upms").__file__).parent
+    try:
+        done = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True, timeout=10
+        )
+    except (OSError, subprocess.SubprocessError):  # no git, or it hangs
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and commit else None
+
+
+def _settings(value: Any) -> Any:
+    """A settings dataclass as a dict (None stays None)."""
+    return None if value is None else dataclasses.asdict(value)
+
+
+def algorithm_settings(algorithm: Any) -> dict[str, Any]:
+    """An :class:`~torchrl_upms.trainers.registry.Algorithm` as JSON data."""
+    cls = algorithm.policy_cls
+    return {
+        "name": algorithm.name,
+        "policy": f"{cls.__module__}.{cls.__qualname__}",
+        "params": dict(algorithm.params),
+        "labels": dataclasses.asdict(algorithm.labels),
+        "explorer": algorithm.explorer,
+        "description": algorithm.description,
+    }
+
+
+def run_config(
+    *,
+    algorithm: Any,
+    config: Any,
+    backend: Any = None,
+    learner: Mapping[str, Any] | None = None,
+    env: Mapping[str, Any] | None = None,
+    evaluation: Mapping[str, Any] | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """Everything a run's ``config.json`` holds.
+
+    Args:
+        algorithm: the run's :class:`~torchrl_upms.trainers.registry.Algorithm`.
+        config, backend: its ``TrainerConfig`` and ``BackendConfig`` (every field).
+        learner: the learner's recipe (needed by ``load_learner``).
+        env: the training env's recipe.
+        evaluation: how the learner is scored: ``{"env": recipe, "horizon": int,
+            "seeds": [int, ...], "metrics": recipe or None}``.
+        extra: more JSON values (e.g. the command line's flags).
+    """
+    return {
+        "format_version": FORMAT_VERSION,
+        "algorithm": algorithm_settings(algorithm),
+        "trainer": _settings(config),
+        "backend": _settings(backend),
+        "learner": None if learner is None else dict(learner),
+        "env": None if env is None else dict(env),
+        "evaluation": None if evaluation is None else dict(evaluation),
+        "versions": versions(),
+        "git_commit": git_commit(),
+        **extra,
+    }
+
+
+def write_run_config(run_dir: str | os.PathLike, settings: Mapping[str, Any]) -> Path:
+    """Writes ``settings`` to ``run_dir/config.json`` atomically (values JSON cannot hold are
+    written as their ``repr``); returns the file's path."""
+    path = Path(run_dir) / CONFIG_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(settings, indent=2, default=repr) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """The settings of the run in ``run_dir``; a missing or unreadable file is named."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"No {CONFIG_FILE} in {run_dir}: not a run's folder (expected {path})."
+        )
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from None
