@@ -60,6 +60,11 @@ def command(*args, cwd, check=True):
     return done
 
 
+def last_json(done):
+    """The JSON line ``--json`` prints last (torchrl may log before it)."""
+    return json.loads(done.stdout.splitlines()[-1])
+
+
 def rows_of(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -156,14 +161,14 @@ class TestCommand:
 
     def test_eval_reproduces_the_run_s_last_evaluation(self, lane_run):
         run_dir = lane_run / "cmd" / "checkpoints" / "upms-seed0"
-        scores = json.loads(command("eval", "--run", str(run_dir), "--json", cwd=lane_run).stdout)
+        scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=lane_run))
         last = rows_of(run_dir / "metrics.csv")[-1]
         assert scores and {name: float(last[name]) for name in scores} == scores
 
     def test_eval_on_another_env_recipe(self, lane_run):
         run_dir = lane_run / "cmd" / "checkpoints" / "upms-seed0"
         flags = ["--map", "loop_empty", "--num-envs", "3", "--horizon", "4", "--json"]
-        scores = json.loads(command("eval", "--run", str(run_dir), *flags, cwd=lane_run).stdout)
+        scores = last_json(command("eval", "--run", str(run_dir), *flags, cwd=lane_run))
         last = rows_of(run_dir / "metrics.csv")[-1]
         assert scores["eval_laps"] != float(last["eval_laps"])
 
@@ -173,7 +178,7 @@ class TestCommand:
         rows = rows_of(run_dir / "metrics.csv")
         assert "| episode | steps | teacher | learner | explorer | interventions |" in out
         teacher = sum(int(r["teacher_steps"]) for r in rows)
-        assert f"| total | {2 * 2 * 16} | {teacher} |" in out  # 2 episodes x 1 robot x 16
+        assert f"| total | {2 * 16} | {teacher} |" in out  # 2 episodes x 1 robot x 16 steps
 
     @pytest.mark.parametrize("sub", ["eval", "inspect"])
     @pytest.mark.parametrize("missing", ["config.json", "learner.pt", "metrics.csv"])
@@ -221,6 +226,6 @@ class TestPendulumRecipe:
         flags = ["--episodes", "2", "--horizon", "20", "--num-envs", "2", "--eval-envs", "2"]
         command("train", "pendulum", *flags, "--epochs", "1", "--out", "out", cwd=tmp_path)
         run_dir = tmp_path / "out" / "checkpoints" / "upms-seed0"
-        scores = json.loads(command("eval", "--run", str(run_dir), "--json", cwd=tmp_path).stdout)
+        scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=tmp_path))
         assert scores["eval_return"] == float(rows_of(run_dir / "metrics.csv")[-1]["eval_return"])
         assert scores["eval_out_of_bounds"] is None  # Pendulum has no out_of_bounds

@@ -199,7 +199,9 @@ class TestImports:
         assert tops == set(LAYERS) | SIDE, tops ^ (set(LAYERS) | SIDE)
 
     def test_core_imports_no_env(self):
-        core = [n for n in module_imports() if ".envs" not in n and n != "torchrl_upms"]
+        # The core: all but the envs and the command line (its recipes build the envs).
+        names = [n for n in module_imports() if n != "torchrl_upms"]
+        core = [n for n in names if n.split(".")[1] not in ("envs", "cli")]
         for name in core:
             assert not any(".envs" in d for d in module_imports()[name]), name
 

@@ -41,7 +41,7 @@ TEACHERS = ("script", "human", "simulated-human")
 def add_teacher_flags(parser: argparse.ArgumentParser) -> None:
     """``--teacher``, the human's flags and the simulated human's."""
     group = parser.add_argument_group("teacher")
-    group.add_argument("--teacher", default="script", choices=TEACHERS)
+    group.add_argument("--teacher", default="script", choices=TEACHERS, help="who teaches")
     group.add_argument("--input", default="keyboard", choices=INPUTS, help="--teacher human")
     group.add_argument(
         "--replay", default=None, help="--input replay: a recording, or a run's inputs/ folder"

@@ -57,11 +57,18 @@ def main(
         default="upms",
         help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
     )
-    parser.add_argument("--image-size", type=int, nargs=2, default=(64, 64), metavar=("H", "W"))
+    parser.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=(64, 64),
+        metavar=("H", "W"),
+        help="the size the learner sees",
+    )
     parser.add_argument("--eval-episodes", type=int, default=3, help="fixed evaluation tracks")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
-    parser.add_argument("--out", default="runs/car_racing")
+    parser.add_argument("--out", default="runs/car_racing", help="the output folder")
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     add_flags(parser, BackendConfig)
     parser.set_defaults(horizon=1000, epochs=5, batch_size=64)

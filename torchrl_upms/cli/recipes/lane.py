@@ -69,9 +69,11 @@ def parse_args(
         default="upms",
         help=f"one of {algorithm_names()}, a comma-separated list, or 'all'",
     )
-    parser.add_argument("--env", default="lane", choices=ENV_KINDS)
+    parser.add_argument("--env", default="lane", choices=ENV_KINDS, help="the env kind")
     parser.add_argument("--map", default="udem1", help="loop_empty, udem1 or a map YAML path")
-    parser.add_argument("--obs", default="camera", choices=["camera", "state"])
+    parser.add_argument(
+        "--obs", default="camera", choices=["camera", "state"], help="what the learner sees"
+    )
     parser.add_argument("--seeds", type=int, default=1, help="number of seeds (seed, seed+1, ...)")
     parser.add_argument("--num-envs", type=int, default=1, help="robots driven in parallel")
     parser.add_argument("--eval-envs", type=int, default=4, help="robots in each evaluation")
@@ -82,13 +84,18 @@ def parse_args(
         choices=MC_MODES,
         help="CNN MC dropout in the dense head only (fast) or the whole net",
     )
-    parser.add_argument("--explorer", default="uniform", choices=[*EXPLORERS, *LANE_EXPLORERS])
+    parser.add_argument(
+        "--explorer",
+        default="uniform",
+        choices=[*EXPLORERS, *LANE_EXPLORERS],
+        help="the explorer of the rules that use one",
+    )
     parser.add_argument(
         "--compile-signals",
         action="store_true",
         help="compile the built-in env's lane measurements (faster; counts differ by rounding)",
     )
-    parser.add_argument("--out", default="runs/lane_following")
+    parser.add_argument("--out", default="runs/lane_following", help="the output folder")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoints")
     parser.add_argument(
         "--video",

@@ -61,7 +61,7 @@ def main(
     parser.add_argument("--eval-envs", type=int, default=8, help="fixed evaluation seeds")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
-    parser.add_argument("--out", default="runs/pendulum")
+    parser.add_argument("--out", default="runs/pendulum", help="the output folder")
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     add_flags(parser, BackendConfig)
     parser.set_defaults(horizon=200, batch_size=64)
