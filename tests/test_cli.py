@@ -2,6 +2,7 @@
 (``torchrl-upms train | teach | eval | inspect``), run as a user runs them."""
 
 import csv
+import importlib.util
 import json
 import os
 import pickle
@@ -197,8 +198,8 @@ class TestCommand:
             assert done.returncode == 0, done.stderr
 
     @pytest.mark.parametrize(
-        "args", [[], ["train"], ["train", "lane"], ["train", "pendulum"], ["teach"], ["eval"],
-                 ["inspect"]],
+        "args", [[], ["train"], ["train", "lane"], ["train", "pendulum"], ["train", "car-racing"],
+                 ["teach"], ["eval"], ["inspect"]],
     )  # fmt: skip
     def test_help_shows_the_defaults(self, tmp_path, args):
         out = command(*args, "--help", cwd=tmp_path).stdout
@@ -229,3 +230,16 @@ class TestPendulumRecipe:
         scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=tmp_path))
         assert scores["eval_return"] == float(rows_of(run_dir / "metrics.csv")[-1]["eval_return"])
         assert scores["eval_out_of_bounds"] is None  # Pendulum has no out_of_bounds
+
+
+@pytest.mark.box2d
+@pytest.mark.skipif(importlib.util.find_spec("Box2D") is None, reason="the box2d extra")
+class TestCarRacingRecipe:
+    def test_eval_reproduces_the_learner_s_score(self, tmp_path):
+        flags = ["--episodes", "2", "--horizon", "40", "--eval-episodes", "1", "--epochs", "1"]
+        command("train", "car-racing", *flags, "--out", "out", cwd=tmp_path)
+        run_dir = tmp_path / "out" / "checkpoints" / "upms-seed0"
+        scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=tmp_path))
+        last = rows_of(run_dir / "metrics.csv")[-1]
+        assert scores["eval_return"] == float(last["eval_return"])
+        assert scores["eval_out_of_bounds"] == float(last["eval_out_of_bounds"])
