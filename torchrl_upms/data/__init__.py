@@ -1,5 +1,6 @@
-"""A run's data out: its episode record read back as steps and trajectories, and exported to
-the formats the field shares data in (LeRobot v3.0, Minari: the ``data`` extra).
+"""A run's data in and out: its episode record read back as steps and trajectories, exported
+to the formats the field shares data in (LeRobot v3.0, Minari: the ``data`` extra), and its
+saved settings and learner, rebuilt without user code.
 
 Examples:
     >>> from torchrl_upms.data import load_record
