@@ -33,3 +33,6 @@ def test_quickstart_test_command_is_the_ci_command():
     ci = (README.parent / ".ci" / "run").read_text()
     command = 'python -m pytest -m "not slow" --doctest-modules tests torchrl_upms'
     assert command in README.read_text() and command in ci
+    # ... after the same install: the README's test line installs the extras CI's first venv does
+    install = re.search(r'pip install --quiet -e "(\.\[[a-z,]+\])"', ci).group(1)
+    assert f'pip install -e "{install}" && {command}' in README.read_text()
