@@ -240,7 +240,9 @@ class TestCompile:
     @pytest.mark.slow
     @pytest.mark.parametrize("obs", ["state", "camera"])
     def test_compiled_env_follows_the_eager_one(self, obs):
-        envs = [LaneFollowingEnv(num_envs=8, obs=obs, seed=0, compile_signals=c) for c in (0, 1)]
+        envs = [
+            LaneFollowingEnv(num_envs=8, obs=obs, seed=0, compile_signals=c) for c in (False, True)
+        ]
         teacher = PurePursuitTeacher(envs[0].map, always=True, sticky=False)
         tds = [env.reset() for env in envs]
         for _ in range(30):

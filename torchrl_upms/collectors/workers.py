@@ -90,6 +90,11 @@ def watch_workers(procs: Sequence, when: str, interval: float = 0.5):
         dead = _dead_workers(procs)
         detail = "; ".join(dead) if dead else "a worker's pipe closed"
         raise WorkerDied(f"{detail} {when} ({type(err).__name__}: {err})") from err
+    except RuntimeError as err:  # TorchRL's own check saw the dead worker first
+        dead = _dead_workers(procs)
+        if not dead:
+            raise
+        raise WorkerDied(f"{'; '.join(dead)} {when} ({err})") from err
     finally:
         state["active"] = False
         stop.set()
