@@ -489,8 +489,15 @@ class TestRay:
     @pytest.mark.ray
     @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
     def test_ray_init_takes_it(self):
+        # ray.init reads it from **kwargs (an unknown keyword is an error there): start a real
+        # local Ray and find its session under the directory asked for.
+        import tempfile
+
         import ray
 
-        assert set(compat.ray_temp_dir_options("/tmp/x")) <= set(
-            inspect.signature(ray.init).parameters
-        )
+        root = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # short: Ray's unix sockets
+        ray.init(num_cpus=1, include_dashboard=False, **compat.ray_temp_dir_options(str(root)))
+        try:
+            assert any(p.name.startswith("session") for p in root.iterdir())
+        finally:
+            ray.shutdown()
