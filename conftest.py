@@ -11,6 +11,7 @@ EXTRA_MODULES = {
     "metadrive.py": ("metadrive", "metadrive"),
     "metadrive_expert.py": ("metadrive", "metadrive"),
     "metadrive_gym.py": ("metadrive", "metadrive"),
+    "ray_batched.py": ("ray", "ray"),
 }
 # Single doctests in other files, by the start of their name: (module it needs, extra/marker).
 EXTRA_DOCTESTS = {"torchrl_upms._utils.compat.metadrive_": ("metadrive", "metadrive")}

@@ -14,6 +14,8 @@ against M, and violations against human actions.
     python benchmarks/fleet_sweep.py --env lane --jobs 2                       # the sweep
     python benchmarks/fleet_sweep.py --env pendulum --teachers 10 --jobs 2
     python benchmarks/fleet_sweep.py --env lane --report-only                  # tables, plots
+    python benchmarks/fleet_sweep.py --env pendulum --priorities upms --teachers 10 --seeds 1 \
+        --ray 2 --out runs/fleet_pendulum_ray        # the robots in 2 Ray actors: same counts
 
 ROHE (:func:`~torchrl_upms.fleet.rohe`) needs a reward of one sign: Pendulum's is a cost in
 ``[-16.27, 0]``, so for it the table's ROHE is computed on ``1 + r / 16.27`` (in ``[0, 1]``: 1
@@ -53,8 +55,10 @@ ENVS = {  # N, the trainer's protocol, the env's own defaults
 }
 
 
-def build(env_name: str, robots: int, seed: int):
-    """The env (N robots), the teacher of one slot, the learner and the violation flag."""
+def build(env_name: str, robots: int, seed: int, ray_workers: int = 0):
+    """The env (N robots), the teacher of one slot, the learner and the violation flag. With
+    ``ray_workers``, Pendulum's robots run in that many Ray actors
+    (:class:`~torchrl_upms.envs.ray_batched.RayBatchedEnv`), the policy here."""
     from torchrl_upms import keys
 
     if env_name.startswith("lane"):
@@ -67,12 +71,19 @@ def build(env_name: str, robots: int, seed: int):
         env.append_transform(RewardClipping(clamp_min=0.0, clamp_max=float("inf")))  # docstring
         learner = make_camera_learner() if obs == "camera" else make_state_learner(STATE_DIM)
         return env, PurePursuitTeacher(env.base_env.map), learner, keys.OUT_OF_BOUNDS
-    from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+    from torchrl_upms.envs.pendulum import make_pendulum_base, make_pendulum_teacher
+    from torchrl_upms.envs.ray_batched import RayBatchedEnv
     from torchrl_upms.modules.models import make_state_learner
+    from torchrl_upms.modules.teachers import with_teacher_state
 
-    env = make_pendulum_env(num_envs=robots)
-    env.set_seed(seed)
+    # The learner first: building a local gymnasium env draws from torch's generator.
     learner = make_state_learner(3, action_dim=1, hidden=(128, 128))
+    if ray_workers:
+        base = RayBatchedEnv(make_pendulum_base, robots, ray_workers)
+    else:
+        base = make_pendulum_base(robots)
+    env = with_teacher_state(base)
+    env.set_seed(seed)
     return env, make_pendulum_teacher(sticky=True), learner, None
 
 
@@ -102,7 +113,13 @@ def run_one(args: dict, priority: str, m: int, seed: int, run_dir: Path) -> dict
     protocol = {**ENVS[args["env"]], **{k: args[k] for k in ENVS["lane"] if args.get(k)}}
     robots = protocol["robots"]
     torch.manual_seed(seed)
-    env, script, learner, violation = build(args["env"], robots, seed)
+    if args["ray"] and args["env"] != "pendulum":
+        raise ValueError("--ray splits Pendulum's robots (module docstring); not the lane env's.")
+    if args["ray"]:
+        from torchrl_upms.collectors.local_ray import start_local_ray
+
+        start_local_ray(args["ray"])
+    env, script, learner, violation = build(args["env"], robots, seed, args["ray"])
     name, params = parse_priority(priority)
     fleet = FleetTeacher(
         script, num_robots=robots, num_teachers=m, priority=name, priority_params=params,
@@ -120,6 +137,10 @@ def run_one(args: dict, priority: str, m: int, seed: int, run_dir: Path) -> dict
         rows = trainer.train(resume=True)
     finally:
         trainer.close()
+        if args["ray"]:
+            import ray
+
+            ray.shutdown()
     write_metrics_csv(rows, run_dir / "metrics.csv")
     row = summarise(rows, args["env"], priority, m, seed, robots)
     row["wall_s"] = round(time.time() - started, 1)
@@ -257,6 +278,7 @@ def main() -> None:
     parser.add_argument("--min-time", type=int, default=5, help="t_T")
     parser.add_argument("--reset-time", type=int, default=5, help="t_R")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--ray", type=int, default=0, help="Pendulum's robots in W Ray actors")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
     parser.add_argument("--out", default=None, help="default: runs/fleet_ENV")
     parser.add_argument("--report-only", action="store_true")

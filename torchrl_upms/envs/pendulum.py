@@ -75,11 +75,34 @@ def make_pendulum_teacher(*, sticky: bool = False) -> GatedTeacher:
     )
 
 
-def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
-    """``Pendulum-v1`` with :func:`~torchrl_upms.modules.teachers.teacher_state_primer`.
+def make_pendulum_base(num_envs: int = 1, **kwargs) -> GymEnv | GymWrapper:
+    """``Pendulum-v1`` as TorchRL's gymnasium wrapper, without the teacher's state.
 
     ``num_envs > 1`` wraps gymnasium's synchronous vector env (``gym.make_vec``, same-step
-    autoreset): one TorchRL env of batch ``[num_envs]`` stepped in one call, in this process.
+    autoreset): one TorchRL env of batch ``[num_envs]`` stepped in one call; its robot ``i`` is
+    seeded ``seed + i`` by ``set_seed(seed)``. A module-level factory (for Ray actors:
+    :class:`~torchrl_upms.envs.ray_batched.RayBatchedEnv`).
+
+    Examples:
+        >>> make_pendulum_base(num_envs=2).batch_size
+        torch.Size([2])
+    """
+    check_int("num_envs", num_envs, low=1)
+    if num_envs == 1:
+        return GymEnv(ENV_ID, **kwargs)
+    vector = gym.make_vec(
+        ENV_ID,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+    )
+    return GymWrapper(vector, **kwargs)
+
+
+def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
+    """:func:`make_pendulum_base` with
+    :func:`~torchrl_upms.modules.teachers.teacher_state_primer`.
+
     A module-level factory, so it can be handed to multi-process and Ray collectors (with
     arguments through ``functools.partial``).
 
@@ -90,15 +113,4 @@ def make_pendulum_env(num_envs: int = 1, **kwargs) -> TransformedEnv:
         >>> make_pendulum_env(num_envs=4).batch_size
         torch.Size([4])
     """
-    check_int("num_envs", num_envs, low=1)
-    if num_envs == 1:
-        base = GymEnv(ENV_ID, **kwargs)
-    else:
-        vector = gym.make_vec(
-            ENV_ID,
-            num_envs=num_envs,
-            vectorization_mode="sync",
-            vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-        )
-        base = GymWrapper(vector, **kwargs)
-    return with_teacher_state(base)
+    return with_teacher_state(make_pendulum_base(num_envs, **kwargs))
