@@ -190,9 +190,9 @@ def mean_rows(rows: list[dict]) -> list[dict]:
     out = []
     for (priority, m), part in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         row = {"priority": priority, "M": m, "seeds": len(part)}
-        for c in COLUMNS:
-            values = [float(r[c]) for r in part]
-            row[c] = statistics.mean(values)
+        for c in COLUMNS:  # None where the env has no such count (Pendulum's violations)
+            values = [float(r[c]) for r in part if r[c] is not None]
+            row[c] = statistics.mean(values) if values else None
             row[c + "_std"] = statistics.stdev(values) if len(values) > 1 else 0.0
         out.append(row)
     return out
@@ -214,7 +214,7 @@ def report(out: Path) -> None:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in means:
-        cells = [f"{r[c]:.4g} ± {r[c + '_std']:.2g}" for c in COLUMNS]
+        cells = ["-" if r[c] is None else f"{r[c]:.4g} ± {r[c + '_std']:.2g}" for c in COLUMNS]
         lines.append(f"| {r['priority']} | {r['M']} | {r['seeds']} | " + " | ".join(cells) + " |")
     for m in sorted({r["M"] for r in means}):
         at_m = {r["priority"]: r for r in means if r["M"] == m}
@@ -243,6 +243,7 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
         axes[0].errorbar(ms, [r["rohe"] for r in part], yerr=[r["rohe_std"] for r in part],
                          marker="o", capsize=3, label=priority)  # fmt: skip
         runs = [r for r in rows if r["priority"] == priority]
+        runs = [r for r in runs if r["violations_mixed"] is not None]
         axes[1].scatter([r["human_actions_mixed"] for r in runs],
                         [r["violations_mixed"] for r in runs], label=priority, s=18)  # fmt: skip
     axes[0].set_xlabel("M (teachers)")
