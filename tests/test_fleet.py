@@ -29,6 +29,7 @@ from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.mixing import BetaMixPolicy, RationalMixPolicy, rational_weights
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.modules.teachers import GatedTeacher
+from torchrl_upms.record.reports import read_metrics_csv, write_metrics_csv
 
 INF = float("-inf")
 
@@ -339,3 +340,6 @@ class TestFleetRun:
         assert rows[0]["fleet_human_actions"] == 64  # episode 0: both teachers demonstrate
         logged = {p.stem for p in tmp_path.rglob("*.csv")}  # the CSV logger: one per scalar
         assert {"fleet_rohe", "fleet_utilisation_teacher1", "fleet_run_rohe"} <= logged
+        written = read_metrics_csv(write_metrics_csv(rows, tmp_path / "metrics.csv"))
+        assert [float(r["fleet_rohe"]) for r in written] == [r["fleet_rohe"] for r in rows]
+        assert [int(r["fleet_human_actions"]) for r in written][0] == 64

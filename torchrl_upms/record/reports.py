@@ -156,12 +156,24 @@ CSV_COLUMNS = (
 
 
 def write_metrics_csv(rows: Iterable[dict], path: str | Path) -> Path:
-    """Writes one row per (algorithm, seed, episode) with :data:`CSV_COLUMNS`."""
+    """Writes one row per (algorithm, seed, episode) with :data:`CSV_COLUMNS`, then a fleet
+    run's metrics (``fleet_*``, :mod:`~torchrl_upms.fleet.metrics`) where the rows have them.
+
+    Examples:
+        >>> import csv, tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "metrics.csv"
+        >>> _ = write_metrics_csv([{"episode": 0, "fleet_rohe": 0.5}], path)
+        >>> header = next(csv.reader(path.open()))
+        >>> header[0], header[-1], "fleet_rohe" in CSV_COLUMNS
+        ('algorithm', 'fleet_rohe', False)
+    """
     import csv
 
+    rows = list(rows)
+    fleet = [k for k in dict.fromkeys(k for r in rows for k in r) if str(k).startswith("fleet_")]
     path = Path(path)
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=[*CSV_COLUMNS, *fleet], extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
     return path
