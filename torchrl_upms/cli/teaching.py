@@ -56,8 +56,11 @@ def check_teacher_flags(parser: argparse.ArgumentParser, args: argparse.Namespac
     """Errors out (``parser.error``) on flags that cannot work together."""
     if args.teacher != "human":
         return
-    if getattr(args, "num_envs", 1) != 1:
-        parser.error(f"--teacher human drives one robot: --num-envs 1, got {args.num_envs}")
+    if getattr(args, "num_envs", 1) != 1 and getattr(args, "fleet_robots", None) is None:
+        parser.error(
+            f"--teacher human drives one robot: --num-envs 1, got {args.num_envs} (or teach a "
+            "fleet: --fleet-robots N)"
+        )
     if args.input == "replay" and args.replay is None:
         parser.error("--input replay needs --replay (a recording, or a run's inputs/ folder)")
     if args.input != "replay" and args.replay is not None:

@@ -5,6 +5,8 @@
   (random, C.U.R., Fleet-ThriftyDAgger, UPMS's ``p_T``, the conformal ``U_L``) by name;
 * :mod:`~torchrl_upms.fleet.teacher`: :class:`FleetTeacher`, the M teachers behind one lazy
   teacher; :mod:`~torchrl_upms.fleet.state`: its carried state, :func:`with_fleet_state`;
+* :mod:`~torchrl_upms.fleet.live`: :class:`LiveSlots`, the teachers a person holds (their
+  requests of the allocation: a robot, the top of the queue, release, reset);
 * :mod:`~torchrl_upms.fleet.policy`: :class:`FleetPolicy`, a mixing policy on a fleet;
 * :mod:`~torchrl_upms.fleet.metrics`: ROHE, idle robot-steps, hard resets, utilisation.
 
@@ -13,6 +15,7 @@ trainer wraps its mixing policy in a :class:`FleetPolicy` and tallies the fleet'
 """
 
 from torchrl_upms.fleet.allocation import FleetStep, allocate, check_fleet, fleet_step
+from torchrl_upms.fleet.live import LiveSlots
 from torchrl_upms.fleet.metrics import FleetTally, rohe, run_totals
 from torchrl_upms.fleet.policy import FleetPolicy
 from torchrl_upms.fleet.priorities import make_priority, priority_names
@@ -32,6 +35,7 @@ __all__ = [
     "FleetStep",
     "FleetTally",
     "FleetTeacher",
+    "LiveSlots",
     "Priority",
     "PriorityContext",
     "PriorityEntry",

@@ -38,6 +38,7 @@ from torchrl.envs import TensorDictPrimer
 from torchrl_upms import keys
 from torchrl_upms.checks import check_callable, check_instance, check_int
 from torchrl_upms.fleet.allocation import FleetStep, blocked_after, check_fleet, fleet_step
+from torchrl_upms.fleet.live import LiveSlots, given_labels
 from torchrl_upms.fleet.priorities import make_priority
 from torchrl_upms.fleet.registry import Priority, PriorityContext
 from torchrl_upms.fleet.state import (
@@ -67,6 +68,9 @@ class FleetTeacher(TeacherBase):
             previous step's outcome); None: no hard resets.
         action_spec: the action's spec (its bounds scale ``U_L`` for C.U.R.).
         seed: the fleet's generator (tie-breaks, random priorities).
+        live_slots: the teacher ids a person holds: the allocation leaves them to their
+            persons' requests (:meth:`request`, :meth:`release`, :meth:`reset`;
+            :mod:`~torchrl_upms.fleet.live`).
 
     Examples:
         >>> import torch
@@ -99,6 +103,7 @@ class FleetTeacher(TeacherBase):
         violation_key: NestedKey | None = keys.OUT_OF_BOUNDS,
         action_spec: TensorSpec | None = None,
         seed: int = 0,
+        live_slots: Sequence[int] = (),
     ) -> None:
         slots = list(teachers) if isinstance(teachers, (list, tuple)) else None
         if slots is None:
@@ -112,7 +117,9 @@ class FleetTeacher(TeacherBase):
         check_instance("priority", priority, (str, Priority))
         check_instance("action_spec", action_spec, TensorSpec, optional=True)
         check_int("seed", seed)
+        live = LiveSlots(live_slots, len(slots), num_robots)
         super().__init__()
+        self.live = live
         kinds, kind_of = distinct(slots)
         self.kinds = torch.nn.ModuleList(kinds)
         self.register_buffer("kind_of", kind_of)
@@ -140,6 +147,22 @@ class FleetTeacher(TeacherBase):
     def register_allocation_hook(self, hook: Callable[[FleetStep], None]) -> None:
         """Calls ``hook(step)`` after every allocation (a live person's screen follows it)."""
         self._hooks.append(check_callable("hook", hook))
+
+    def request(self, slot: int, robot: int | None = None) -> None:
+        """Sends live ``slot`` to ``robot`` (None: the top of the queue) at the next step."""
+        self.live.request(slot, robot)
+
+    def release(self, slot: int) -> None:
+        """Frees live ``slot``'s robot at the next step."""
+        self.live.release(slot)
+
+    def reset(self, slot: int) -> None:
+        """Live ``slot``'s person performs the hard reset of their robot from the next step."""
+        self.live.reset(slot)
+
+    def gave_label(self, batch: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B]``: each attended row's teacher gave its action (``fleet.live``)."""
+        return given_labels(self.kinds, self.kind_of, batch)
 
     def make_tensordict_primer(self) -> TensorDictPrimer:
         """The transform carrying the fleet's state (``fleet.state.fleet_primer``)."""
@@ -193,14 +216,17 @@ class FleetTeacher(TeacherBase):
         if getattr(self.policy, "teacher_only", False):  # the protocol's demonstration episode
             none = priority == float("-inf")
             priority = torch.where(none, -1e30 * (1.0 + context.tie_break(n)), priority)
-        step = fleet_step(
-            priority,
+        carried = (
             self._carried(tensordict, keys.FLEET_TEACHER),
             self._carried(tensordict, keys.FLEET_ATTENDED),
-            reset_left,
-            num_teachers=self.num_teachers,
-            min_time=self.min_time,
         )
+        if self.live:
+            step = self.live.step(priority, *carried, reset_left, min_time=self.min_time)
+        else:
+            step = fleet_step(
+                priority, *carried, reset_left, num_teachers=self.num_teachers,
+                min_time=self.min_time,
+            )  # fmt: skip
         helped = (step.teacher >= 0) & ~step.idle
         kind = self.kind_of[step.teacher.clamp_min(0)]
         u = own[0] if len(self.kinds) == 1 else own.gather(0, kind.unsqueeze(0)).squeeze(0)

@@ -26,6 +26,9 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 WHEN_DONE = ("quit", "neutral")
+# What a person at a fleet asks of its allocation (:class:`~torchrl_upms.human.fleet_person.
+# FleetPerson`): the top of the queue, to free their robot, to reset it.
+REQUESTS = ("next", "release", "reset")
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,8 @@ class InputState:
         presses: takeover presses since the previous poll.
         pause: the run is paused (P toggles it).
         quit: the person asked to stop (ESC, the window closed).
+        requests: what they asked of a fleet since the previous poll, in order (names in
+            ``REQUESTS``; a recording writes the field only where it is not empty).
     """
 
     command: tuple[float, ...] = (0.0, 0.0)
@@ -45,6 +50,7 @@ class InputState:
     presses: int = 0
     pause: bool = False
     quit: bool = False
+    requests: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         command = tuple(float(c) for c in self.command)
@@ -54,15 +60,23 @@ class InputState:
         if not isinstance(self.presses, int) or self.presses < 0:
             raise ValueError(f"InputState.presses must be an int >= 0, got {self.presses!r}.")
         object.__setattr__(self, "command", command)
+        requests = tuple(self.requests)
+        unknown = [r for r in requests if r not in REQUESTS]
+        if unknown:
+            raise ValueError(f"InputState.requests {unknown} are not in {REQUESTS}.")
+        object.__setattr__(self, "requests", requests)
 
     def to_json(self) -> str:
         """One line of a recording."""
-        return json.dumps(asdict(self), separators=(",", ":"))
+        value = asdict(self)
+        if not self.requests:  # the recordings of one robot stay as they were
+            del value["requests"]
+        return json.dumps(value, separators=(",", ":"))
 
     @classmethod
     def from_dict(cls, value: dict) -> InputState:
         """The state a recording's line holds (unknown fields are an error)."""
-        known = {"command", "takeover", "presses", "pause", "quit"}
+        known = {"command", "takeover", "presses", "pause", "quit", "requests"}
         unknown = sorted(set(value) - known)
         if unknown:
             raise ValueError(f"Unknown InputState fields {unknown}; known: {sorted(known)}.")
@@ -72,6 +86,7 @@ class InputState:
             presses=int(value.get("presses", 0)),
             pause=bool(value.get("pause", False)),
             quit=bool(value.get("quit", False)),
+            requests=tuple(value.get("requests", ())),
         )
 
 

@@ -9,6 +9,10 @@ key                       effect
 ========================  ===============================================
 SPACE (held)              take over (toggle mode: each press flips it)
 arrows / WASD             steer: left / right is ``x``, up / down is ``y``
+TAB                       a fleet: attend the top of the queue
+BACKSPACE                 a fleet: release the robot attended
+R                         a fleet: reset the robot attended (after a
+                          violation)
 P                         pause / resume
 ESC, or closing the       stop: the episode ends, the checkpoint is
 window                    written, the program exits
@@ -31,7 +35,7 @@ Examples:
 
 from __future__ import annotations
 
-from torchrl_upms.human.input import InputState
+from torchrl_upms.human.input import REQUESTS, InputState
 from torchrl_upms.human.pygame_window import import_pygame, window
 
 
@@ -40,10 +44,16 @@ class KeyboardInput:
 
     Args:
         takeover_key, pause_key, quit_key: pygame key names (``pygame.key.key_code`` names).
+        request_keys: the key name of each fleet request (``input.REQUESTS``).
     """
 
     def __init__(
-        self, *, takeover_key: str = "space", pause_key: str = "p", quit_key: str = "escape"
+        self,
+        *,
+        takeover_key: str = "space",
+        pause_key: str = "p",
+        quit_key: str = "escape",
+        request_keys: dict[str, str] | None = None,
     ):
         pygame = self.pygame = import_pygame()
         window()  # key events go to a window: open one unless the live view already has
@@ -64,17 +74,24 @@ class KeyboardInput:
             k.K_DOWN: (1, -1.0),
             k.K_s: (1, -1.0),
         }
+        names = request_keys or {"next": "tab", "release": "backspace", "reset": "r"}
+        unknown = sorted(set(names) - set(REQUESTS))
+        if unknown:
+            raise ValueError(f"request_keys names {unknown}; the requests are {REQUESTS}.")
+        self.requests = {code(key): name for name, key in names.items()}
         self.held: set[int] = set()
         self.paused = self.quit = False
 
     def poll(self) -> InputState:
-        pygame, presses = self.pygame, 0
+        pygame, presses, requests = self.pygame, 0, []
         for event in pygame.event.get():  # unfiltered: a filtered get groups events by type
             if event.type == pygame.QUIT:
                 self.quit = True
             elif event.type == pygame.KEYDOWN:
                 if event.key not in self.held and event.key == self.takeover_key:
                     presses += 1
+                if event.key not in self.held and event.key in self.requests:
+                    requests.append(self.requests[event.key])
                 self.held.add(event.key)
                 if event.key == self.pause_key:
                     self.paused = not self.paused
@@ -94,6 +111,7 @@ class KeyboardInput:
             presses=presses,
             pause=self.paused,
             quit=self.quit,
+            requests=tuple(requests),
         )
 
     def close(self) -> None:

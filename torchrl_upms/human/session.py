@@ -80,9 +80,9 @@ class TeachingSession:
         self.recorder = None if record_to is None else InputRecorder(device, Path(record_to))
         self.view = None
         if view:
-            self.view = LiveView(horizon=horizon, screenshot=screenshot, frame_fn=frame_fn)
+            self.view = self.make_view(horizon=horizon, screenshot=screenshot, frame_fn=frame_fn)
         on_pause = self.view.show_paused if self.view is not None else None
-        self.teacher = HumanTeacher(
+        self.teacher = self.make_teacher(
             self.recorder or device, mapping, takeover=takeover, on_pause=on_pause
         )
         if self.view is not None:
@@ -90,13 +90,25 @@ class TeachingSession:
         self.pace, self.frame_rate = pace, frame_rate
         self.pacing: RealTimePacing | None = None
 
-    def attach_env(self, env: EnvBase) -> TransformedEnv:
-        """``env`` with the view and the pacing appended (returned; transformed in place when
-        it already is a ``TransformedEnv``)."""
+    def make_view(self, **options) -> LiveView:
+        """The window (``options``: the view's)."""
+        return LiveView(**options)
+
+    def make_teacher(self, device: InputDevice, mapping: CommandMapping, **options):
+        """The person's teacher (``options``: the teacher's)."""
+        return HumanTeacher(device, mapping, **options)
+
+    def check_env(self, env: EnvBase) -> None:
+        """A person drives one robot: the env's batch must be 1."""
         if env.batch_size.numel() > 1:
             raise ValueError(
                 f"A teaching session drives one robot; the env has batch {list(env.batch_size)}."
             )
+
+    def attach_env(self, env: EnvBase) -> TransformedEnv:
+        """``env`` with the view and the pacing appended (returned; transformed in place when
+        it already is a ``TransformedEnv``)."""
+        self.check_env(env)
         if not isinstance(env, TransformedEnv):
             env = TransformedEnv(env)
         if self.view is not None:

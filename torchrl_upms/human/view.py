@@ -84,7 +84,7 @@ def as_frame(image) -> np.ndarray | None:
 
 
 class LiveView(Transform):
-    """The teaching window, as a transform appended to the env it shows.
+    """The teaching window, as a transform appended to the env it shows (``window_size``).
 
     Args:
         teacher: the human teacher whose command and takeover are shown (optional).
@@ -96,6 +96,8 @@ class LiveView(Transform):
             is saved there (or the last frame, if that never happens).
         title: the window's title.
     """
+
+    window_size = (2 * PANEL[0], PANEL[1] + STATUS_HEIGHT)
 
     def __init__(
         self,
@@ -119,7 +121,7 @@ class LiveView(Transform):
         self.episode_interventions = 0
         self.interventions = 0
         self.draw_seconds: list[float] = []
-        self.screen = window((2 * PANEL[0], PANEL[1] + STATUS_HEIGHT), title)
+        self.screen = window(self.window_size, title)
         self.pygame.font.init()
         self.font = self.pygame.font.Font(None, 22)
         self.big = self.pygame.font.Font(None, 36)

@@ -26,12 +26,15 @@ from torchrl_upms._utils.allocator import keep_freed_memory
 from torchrl_upms.cli.flags import (
     add_demonstration_flags,
     add_flags,
+    add_fleet_flags,
     algorithms_flag,
     check_demonstration_flags,
+    check_fleet_flags,
     demonstrations_from_flags,
     from_flags,
     require_positive,
 )
+from torchrl_upms.cli.fleet_teaching import FleetTeaching
 from torchrl_upms.cli.run_folder import finish_run, run_folder, train_run
 from torchrl_upms.cli.teaching import Teaching, add_teacher_flags, check_teacher_flags
 from torchrl_upms.config import TrainerConfig
@@ -46,6 +49,7 @@ from torchrl_upms.envs import (
     make_env,
     make_teacher,
 )
+from torchrl_upms.envs.lane.keys import ROBOT_POSE
 from torchrl_upms.envs.lane.signals import STATE_DIM
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.modules.explorers import EXPLORERS, make_explorer
@@ -83,7 +87,9 @@ def parse_args(
         "--obs", default="camera", choices=["camera", "state"], help="what the learner sees"
     )
     parser.add_argument("--seeds", type=int, default=1, help="number of seeds (seed, seed+1, ...)")
-    parser.add_argument("--num-envs", type=int, default=1, help="robots driven in parallel")
+    parser.add_argument(
+        "--num-envs", type=int, default=None, help="robots driven in parallel (1; N of a fleet)"
+    )
     parser.add_argument("--eval-envs", type=int, default=4, help="robots in each evaluation")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     parser.add_argument(
@@ -113,8 +119,10 @@ def parse_args(
     )
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     add_demonstration_flags(parser)  # --demos PATH and how its rows are read
+    add_fleet_flags(parser)  # --fleet-robots N --fleet-teachers M ...
     parser.set_defaults(**(defaults or {}))
     args = parser.parse_args(argv)
+    check_fleet_flags(parser, args)  # sets num_envs (1, or the fleet's N)
     require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
     check_teacher_flags(parser, args)
     check_demonstration_flags(parser, args)
@@ -166,7 +174,11 @@ def main(
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     lane_metrics = LaneEvalMetrics(load_map(args.map))
-    teaching = Teaching(args, out)  # the script, a person, or a simulated person
+    teaching = (  # the script, a person, or a simulated person; or M of them for N robots
+        Teaching(args, out)
+        if args.fleet_robots is None
+        else FleetTeaching(args, out, pose_key=ROBOT_POSE)
+    )
 
     rows: list[dict] = []
     started = time.time()
