@@ -76,6 +76,11 @@ class FleetPolicy(TensorDictModuleBase):
         """The mixing policy's spec."""
         return self.policy.spec
 
+    @property
+    def episode(self) -> int:
+        """The mixing policy's episode."""
+        return self.policy.episode
+
     def set_episode(self, episode: int, horizon: int | None = None) -> None:
         """Tells the mixing policy a new episode starts."""
         self.policy.set_episode(episode, horizon)

@@ -172,7 +172,8 @@ class FleetView(LiveView):
             size = (max(1, int(w * scale)), max(1, int(h * scale)))
             self.screen.blit(self.pygame.transform.scale(surface, size), (x0 + left, top))
         elif person is None:
-            self._text("no robot attended: TAB for the top of the queue", (x0 + 8, 110), DIM)
+            self._text("no robot attended:", (x0 + 8, 100), DIM)
+            self._text("TAB attends the top of the queue", (x0 + 8, 122), DIM)
         y = SIDE[1] + 6
         self._text("queue (robot, priority):", (x0 + 8, y))
         for i, (robot, value) in enumerate(queue_of(tensordict, self.queue_length)):
