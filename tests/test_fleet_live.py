@@ -242,3 +242,46 @@ class TestPersonInAFleetRun:
         # label, though the script's are.
         ep0 = steps[steps.get(("record", "episode")).reshape(-1) == 0]
         assert int(ep0.get(("record", "aggregated")).sum()) == int(rows[0]["interventions"]) > 0
+
+
+class TestFleetFlags:
+    def parse(self, *flags):
+        from torchrl_upms.cli.recipes.lane import parse_args
+
+        return parse_args(["--obs", "state", *flags])
+
+    @pytest.mark.parametrize(
+        "flags, num_envs", [((), 1), (("--num-envs", "3"), 3), (("--fleet-robots", "6"), 6)]
+    )
+    def test_num_envs_follows_the_fleet(self, flags, num_envs):
+        args = self.parse(*flags)
+        assert args.num_envs == num_envs
+
+    @pytest.mark.parametrize(
+        "priority, params, expected",
+        [("cur", None, {"order": "CU"}), ("cur", "order=CUR", {"order": "CUR"}),
+         ("random", None, {}), ("thrifty", None, {"alpha_weight": 0.0})],
+    )  # fmt: skip
+    def test_the_priority_s_parameters(self, priority, params, expected):
+        extra = ("--fleet-priority-params", params) if params else ()
+        args = self.parse("--fleet-robots", "4", "--fleet-priority", priority, *extra)
+        assert args.fleet_params == expected
+
+    @pytest.mark.parametrize(
+        "flags, message",
+        [
+            (("--fleet-robots", "8", "--num-envs", "4"), "--num-envs must be 8 (or left out)"),
+            (("--fleet-robots", "2", "--fleet-teachers", "3"), "must be <= --fleet-robots (N = 2)"),
+            (("--fleet-teachers", "2",), "--fleet-teachers is read with --fleet-robots only"),
+            (("--fleet-robots", "0",), "--fleet-robots must be >= 1, got 0"),
+            (("--fleet-robots", "4", "--fleet-reset-time", "-1"), "reset-time must be >= 0"),
+            (("--fleet-robots", "4", "--fleet-priority-params", "order"), "is not NAME=VALUE"),
+            (("--fleet-robots", "4", "--fleet-priority-params", "order=XY"), "order must be a"),
+            (("--teacher", "human", "--num-envs", "2"), "or teach a fleet: --fleet-robots N"),
+        ],
+    )  # fmt: skip
+    def test_bad_flags_exit_2_naming_them(self, flags, message, capsys):
+        with pytest.raises(SystemExit) as exit:
+            self.parse(*flags)
+        assert exit.value.code == 2
+        assert message in capsys.readouterr().err
