@@ -19,7 +19,10 @@ the whole batch (a loop over the kinds, never over teachers or robots), and each
 the outputs of its teacher's kind. A :class:`SimulatedHuman` 's history is carried per robot
 (its delay reads what that robot showed). The hook for one live person:
 :meth:`FleetTeacher.register_allocation_hook` tells, every step, which robot each teacher
-attends (the robot a person's screen and device should switch to).
+attends (the robot a person's screen and device should switch to). A person who chooses their
+robot holds a live slot (``live_slots``): the allocation leaves it to their requests
+(:meth:`FleetTeacher.request`, :meth:`FleetTeacher.release`, :meth:`FleetTeacher.reset`;
+:mod:`~torchrl_upms.fleet.live`).
 
 The per-robot state (who attends, for how long, the reset still owed) is carried from step to
 step in the tensordict (:meth:`FleetTeacher.make_tensordict_primer`), like
