@@ -190,6 +190,7 @@ def mean_rows(rows: list[dict]) -> list[dict]:
     out = []
     for (priority, m), part in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         row = {"priority": priority, "M": m, "seeds": len(part)}
+        row["rohe_median"] = statistics.median(float(r["rohe"]) for r in part)
         for c in COLUMNS:  # None where the env has no such count (Pendulum's violations)
             values = [float(r[c]) for r in part if r[c] is not None]
             row[c] = statistics.mean(values) if values else None
@@ -209,19 +210,23 @@ def report(out: Path) -> None:
         writer.writerows(rows)
     means = mean_rows(rows)
     lines = [
-        "| priority | M | seeds | ROHE (run) | ROHE (mixed episodes) | human actions | "
+        "| priority | M | seeds | ROHE (run) | median | ROHE (mixed episodes) | human actions | "
         "violations | hard resets | idle robot-steps | utilisation |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in means:
         cells = ["-" if r[c] is None else f"{r[c]:.4g} ± {r[c + '_std']:.2g}" for c in COLUMNS]
+        cells.insert(1, f"{r['rohe_median']:.4g}")
         lines.append(f"| {r['priority']} | {r['M']} | {r['seeds']} | " + " | ".join(cells) + " |")
     for m in sorted({r["M"] for r in means}):
         at_m = {r["priority"]: r for r in means if r["M"] == m}
         if "random" in at_m and at_m["random"]["rohe"] > 0:
-            ratios = ", ".join(f"{p} {r['rohe'] / at_m['random']['rohe']:.2f}x"
-                               for p, r in sorted(at_m.items()) if p != "random")  # fmt: skip
-            lines.append(f"\nM = {m}: ROHE over random's: {ratios}")
+            ratios = ", ".join(
+                f"{p} {r['rohe'] / at_m['random']['rohe']:.2f}x "
+                f"({r['rohe_median'] / at_m['random']['rohe_median']:.2f}x)"
+                for p, r in sorted(at_m.items()) if p != "random"
+            )  # fmt: skip
+            lines.append(f"\nM = {m}: ROHE over random's, means (medians): {ratios}")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     plot(rows, means, out)
