@@ -179,8 +179,8 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
 
 
 # ------------------------------------------------------------------- reports
-COLUMNS = ("rohe", "rohe_mixed", "human_actions_mixed", "violations_mixed", "hard_resets",
-           "idle", "utilisation_mixed")  # fmt: skip
+COLUMNS = ("rohe", "rohe_mixed", "reward_per_step", "human_actions_mixed", "violations_mixed",
+           "hard_resets", "idle", "utilisation_mixed")  # fmt: skip
 
 
 def mean_rows(rows: list[dict]) -> list[dict]:
@@ -204,15 +204,17 @@ def report(out: Path) -> None:
     if not rows:
         print(f"no finished run under {out}")
         return
+    for r in rows:  # the env's own reward (the lane's clipped at 0) per robot-step
+        r["reward_per_step"] = r["reward"] / r["frames"]
     with (out / "summary.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     means = mean_rows(rows)
     lines = [
-        "| priority | M | seeds | ROHE (run) | median | ROHE (mixed episodes) | human actions | "
-        "violations | hard resets | idle robot-steps | utilisation |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| priority | M | seeds | ROHE (run) | median | ROHE (mixed episodes) | reward / step | "
+        "human actions | violations | hard resets | idle robot-steps | utilisation |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in means:
         cells = ["-" if r[c] is None else f"{r[c]:.4g} ± {r[c + '_std']:.2g}" for c in COLUMNS]
