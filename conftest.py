@@ -13,7 +13,7 @@ EXTRA_MODULES = {
     "metadrive_gym.py": ("metadrive", "metadrive"),
 }
 # Single doctests in other files, by the start of their name: (module it needs, extra/marker).
-EXTRA_DOCTESTS = {"torchrl_upms._utils.compat.metadrive_": ("metadrive", "metadrive")}
+EXTRA_DOCTESTS = {"torchrl_upms._utils.compat.metadrive_api": ("metadrive", "metadrive")}
 
 
 def _needs(item):

@@ -1,13 +1,15 @@
 """The fence around private APIs: each function of ``torchrl_upms._utils.compat`` against the
 real torch / torchrl / gymnasium object it reads (so that the upgrade that renames or drops the
 private thing fails here), and a scan of the package's source that fails on a private API
-read anywhere but in ``compat.py`` (the scan itself tested on planted snippets)."""
+read anywhere but in the ``_utils/compat/`` package (the scan itself tested on planted
+snippets)."""
 
 from __future__ import annotations
 
 import ast
 import doctest
 import functools
+import importlib
 import importlib.util
 import inspect
 import math
@@ -37,7 +39,8 @@ from torchrl_upms.envs import LaneFollowingEnv
 from torchrl_upms.trainers.aggregation import EMPTY_SAMPLER
 
 PACKAGE = Path(torchrl_upms.__file__).parent
-COMPAT = PACKAGE / "_utils" / "compat.py"
+COMPAT = PACKAGE / "_utils" / "compat"  # the package: one module per library
+COMPAT_FILES = sorted(COMPAT.glob("*.py"))
 
 # ------------------------------------------------------------------------------ the scanner
 PRIVATE = re.compile(r"^_[A-Za-z0-9]")  # one leading underscore: private (not a dunder)
@@ -164,8 +167,13 @@ def _doc_nodes(tree: ast.AST) -> list[tuple[int, str]]:
     return nodes
 
 
+def in_compat(path: Path) -> bool:
+    """Whether ``path`` is one of the compat package's files (the fence's only opening)."""
+    return path.parent == COMPAT
+
+
 def package_files() -> list[Path]:
-    return sorted(p for p in PACKAGE.rglob("*.py") if p != COMPAT)
+    return sorted(p for p in PACKAGE.rglob("*.py") if not in_compat(p))
 
 
 class TestScanner:
@@ -217,7 +225,7 @@ class TestScanner:
         assert private_uses(textwrap.dedent(snippet)) == [], snippet
 
     def test_finds_the_uses_in_compat(self):
-        found = "\n".join(private_uses(COMPAT.read_text()))
+        found = "\n".join(use for path in COMPAT_FILES for use in private_uses(path.read_text()))
         for name in ("_DropoutNd", "_NormBase", "_storage", "procs", "remote_collectors"):
             assert name in found
         assert "'_env'" in found and "'_temp_dir'" in found and "unwrapped" in found
@@ -227,26 +235,69 @@ class TestFence:
     @pytest.mark.parametrize("path", package_files(), ids=lambda p: str(p.relative_to(PACKAGE)))
     def test_no_private_api_outside_compat(self, path):
         found = private_uses(path.read_text())
-        assert found == [], f"move these into torchrl_upms/_utils/compat.py: {found}"
+        assert found == [], f"move these into the package torchrl_upms/_utils/compat/: {found}"
 
-    def test_compat_is_the_lowest_layer(self):
-        """compat imports nothing of the package, and only the standard library at the top
-        (torch, torchrl and gymnasium lazily: gymnasium and ray stay optional)."""
-        tree = ast.parse(COMPAT.read_text())
+    def test_the_opening_is_the_compat_package_alone(self):
+        """The scan skips the compat package's own files and nothing else: not a file of the
+        same name elsewhere, not a subfolder of it, not a file beside it."""
+        skipped = sorted(p for p in PACKAGE.rglob("*.py") if in_compat(p))
+        assert skipped == COMPAT_FILES and COMPAT / "__init__.py" in skipped
+        assert len(skipped) >= 6  # __init__, read and one module per library
+        for path in (
+            PACKAGE / "_utils" / "torch_api.py",
+            PACKAGE / "envs" / "compat" / "read.py",
+            COMPAT / "nested" / "read.py",
+            PACKAGE / "_utils" / "compat.py",
+        ):
+            assert not in_compat(path), path
+
+    def test_callers_import_the_package_not_its_modules(self):
+        """Outside compat, ``from torchrl_upms._utils.compat import X``: a module of it moves
+        freely."""
+        deep = [
+            f"{path.relative_to(PACKAGE)}: {node.module}"
+            for path in package_files()
+            for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.ImportFrom)
+            and (node.module or "").startswith("torchrl_upms._utils.compat.")
+        ]
+        assert deep == []
+
+    @pytest.mark.parametrize("path", COMPAT_FILES, ids=lambda p: p.name)
+    def test_compat_is_the_lowest_layer(self, path):
+        """compat imports nothing of the package but its own modules, and only the standard
+        library at the top (torch, torchrl and gymnasium lazily: gymnasium and ray stay
+        optional)."""
+        tree = ast.parse(path.read_text())
         imported = [
             a.name if isinstance(node, ast.Import) else node.module or ""
             for node in ast.walk(tree)
             if isinstance(node, (ast.Import, ast.ImportFrom))
             for a in node.names
         ]
-        assert not [m for m in imported if m.startswith("torchrl_upms")]
+        own = [m for m in imported if m.startswith("torchrl_upms")]
+        assert all(m.startswith("torchrl_upms._utils.compat") for m in own), own
         top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
         roots = {
             (a.name if isinstance(n, ast.Import) else n.module).split(".")[0]
             for n in top
             for a in n.names
         }
-        assert roots <= set(sys.stdlib_module_names) | {"__future__"}, roots
+        assert roots <= set(sys.stdlib_module_names) | {"__future__", "torchrl_upms"}, roots
+
+    def test_every_function_is_re_exported(self):
+        """``from torchrl_upms._utils.compat import X`` for every public function of its
+        modules (the callers name the package, never a module of it)."""
+        modules = [p.stem for p in COMPAT_FILES if p.stem != "__init__"]
+        public = {
+            name
+            for stem in modules
+            for name, value in vars(importlib.import_module(f"{compat.__name__}.{stem}")).items()
+            if inspect.isfunction(value) and value.__module__.endswith(stem)
+            if not name.startswith("_")
+        }
+        assert public and public <= set(compat.__all__), public - set(compat.__all__)
+        assert all(callable(getattr(compat, name)) for name in public)
 
 
 # ------------------------------------------------------------------------- torch's layers
@@ -300,7 +351,7 @@ class TestTorchLayers:
 
     def test_a_missing_private_names_the_function_to_update(self):
         with pytest.raises(AttributeError, match=r"compat\.is_dropout reads it .*torch 2\.13"):
-            compat._read(nn.modules.dropout, "_NoSuchBase", "torch", "is_dropout")
+            compat.read(nn.modules.dropout, "_NoSuchBase", "torch", "is_dropout")
 
 
 # ----------------------------------------------------------------------- torchrl's buffers
