@@ -4,6 +4,8 @@ It holds the run's checkpoint (where the recipe keeps one), its ``config.json`` 
 the run starts: every setting, the algorithm, the learner, env and evaluation recipes, the
 flags, the versions and the commit), and when the run ends its final ``learner.pt`` and its
 own ``metrics.csv`` (one row per episode). ``torchrl-upms eval`` and ``inspect`` read it.
+:func:`recipe_trainer` builds the trainer of a gym recipe's run (Pendulum, CarRacing) from its
+flags.
 """
 
 from __future__ import annotations
@@ -14,8 +16,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from torchrl_upms.cli.flags import demonstrations_from_flags, from_flags
+from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.run_files import run_config, write_run_config
+from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 RUNS = "checkpoints"  # OUT/checkpoints/<run>/
 
@@ -23,6 +30,86 @@ RUNS = "checkpoints"  # OUT/checkpoints/<run>/
 def run_folder(out: str | Path, run: str) -> Path:
     """The folder of the run named ``run`` (``<algorithm>-seed<seed>``) under ``out``."""
     return Path(out) / RUNS / run
+
+
+def recipe_trainer(
+    env: Any,
+    teacher: Any,
+    learner: Any,
+    algorithm: str,
+    args: argparse.Namespace,
+    *,
+    teaching: Any,
+    run_dir: Path,
+    out: str | Path,
+    prog: str | None = None,
+    ray_options: Mapping[str, Any] | None = None,
+    progress: bool = False,
+) -> InteractiveTrainer:
+    """The trainer of a gym recipe's run, from the recipe's flags.
+
+    Adam at ``--lr`` on the learner, the Gaussian explorer, the teaching session's backend (a
+    person's or a simulated person's session runs in this process) or else the
+    :class:`~torchrl_upms.config.BackendConfig` flags (``ray_options``: the local cluster's),
+    the :class:`~torchrl_upms.config.TrainerConfig` flags with the checkpoint and the episode
+    record in ``run_dir`` and the logs in ``OUT/logs``, and the ``--demos`` rows.
+
+    Args:
+        env: the env, or a factory the trainer (or each worker) makes and seeds with ``--seed``.
+        teacher: the teacher.
+        learner: the learner (its parameters: the optimizer's).
+        algorithm: the algorithm's name.
+        args: the parsed flags (``lr``, the config flags, the backend flags, ``demos``).
+        teaching: the recipe's :class:`~torchrl_upms.cli.teaching.Teaching`.
+        run_dir: the run's folder (:func:`run_folder`).
+        out: the output folder.
+        prog: the program's name in a ``--demos`` error.
+        ray_options: the Ray backend's options (None: none).
+        progress: whether the trainer shows a progress bar.
+
+    Examples:
+        >>> import argparse, tempfile
+        >>> from torchrl_upms.cli.flags import add_demonstration_flags, add_flags
+        >>> from torchrl_upms.cli.teaching import Teaching, add_teacher_flags
+        >>> from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+        >>> from torchrl_upms.modules.models import make_state_learner
+        >>> parser = argparse.ArgumentParser()
+        >>> _ = parser.add_argument("--lr", type=float, default=1e-3)
+        >>> add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))
+        >>> add_flags(parser, BackendConfig)
+        >>> add_teacher_flags(parser)
+        >>> add_demonstration_flags(parser)
+        >>> args = parser.parse_args(["--episodes", "1", "--horizon", "8"])
+        >>> out = Path(tempfile.mkdtemp())
+        >>> learner = make_state_learner(obs_dim=3, action_dim=1, hidden=(8,))
+        >>> run_dir = run_folder(out, "upms-seed0")
+        >>> trainer = recipe_trainer(
+        ...     make_pendulum_env, make_pendulum_teacher(sticky=True), learner, "upms", args,
+        ...     teaching=Teaching(args, out), run_dir=run_dir, out=out,
+        ... )
+        >>> trainer.algorithm.name, trainer.config.checkpoint_dir == str(run_dir)
+        ('upms', True)
+        >>> type(trainer.optimizer).__name__, trainer.optimizer.param_groups[0]["lr"]
+        ('Adam', 0.001)
+        >>> trainer.close()
+    """
+    return InteractiveTrainer(
+        env,
+        teacher,
+        learner,
+        algorithm,
+        optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
+        explorer="gaussian",
+        backend=teaching.backend() or from_flags(BackendConfig, args, options=ray_options),
+        config=from_flags(
+            TrainerConfig,
+            args,
+            checkpoint_dir=str(run_dir),  # the checkpoint and the episode record
+            log_dir=str(Path(out) / "logs"),
+            progress=progress,
+        ),
+        demonstrations=demonstrations_from_flags(args, learner, env, prog),
+    )
 
 
 def start_run(

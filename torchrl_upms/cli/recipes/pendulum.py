@@ -32,11 +32,9 @@ from torchrl_upms.cli.flags import (
     add_flags,
     algorithms_flag,
     check_demonstration_flags,
-    demonstrations_from_flags,
-    from_flags,
     require_positive,
 )
-from torchrl_upms.cli.run_folder import finish_run, run_folder, train_run
+from torchrl_upms.cli.run_folder import finish_run, recipe_trainer, run_folder, train_run
 from torchrl_upms.cli.teaching import Teaching, add_teacher_flags, check_teacher_flags
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.collectors.local_ray import start_local_ray
@@ -47,7 +45,6 @@ from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.algorithms import algorithm_names
-from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 
 def main(
@@ -142,24 +139,20 @@ def main(
                 horizon=args.horizon,
             )
         run_dir = run_folder(out, f"{name}-seed{args.seed}")  # checkpoint, config.json, ...
-        trainer = InteractiveTrainer(
+        # Adam (recipe_trainer): the paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits
+        # the torque law (swing-up and catch, with a switch between them) far better with Adam.
+        trainer = recipe_trainer(
             env,  # a factory is made (and seeded with --seed) by the trainer, or by each worker
             teacher,
             learner,
             name,
-            # The paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits the torque law
-            # (swing-up and catch, with a switch between them) far better with Adam.
-            optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
-            explorer="gaussian",
-            backend=teaching.backend() or from_flags(BackendConfig, args, options=ray_options),
-            config=from_flags(
-                TrainerConfig,
-                args,
-                checkpoint_dir=str(run_dir),  # the checkpoint and the episode record
-                log_dir=str(out / "logs"),
-                progress=False,
-            ),
-            demonstrations=demonstrations_from_flags(args, learner, env, prog),
+            args,
+            teaching=teaching,
+            run_dir=run_dir,
+            out=out,
+            prog=prog,
+            ray_options=ray_options,
+            progress=False,
         )
         run = train_run(
             run_dir, trainer, teaching, args, learner=learner_spec, env=env_spec,
