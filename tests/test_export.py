@@ -151,9 +151,7 @@ class TestLeRobot:
         frames = dataset[:]  # every column, as tensors (LeRobot keeps shape (1,) scalar)
         action = steps.get(keys.ACTION)
         assert torch.equal(frames["action"].reshape(action.shape), action)
-        assert torch.equal(
-            frames["intervention"], steps.get(keys.MIX_SOURCE).reshape(-1) == 0
-        )
+        assert torch.equal(frames["intervention"], steps.get(keys.MIX_SOURCE).reshape(-1) == 0)
         assert torch.equal(frames["complementary_info.source"], steps.get(keys.MIX_SOURCE)[:, 0])
 
     def test_layout_and_sidecar(self, runs, tmp_path):
