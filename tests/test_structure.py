@@ -201,10 +201,12 @@ class TestImports:
 
     def test_core_imports_no_env(self):
         # The core: all but the envs and the command line (its recipes build the envs).
-        names = [n for n in module_imports() if n != "torchrl_upms"]
+        graph = module_imports()  # parsed once: the whole package's import graph
+        names = [n for n in graph if n != "torchrl_upms"]
         core = [n for n in names if n.split(".")[1] not in ("envs", "cli")]
+        assert core, "no core module found"
         for name in core:
-            assert not any(".envs" in d for d in module_imports()[name]), name
+            assert not any(".envs" in d for d in graph[name]), name
 
 
 class TestConfig:
