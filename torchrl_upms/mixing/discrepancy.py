@@ -27,7 +27,7 @@ Examples:
     >>> from torchrl_upms.modules.models import make_state_learner
     >>> learner = make_state_learner(3)
     >>> spec = Composite(observation=Unbounded(shape=(3,)))
-    >>> clf = DiscrepancyClassifier(learner, spec, tau=0.1)
+    >>> clf = DiscrepancyClassifier(learner, spec, tau=0.1, steps=100)  # 100 Adam steps a fit
     >>> batch = TensorDict({
     ...     "observation": torch.randn(64, 3),
     ...     ("teacher", "queried"): torch.ones(64, 1, dtype=torch.bool),
