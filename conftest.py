@@ -1,9 +1,21 @@
-"""Doctests of modules that need an optional extra carry its marker, and skip with the reason
-where the extra is absent."""
+"""The test session's torch threads, and the doctests of modules that need an optional extra
+(they carry its marker, and skip with the reason where the extra is absent).
+
+Tests run torch on one intra-op thread (``OMP_NUM_THREADS=1`` unless set: this process and
+every process a test starts, examples, commands and workers, inherit it). The tests' nets and
+batches are tiny: more threads only add their synchronisation, and on a machine whose cores
+are busy, threads that spin waiting for each other slow each step many times over.
+"""
 
 import importlib.util
+import os
 
-import pytest
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch is imported: read at its import
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))  # were torch imported before
 
 # file: (module it needs, extra/marker)
 EXTRA_MODULES = {
