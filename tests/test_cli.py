@@ -177,16 +177,20 @@ class TestCommand:
         last = rows_of(run_dir / "metrics.csv")[-1]
         assert scores and {name: float(last[name]) for name in scores} == scores
 
-    def test_eval_on_another_env_recipe(self, lane_run):
+    def test_eval_on_another_env_recipe(self, lane_run, monkeypatch, capsys):
         run_dir = lane_run / "cmd" / "checkpoints" / "upms-seed0"
         flags = ["--map", "loop_empty", "--num-envs", "3", "--horizon", "4", "--json"]
-        scores = last_json(command("eval", "--run", str(run_dir), *flags, cwd=lane_run))
+        monkeypatch.chdir(lane_run)  # in this process (a fresh one: the test above)
+        main(["eval", "--run", str(run_dir), *flags])
+        scores = json.loads(capsys.readouterr().out.splitlines()[-1])
         last = rows_of(run_dir / "metrics.csv")[-1]
         assert scores["eval_laps"] != float(last["eval_laps"])
 
-    def test_inspect_tells_who_drove(self, lane_run):
+    def test_inspect_tells_who_drove(self, lane_run, monkeypatch, capsys):
         run_dir = lane_run / "cmd" / "checkpoints" / "upms-seed0"
-        out = command("inspect", "--run", str(run_dir), cwd=lane_run).stdout
+        monkeypatch.chdir(lane_run)
+        main(["inspect", "--run", str(run_dir)])
+        out = capsys.readouterr().out
         rows = rows_of(run_dir / "metrics.csv")
         assert "| episode | steps | teacher | learner | explorer | interventions |" in out
         teacher = sum(int(r["teacher_steps"]) for r in rows)
@@ -195,26 +199,29 @@ class TestCommand:
     @pytest.mark.parametrize("sub", ["eval", "inspect"])
     @pytest.mark.parametrize("missing", ["config.json", "learner.pt", "metrics.csv"])
     def test_a_folder_that_is_no_finished_run_exits_2_naming_the_file(
-        self, lane_run, tmp_path, sub, missing
+        self, lane_run, tmp_path, monkeypatch, capsys, sub, missing
     ):
         source = lane_run / "cmd" / "checkpoints" / "upms-seed0"
         for name in ("config.json", "learner.pt", "metrics.csv"):
             if name != missing:
                 (tmp_path / name).write_bytes((source / name).read_bytes())
-        done = command(sub, "--run", str(tmp_path), cwd=tmp_path, check=False)
         reads = {"eval": ("config.json", "learner.pt"), "inspect": ("config.json", "metrics.csv")}
-        if missing in reads[sub]:
-            assert done.returncode == 2 and f"No {missing} in {tmp_path}" in done.stderr
+        monkeypatch.chdir(tmp_path)
+        if missing in reads[sub]:  # in this process (a fresh one: test_a_fresh_process_exits_2)
+            assert f"No {missing} in {tmp_path}" in cli_error(capsys, sub, "--run", str(tmp_path))
         else:
-            assert done.returncode == 0, done.stderr
+            main([sub, "--run", str(tmp_path)])
+            assert capsys.readouterr().out
 
     @pytest.mark.parametrize(
         "args", [[], ["train"], ["train", "lane"], ["train", "pendulum"], ["train", "car-racing"],
                  ["teach"], ["eval"], ["inspect"], ["export"]],
     )  # fmt: skip
-    def test_help_shows_the_defaults(self, tmp_path, args):
-        out = command(*args, "--help", cwd=tmp_path).stdout
-        assert "usage: torchrl-upms" in out
+    def test_help_shows_the_defaults(self, capsys, args):
+        with pytest.raises(SystemExit) as exit_:
+            main([*args, "--help"])
+        out = capsys.readouterr().out
+        assert exit_.value.code == 0 and "usage: torchrl-upms" in out
         if args in (["train", "lane"], ["teach"]):
             teacher = "human" if args == ["teach"] else "script"
             assert f"(default: {teacher})" in " ".join(out.split())
@@ -228,17 +235,31 @@ class TestCommand:
             (["eval", "--run", ".", "--horizon", "0"], "--horizon must be >= 1, got 0"),
         ],
     )
-    def test_bad_flags_exit_2(self, tmp_path, args, message):
+    def test_bad_flags_exit_2(self, tmp_path, monkeypatch, capsys, args, message):
+        monkeypatch.chdir(tmp_path)
+        assert message in cli_error(capsys, *args)
+
+    @pytest.mark.parametrize(
+        "args,message",
+        [(["fly"], "invalid choice: 'fly'"), (["eval", "--run", "."], "No config.json in .")],
+    )
+    def test_a_fresh_process_exits_2(self, tmp_path, args, message):
+        """The installed command's exit status and stderr (the tests above call main here)."""
         done = command(*args, cwd=tmp_path, check=False)
         assert done.returncode == 2 and message in done.stderr
+        assert "Traceback" not in done.stderr
 
 
 class TestPendulumRecipe:
-    def test_eval_reproduces_the_learner_s_score(self, tmp_path):
+    def test_eval_reproduces_the_learner_s_score(self, tmp_path, monkeypatch, capsys):
+        """In this process (the lane recipe's test runs the command in fresh ones)."""
         flags = ["--episodes", "2", "--horizon", "20", "--num-envs", "2", "--eval-envs", "2"]
-        command("train", "pendulum", *flags, "--epochs", "1", "--out", "out", cwd=tmp_path)
+        monkeypatch.chdir(tmp_path)
+        main(["train", "pendulum", *flags, "--epochs", "1", "--out", "out"])
         run_dir = tmp_path / "out" / "checkpoints" / "upms-seed0"
-        scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=tmp_path))
+        capsys.readouterr()
+        main(["eval", "--run", str(run_dir), "--json"])
+        scores = json.loads(capsys.readouterr().out.splitlines()[-1])
         assert scores["eval_return"] == float(rows_of(run_dir / "metrics.csv")[-1]["eval_return"])
         assert scores["eval_out_of_bounds"] is None  # Pendulum has no out_of_bounds
 
