@@ -178,8 +178,12 @@ class TestCommandLine:
             ("car_racing.py", ["--algorithm", "dagger2"], "Unknown algorithm 'dagger2'"),
         ],
     )
-    def test_bad_flags_exit_2_before_any_work(self, tmp_path, example, flags, message):
-        import subprocess
+    def test_bad_flags_exit_2_before_any_work(
+        self, tmp_path, monkeypatch, capsys, example, flags, message
+    ):
+        """The example run as a script in this process (test_cli's test_a_fresh_process_exits_2
+        checks the exit status of a fresh one)."""
+        import runpy
         import sys
         from pathlib import Path
 
@@ -187,13 +191,11 @@ class TestCommandLine:
         out.mkdir()
         (out / "metrics.csv").write_text("kept\n")
         script = Path(__file__).resolve().parents[1] / "examples" / example
-        done = subprocess.run(
-            [sys.executable, str(script), *flags, "--out", str(out)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert done.returncode == 2 and message in done.stderr
+        monkeypatch.setattr(sys, "argv", [str(script), *flags, "--out", str(out)])
+        with pytest.raises(SystemExit) as exit_:
+            runpy.run_path(str(script), run_name="__main__")
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and message in err, err
         assert (out / "metrics.csv").read_text() == "kept\n"  # nothing was overwritten
 
 
