@@ -14,6 +14,11 @@ ESC, or closing the       stop: the episode ends, the checkpoint is
 window                    written, the program exits
 ========================  ===============================================
 
+``axes=`` binds other keys to the command's axes (pygame key names): :data:`PANDA_KEYS` adds
+the two axes of gym-hil's Panda (:meth:`~torchrl_upms.human.mapping.CommandMapping.panda`):
+the arrows move the tool in the table's plane, W / S up and down, C / O close and open the
+gripper.
+
 Examples:
     >>> import os; os.environ["SDL_VIDEODRIVER"] = "dummy"  # headless
     >>> from torchrl_upms.human.pygame_window import import_pygame
@@ -31,8 +36,33 @@ Examples:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from torchrl_upms.human.input import InputState
 from torchrl_upms.human.pygame_window import import_pygame, window
+
+# pygame key name: (command axis, sign)
+DRIVE_KEYS = {
+    "left": (0, -1.0),
+    "a": (0, -1.0),
+    "right": (0, 1.0),
+    "d": (0, 1.0),
+    "up": (1, 1.0),
+    "w": (1, 1.0),
+    "down": (1, -1.0),
+    "s": (1, -1.0),
+}
+# gym-hil's Panda: x, y in the table's plane, z (W up, S down), the gripper (C closes, O opens)
+PANDA_KEYS = {
+    "left": (0, -1.0),
+    "right": (0, 1.0),
+    "up": (1, 1.0),
+    "down": (1, -1.0),
+    "w": (2, 1.0),
+    "s": (2, -1.0),
+    "c": (3, 1.0),
+    "o": (3, -1.0),
+}
 
 
 class KeyboardInput:
@@ -40,10 +70,17 @@ class KeyboardInput:
 
     Args:
         takeover_key, pause_key, quit_key: pygame key names (``pygame.key.key_code`` names).
+        axes: key name -> ``(axis, sign)`` of the command (:data:`DRIVE_KEYS` by default; the
+            command has as many axes as the highest one bound, at least 2).
     """
 
     def __init__(
-        self, *, takeover_key: str = "space", pause_key: str = "p", quit_key: str = "escape"
+        self,
+        *,
+        takeover_key: str = "space",
+        pause_key: str = "p",
+        quit_key: str = "escape",
+        axes: Mapping[str, tuple[int, float]] | None = None,
     ):
         pygame = self.pygame = import_pygame()
         window()  # key events go to a window: open one unless the live view already has
@@ -53,17 +90,12 @@ class KeyboardInput:
             code(pause_key),
             code(quit_key),
         )
-        k = pygame
-        self.axes = {  # key -> (axis, sign)
-            k.K_LEFT: (0, -1.0),
-            k.K_a: (0, -1.0),
-            k.K_RIGHT: (0, 1.0),
-            k.K_d: (0, 1.0),
-            k.K_UP: (1, 1.0),
-            k.K_w: (1, 1.0),
-            k.K_DOWN: (1, -1.0),
-            k.K_s: (1, -1.0),
-        }
+        bound = DRIVE_KEYS if axes is None else axes
+        for name, (axis, _) in bound.items():
+            if not isinstance(axis, int) or axis < 0:
+                raise ValueError(f"axes[{name!r}]: the axis must be an int >= 0, got {axis!r}.")
+        self.axes = {code(name): (axis, float(sign)) for name, (axis, sign) in bound.items()}
+        self.num_axes = max(2, 1 + max((axis for axis, _ in self.axes.values()), default=0))
         self.held: set[int] = set()
         self.paused = self.quit = False
 
@@ -82,7 +114,7 @@ class KeyboardInput:
                     self.quit = True
             elif event.type == pygame.KEYUP:
                 self.held.discard(event.key)
-        command = [0.0, 0.0]
+        command = [0.0] * self.num_axes
         for key in self.held:
             if key in self.axes:
                 axis, sign = self.axes[key]

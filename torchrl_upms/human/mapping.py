@@ -16,6 +16,11 @@ with ``dead_zone(c) = sign(c) * (|c| - d) / (1 - d)`` for ``|c| > d``, else 0. T
   right: the env's ``omega > 0`` turns left);
 * :meth:`CommandMapping.car_racing` for ``(steer, gas, brake)``: steer on ``x``, gas on
   ``y > 0``, brake on ``y < 0``.
+* :meth:`CommandMapping.panda` for gym-hil's Panda ``(dx, dy, dz, gripper)``: forward
+  (``y``) moves the tool along the table's x away from the robot, right (``x``) along -y,
+  axis 2 up, axis 3 closes the gripper (``1 + c``: above 1 closes, below opens).
+
+A command with fewer axes than a mapping reads gives 0 on the others (no input there).
 
 Examples:
     >>> import torch
@@ -108,10 +113,8 @@ class CommandMapping:
 
     def __call__(self, command: Sequence[float] | torch.Tensor) -> torch.Tensor:
         c = torch.as_tensor(command, dtype=torch.float32).reshape(-1)
-        if c.numel() < self.num_axes:
-            raise ValueError(
-                f"The command has {c.numel()} axes; this mapping reads axis {self.num_axes - 1}."
-            )
+        if c.numel() < self.num_axes:  # a device without those axes: no input on them
+            c = torch.cat([c, torch.zeros(self.num_axes - c.numel())])
         c = dead_zone(c.clamp(-1.0, 1.0), self.dead_zone)
         out = torch.empty(self.action_dim)
         for i, b in enumerate(self.bindings):  # a handful of dims, once per step
@@ -173,3 +176,22 @@ class CommandMapping:
             AxisBinding(1, scale=brake, part="negative"),
         ]
         return cls(bindings, [-1.0, 0.0, 0.0], [1.0, 1.0, 1.0], dead_zone=dead_zone)
+
+    @classmethod
+    def panda(cls, *, speed: float = 1.0, dead_zone: float = 0.1):
+        """gym-hil's Panda ``(dx, dy, dz, gripper)`` (see the module docstring), as gym-hil's
+        own keyboard binds it; ``speed`` scales the tool's displacement.
+
+        Examples:
+            >>> CommandMapping.panda()((1.0, 1.0, 0.0, 1.0))  # right, forward, closing
+            tensor([ 1., -1.,  0.,  2.])
+            >>> CommandMapping.panda()((0.0, 0.0))  # no key: still, the gripper left as is
+            tensor([0., 0., 0., 1.])
+        """
+        bindings = [
+            AxisBinding(1, scale=speed),
+            AxisBinding(0, scale=speed, invert=True),
+            AxisBinding(2, scale=speed),
+            AxisBinding(3, offset=1.0),
+        ]
+        return cls(bindings, [-1.0, -1.0, -1.0, 0.0], [1.0, 1.0, 1.0, 2.0], dead_zone=dead_zone)
