@@ -8,6 +8,9 @@ import pytest
 # file: (module it needs, extra/marker)
 EXTRA_MODULES = {
     "car_racing.py": ("Box2D", "box2d"),
+    "gym_hil.py": ("gym_hil", "gym_hil"),
+    "gym_hil_gym.py": ("gym_hil", "gym_hil"),
+    "gym_hil_teacher.py": ("gym_hil", "gym_hil"),
     "metadrive.py": ("metadrive", "metadrive"),
     "metadrive_expert.py": ("metadrive", "metadrive"),
     "metadrive_gym.py": ("metadrive", "metadrive"),
