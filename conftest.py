@@ -10,7 +10,6 @@ EXTRA_MODULES = {
     "car_racing.py": ("Box2D", "box2d"),
     "gym_hil.py": ("gym_hil", "gym_hil"),
     "gym_hil_gym.py": ("gym_hil", "gym_hil"),
-    "gym_hil_teacher.py": ("gym_hil", "gym_hil"),
     "metadrive.py": ("metadrive", "metadrive"),
     "metadrive_expert.py": ("metadrive", "metadrive"),
     "metadrive_gym.py": ("metadrive", "metadrive"),

@@ -19,7 +19,7 @@ from torchrl_upms.envs import make_env, make_teacher
 from torchrl_upms.human.flaws import HumanFlaws, delay_in_steps
 from torchrl_upms.human.gamepad import NO_GAMEPAD, GamepadInput, GamepadLayout
 from torchrl_upms.human.input import InputRecorder, InputState, ScriptedInput
-from torchrl_upms.human.keyboard import KeyboardInput
+from torchrl_upms.human.keyboard import PANDA_KEYS, KeyboardInput
 from torchrl_upms.human.mapping import AxisBinding, CommandMapping, dead_zone
 from torchrl_upms.human.pacing import RealTimePacing, env_frame_rate
 from torchrl_upms.human.pygame_window import import_pygame
@@ -147,6 +147,33 @@ class TestKeyboardInput:
         post(*[(UP, k) for k in pressed])
         assert keyboard.poll().command == (0.0, 0.0)
 
+    @pytest.mark.parametrize(
+        "pressed, command",
+        [
+            ([], (0.0, 0.0, 0.0, 0.0)),
+            ([pygame.K_UP, pygame.K_s], (0.0, 1.0, -1.0, 0.0)),
+            ([pygame.K_LEFT, pygame.K_c], (-1.0, 0.0, 0.0, 1.0)),
+            ([pygame.K_w, pygame.K_o], (0.0, 0.0, 1.0, -1.0)),
+        ],
+    )
+    def test_panda_keys_have_four_axes(self, pressed, command):
+        device = KeyboardInput(axes=PANDA_KEYS)
+        pygame.event.clear()
+        post(*[(DOWN, k) for k in pressed])
+        assert device.poll().command == command
+        post(*[(UP, k) for k in pressed])
+
+    @pytest.mark.parametrize(
+        "axes, match",
+        [
+            ({"left": (-1, 1.0)}, r"axes\['left'\]: the axis must be an int >= 0"),
+            ({"nokey": (0, 1.0)}, r"axes\['nokey'\]: 'nokey' is not a pygame key name"),
+        ],
+    )
+    def test_bad_axes_are_named(self, axes, match):
+        with pytest.raises(ValueError, match=match):
+            KeyboardInput(axes=axes)
+
     def test_two_taps_between_polls_are_both_counted(self, keyboard):
         post(
             (DOWN, pygame.K_SPACE),
@@ -226,6 +253,19 @@ class TestCommandMapping:
     )
     def test_car_racing(self, command, action):
         assert torch.allclose(CommandMapping.car_racing()(command), torch.tensor(action))
+
+    @pytest.mark.parametrize(
+        "command, action",
+        [
+            ((0.0, 0.0, 0.0, 0.0), [0.0, 0.0, 0.0, 1.0]),  # still, the gripper left as is
+            ((0.0, 1.0, 0.0, 0.0), [1.0, 0.0, 0.0, 1.0]),  # forward: +x, away from the robot
+            ((1.0, 0.0, -1.0, 1.0), [0.0, -1.0, -1.0, 2.0]),  # right (-y), down, closing
+            ((-1.0, 0.0, 0.0, -1.0), [0.0, 1.0, 0.0, 0.0]),  # left (+y), opening
+            ((0.0, 0.0), [0.0, 0.0, 0.0, 1.0]),  # a two-axis device: no z, no gripper
+        ],
+    )
+    def test_panda(self, command, action):
+        assert torch.equal(CommandMapping.panda()(command), torch.tensor(action))
 
     def test_any_bounded_box_with_inversion_and_scale(self):
         spec = Bounded(torch.tensor([0.0, -2.0]), torch.tensor([1.0, 2.0]), shape=(2,))

@@ -94,7 +94,14 @@ class KeyboardInput:
         for name, (axis, _) in bound.items():
             if not isinstance(axis, int) or axis < 0:
                 raise ValueError(f"axes[{name!r}]: the axis must be an int >= 0, got {axis!r}.")
-        self.axes = {code(name): (axis, float(sign)) for name, (axis, sign) in bound.items()}
+        self.axes = {}
+        for name, (axis, sign) in bound.items():
+            try:
+                self.axes[code(name)] = (axis, float(sign))
+            except ValueError:
+                raise ValueError(
+                    f"axes[{name!r}]: {name!r} is not a pygame key name (pygame.key.key_code)."
+                ) from None
         self.num_axes = max(2, 1 + max((axis for axis, _ in self.axes.values()), default=0))
         self.held: set[int] = set()
         self.paused = self.quit = False
