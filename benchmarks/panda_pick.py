@@ -2,11 +2,12 @@
 
 Each rule trains a state learner for ``--episodes`` protocol episodes of ``--horizon`` steps
 with :class:`~torchrl_upms.envs.gym_hil_teacher.PickTeacher` (episode 0 is the teacher's
-alone, as the protocol has it); the table has, per rule, the interventions and the
-violations (out-of-bounds steps: a command out of the tool's workspace, or the cube out of its
-area) over the run, and the final learner's success alone on ``--eval-episodes`` new cubes
-(each up to 100 steps) with its violations there. The teacher's own success on the same cubes
-comes first. Needs the gym-hil extra and, headless, ``MUJOCO_GL=egl``:
+alone, as the protocol has it; Adam at 1e-3, 10 epochs after each episode); the table has,
+per rule, the interventions and the violations (out-of-bounds steps: a command out of the
+tool's workspace, or the cube out of its area) over the run, and the final learner's success
+alone on ``--eval-episodes`` new cubes (each up to 100 steps) with its violations there. The
+teacher's own success on the same cubes comes first. Needs the gym-hil extra and, headless,
+``MUJOCO_GL=egl``:
 
     MUJOCO_GL=egl python benchmarks/panda_pick.py --seeds 1 --out /tmp/panda_pick
 
@@ -51,11 +52,14 @@ def learner_actor(learner):
 
 def run(algorithm: str, seed: int) -> tuple[list[dict], dict]:
     torch.manual_seed(seed)
+    learner = make_panda_learner()
     trainer = InteractiveTrainer(
         functools.partial(make_panda_pick_env),
         PickTeacher(),
-        make_panda_learner(),
+        learner,
         algorithm,
+        # The paper's AdaGrad at 1e-3 is for the lane CNN; this MLP fits the pick with Adam.
+        optimizer=torch.optim.Adam(learner.parameters(), lr=1e-3),
         episodes=args.episodes,
         horizon=args.horizon,
         seed=seed,

@@ -178,7 +178,7 @@ class TestPickTeacher:
         with pytest.raises(KeyError, match="run the learner first"):
             PickTeacher().uncertainty_step(td)
         td = TensorDict({keys.OBSERVATION: torch.zeros(2, 18)}, [2])
-        with pytest.raises(ValueError, match="observation has 18 features.*reads 21"):
+        with pytest.raises(ValueError, match="observation has 18 features.*reads 24"):
             pick_action(td)
         with pytest.raises(TypeError, match="sticky"):
             PickTeacher(sticky="yes")
@@ -397,7 +397,7 @@ class TestProcess:
             pytest.skip("unshare -rn is not permitted here")
         run = run_python(RUN, offline=True, environ=dict(os.environ, MUJOCO_GL="egl"))
         assert run.returncode == 0, run.stderr[-2000:]
-        assert "stepped 21" in run.stdout
+        assert "stepped 24" in run.stdout
 
     def test_no_display_and_no_mujoco_gl_names_the_fix(self):
         environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}

@@ -10,7 +10,7 @@ Python starts (torchrl imports MuJoCo, which reads it then) and the Debian packa
 ``libegl1`` and ``libgl1-mesa-dri``; without either, making the env raises, naming the fix.
 
 Keys, on every reset and step (see :mod:`torchrl_upms.envs.gym_hil_gym` for the layout):
-``"observation"`` ``[*B, 21]``; ``"out_of_bounds"`` ``[*B, 1]``: the step's command takes the
+``"observation"`` ``[*B, 24]``; ``"out_of_bounds"`` ``[*B, 1]``: the step's command takes the
 tool out of gym-hil's workspace box (the env holds it at the wall: against a side, or into
 the table at z = 0), or the cube has left its area (gym-hil's failure ending), the violation
 the trainer counts; ``("safety", "success")``: gym-hil's own success (the cube lifted);
@@ -128,7 +128,7 @@ def make_panda_pick_env(
         >>> env = make_panda_pick_env(seed=0)
         >>> td = env.reset()
         >>> td["observation"].shape, td["safety", "success"].dtype, td["gym_hil", "teleop_action"].shape
-        (torch.Size([21]), torch.bool, torch.Size([4]))
+        (torch.Size([24]), torch.bool, torch.Size([4]))
         >>> env.rand_step(td)["next", "out_of_bounds"].shape
         torch.Size([1])
         >>> env.close()

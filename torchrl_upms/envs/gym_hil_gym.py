@@ -5,8 +5,10 @@ gym-hil's own input layer.
 The layout and bounds were read in gym-hil 0.1.14 (``gym_hil/envs/panda_pick_gym_env.py`` and
 ``gym_hil/mujoco_gym_env.py``): the state is ``agent_pos`` (7 joint positions, 7 joint
 velocities, the gripper's command in ``[0, 255]``, the tool's position, 18) then
-``environment_state`` (the cube's position, 3); here the gripper's command is scaled to
-``[0, 1]`` (0 open, 1 closed). The env clips the tool's target to the
+``environment_state`` (the cube's position, 3). Here the gripper's command is scaled to
+``[0, 1]`` (0 open, 1 closed), and the cube's position from the tool, in steps of
+:data:`STEP` (``(cube - tool) / STEP``, 3), follows: what a pick reads, and what a small
+MLP learner does not get from the two positions alone. The env clips the tool's target to the
 workspace box ``_CARTESIAN_BOUNDS`` (:data:`WORKSPACE`) and ends an episode when the cube
 leaves its area ``_SAMPLING_BOUNDS`` by more than 5 cm (:data:`CUBE_AREA`).
 
@@ -14,7 +16,7 @@ Examples:
     >>> env = PandaPickSignals()
     >>> obs, _ = env.reset(seed=0)
     >>> obs["observation"].shape, bool(obs["out_of_bounds"][0]), bool(obs["safety"]["success"][0])
-    ((21,), False, False)
+    ((24,), False, False)
     >>> obs, *_ = env.step(np.array([0.0, 0.0, -1.0, 1.0], np.float32))
     >>> obs["gym_hil"]["teleop_action"].tolist()  # nobody took over: the learner's action
     [0.0, 0.0, -1.0, 1.0]
@@ -30,12 +32,13 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-OBS_DIM = 21  # agent_pos 18 + environment_state 3
+OBS_DIM = 24  # agent_pos 18 + environment_state 3 + the cube from the tool 3
 ACTION_DIM = 4  # tool displacement x, y, z in [-1, 1] (x STEP), gripper in [0, 2]
 GRIPPER = 14  # the gripper's command, 0 (open) to 1 (closed): gym-hil's [0, 255] scaled
 GRIPPER_MAX = 255.0
 TOOL = slice(15, 18)  # the tool (pinch site) position, m
 CUBE = slice(18, 21)  # the cube's position, m
+RELATIVE = slice(21, 24)  # the cube from the tool, in STEP units
 STEP = 0.025  # m of tool displacement per unit of action (gym-hil's default step)
 WORKSPACE = ((0.2, -0.3, 0.0), (0.6, 0.3, 0.5))  # the tool's box, m (z = 0: the table)
 CUBE_AREA = ((0.25, -0.2), (0.55, 0.2))  # the cube's area (x, y), m: the env ends outside it
@@ -94,7 +97,7 @@ class PandaPickSignals(gym.Env):
     """gym-hil's ``PandaPickCube`` (its end-effector wrappers, no reset delay), one state
     vector, with the step's signals and the takeover of gym-hil's input layer.
 
-    Observation (a dict): ``"observation"`` ``[21]`` (see the module docstring),
+    Observation (a dict): ``"observation"`` ``[24]`` (see the module docstring),
     ``"out_of_bounds"`` ``[1]`` (this step's command takes the tool out of its workspace, or
     the cube has left its area), ``"safety"``: ``"success"`` ``[1]`` (gym-hil's own: the cube
     lifted 0.1 m), ``"gym_hil"``: ``"intervention"`` ``[1]`` and ``"teleop_action"`` ``[4]``
@@ -158,6 +161,7 @@ class PandaPickSignals(gym.Env):
     def _observe(self, obs: dict, violation: bool, success: bool, takeover, executed) -> dict:
         state = np.concatenate([obs["agent_pos"], obs["environment_state"]]).astype(np.float32)
         state[GRIPPER] /= GRIPPER_MAX
+        state = np.concatenate([state, (state[CUBE] - state[TOOL]) / STEP]).astype(np.float32)
         return {
             "observation": state,
             "out_of_bounds": np.array([violation or cube_outside(state[CUBE])], np.bool_),

@@ -67,7 +67,7 @@ def pick_plan(observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, to
     of every row (see the module docstring).
 
     Examples:
-        >>> obs = torch.zeros(21)
+        >>> obs = torch.zeros(24)
         >>> obs[15:18] = torch.tensor([0.4, 0.0, 0.08])  # the tool, away from the cube
         >>> obs[18:21] = torch.tensor([0.5, 0.0, 0.02])
         >>> phase, target, grip = pick_plan(obs)
@@ -148,7 +148,7 @@ class PickTeacher(GatedTeacher):
 
     Examples:
         >>> from tensordict import TensorDict
-        >>> obs = torch.zeros(2, 21)
+        >>> obs = torch.zeros(2, 24)
         >>> obs[:, 15:18] = torch.tensor([0.4, 0.0, 0.08])
         >>> obs[:, 18:21] = torch.tensor([0.5, 0.0, 0.02])
         >>> learner = torch.tensor([[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]])
@@ -174,13 +174,13 @@ class PickTeacher(GatedTeacher):
 
 
 def make_panda_learner(*, hidden: Sequence[int] = (64, 64), **kwargs) -> nn.Module:
-    """:func:`~torchrl_upms.modules.models.make_state_learner` for the 21-d observation and
+    """:func:`~torchrl_upms.modules.models.make_state_learner` for the 24-d observation and
     the 4 actions (``kwargs``: its other arguments).
 
     Examples:
         >>> from tensordict import TensorDict
         >>> learner = make_panda_learner(hidden=(16,))
-        >>> learner(TensorDict({"observation": torch.rand(3, 21)}, [3]))["learner", "action"].shape
+        >>> learner(TensorDict({"observation": torch.rand(3, 24)}, [3]))["learner", "action"].shape
         torch.Size([3, 4])
     """
     return make_state_learner(OBS_DIM, action_dim=ACTION_DIM, hidden=hidden, **kwargs)
