@@ -20,6 +20,8 @@ torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))  # were torch imported
 # file: (module it needs, extra/marker)
 EXTRA_MODULES = {
     "car_racing.py": ("Box2D", "box2d"),
+    "gym_hil.py": ("gym_hil", "gym_hil"),
+    "gym_hil_gym.py": ("gym_hil", "gym_hil"),
     "metadrive.py": ("metadrive", "metadrive"),
     "metadrive_expert.py": ("metadrive", "metadrive"),
     "metadrive_gym.py": ("metadrive", "metadrive"),
