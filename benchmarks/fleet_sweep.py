@@ -8,8 +8,10 @@ Fleet-ThriftyDAgger with its risk term), the priorities of the registry, M swept
 run is the trainer's protocol (episode 0 the teachers' demonstrations, then
 ``--episodes - 1`` mixed episodes, the learner trained after each); its rows and a summary
 land in ``OUT/runs/NAME/``, so a stopped sweep resumes where it was (finished runs are
-skipped). Then ``OUT/summary.csv``, ``OUT/table.md`` (means over seeds) and two plots: ROHE
-against M, and violations against human actions.
+skipped; ``--seeds 6`` after ``--seeds 3`` adds seeds 3-5). Then ``OUT/summary.csv``,
+``OUT/table.md`` (mean, standard deviation and median over seeds) and ``OUT/fleet.png``: ROHE
+against M, and violations against human actions. Envs: ``lane`` (state, N = 100),
+``lane-camera`` (N = 64, the CNN learner), ``pendulum`` (N = 100).
 
     python benchmarks/fleet_sweep.py --env lane --jobs 2                       # the sweep
     python benchmarks/fleet_sweep.py --env pendulum --teachers 10 --jobs 2
