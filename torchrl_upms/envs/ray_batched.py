@@ -125,6 +125,8 @@ class RayBatchedEnv(EnvBase):
         self.actors = [remote.remote(make_env, self.per_worker) for _ in range(num_workers)]
         observation, action, (reward, done) = self._ask("building its env", "specs", [()])[0]
         if tuple(observation.shape) != (self.per_worker,):
+            for actor in self.actors:  # none is left behind
+                ray.kill(actor)
             raise ValueError(
                 f"make_env({self.per_worker}) built an env of batch {tuple(observation.shape)}; "
                 f"RayBatchedEnv needs batch ({self.per_worker},) (one row per robot)."
