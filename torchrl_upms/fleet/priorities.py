@@ -245,6 +245,14 @@ def make_priority(name: str, **params) -> Priority:
     return PRIORITIES[name].make(**params)
 
 
+def priority_named(priority: str | Priority, params: dict | None = None) -> tuple[str, Priority]:
+    """``(name, priority)``: a registered name built with ``params`` (:func:`make_priority`),
+    or a :class:`Priority` given as it is (named by its class)."""
+    if isinstance(priority, str):
+        return priority, make_priority(priority, **(params or {}))
+    return type(priority).__name__, priority
+
+
 IFLB = "Hoque et al., Fleet-DAgger (CoRL 2022); BerkeleyAutomation/ifl_benchmark iflb/allocations"
 register_priority(
     PriorityEntry("random", RandomPriority, "uniform random robots", f"{IFLB}/random_allocation.py")

@@ -19,6 +19,8 @@ from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.envs import EnvBase, TensorDictPrimer, TransformedEnv
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_instance, check_int
+from torchrl_upms.modules.teachers import TeacherBase
 
 CARRIED = {keys.FLEET_TEACHER: -1, keys.FLEET_ATTENDED: 0, keys.FLEET_RESET_LEFT: 0}
 
@@ -61,6 +63,20 @@ def fleet_primer() -> TensorDictPrimer:
 def initial_state(num_robots: int) -> dict:
     """The carried state of ``num_robots`` robots after a reset (a test's tensordict)."""
     return {k: torch.full((num_robots, 1), v, dtype=torch.int64) for k, v in CARRIED.items()}
+
+
+def teacher_slots(teachers, num_teachers: int | None) -> list:
+    """The M teacher slots: one module repeated ``num_teachers`` times, or the sequence given
+    (``num_teachers``, where given, must be its length); every slot a lazy teacher."""
+    slots = list(teachers) if isinstance(teachers, (list, tuple)) else None
+    if slots is None:
+        check_int("num_teachers (M)", num_teachers, low=1)
+        slots = [teachers] * num_teachers
+    elif num_teachers is not None and num_teachers != len(slots):
+        raise ValueError(f"num_teachers={num_teachers} but {len(slots)} teachers were given.")
+    for i, teacher in enumerate(slots):
+        check_instance(f"teachers[{i}]", teacher, TeacherBase)
+    return slots
 
 
 def distinct(slots: Sequence) -> tuple[list, torch.Tensor]:

@@ -42,15 +42,16 @@ from torchrl_upms import keys
 from torchrl_upms.checks import check_callable, check_instance, check_int
 from torchrl_upms.fleet.allocation import FleetStep, blocked_after, check_fleet, fleet_step
 from torchrl_upms.fleet.live import LiveSlots, given_labels
-from torchrl_upms.fleet.priorities import make_priority
-from torchrl_upms.fleet.registry import Priority, PriorityContext
+from torchrl_upms.fleet.priorities import priority_named
+from torchrl_upms.fleet.registry import Priority
+from torchrl_upms.fleet.scoring import score_robots
 from torchrl_upms.fleet.state import (
-    check_priority_output,
     distinct,
     fleet_keys,
     fleet_primer,
     initial_state,
     max_variance,
+    teacher_slots,
 )
 from torchrl_upms.modules.teachers import TeacherBase
 
@@ -108,15 +109,8 @@ class FleetTeacher(TeacherBase):
         seed: int = 0,
         live_slots: Sequence[int] = (),
     ) -> None:
-        slots = list(teachers) if isinstance(teachers, (list, tuple)) else None
-        if slots is None:
-            check_int("num_teachers (M)", num_teachers, low=1)
-            slots = [teachers] * num_teachers
-        elif num_teachers is not None and num_teachers != len(slots):
-            raise ValueError(f"num_teachers={num_teachers} but {len(slots)} teachers were given.")
+        slots = teacher_slots(teachers, num_teachers)
         check_fleet(num_robots, len(slots), min_time, reset_time)
-        for i, teacher in enumerate(slots):
-            check_instance(f"teachers[{i}]", teacher, TeacherBase)
         check_instance("priority", priority, (str, Priority))
         check_instance("action_spec", action_spec, TensorSpec, optional=True)
         check_int("seed", seed)
@@ -128,11 +122,7 @@ class FleetTeacher(TeacherBase):
         self.register_buffer("kind_of", kind_of)
         self.num_robots, self.num_teachers = int(num_robots), len(slots)
         self.min_time, self.reset_time = int(min_time), int(reset_time)
-        self.priority_name = priority if isinstance(priority, str) else type(priority).__name__
-        self.priority = (
-            make_priority(priority, **(priority_params or {})) if isinstance(priority, str)
-            else priority
-        )  # fmt: skip
+        self.priority_name, self.priority = priority_named(priority, priority_params)
         self.violation_key = violation_key
         self.max_variance = max_variance(action_spec)
         self.generator = torch.Generator().manual_seed(int(seed))
@@ -204,21 +194,8 @@ class FleetTeacher(TeacherBase):
         reset_left = self._carried(tensordict, keys.FLEET_RESET_LEFT)
         if violated is not None:
             reset_left = blocked_after(reset_left, violated.reshape(-1).bool(), self.reset_time)
-        learner_action = tensordict.get(keys.LEARNER_ACTION)
-        self._action_dim = learner_action.shape[-1]
-        context = PriorityContext(
-            u_teacher=own.min(0).values,
-            u_learner=tensordict.get(keys.LEARNER_UNCERTAINTY).reshape(n).float(),
-            blocked=reset_left > 0,
-            num_teachers=self.num_teachers,
-            policy=self.policy,
-            generator=self.generator,
-            max_variance=self.max_variance,
-        )
-        priority = check_priority_output(self.priority_name, self.priority(tensordict, context), n)
-        if getattr(self.policy, "teacher_only", False):  # the protocol's demonstration episode
-            none = priority == float("-inf")
-            priority = torch.where(none, -1e30 * (1.0 + context.tie_break(n)), priority)
+        self._action_dim = tensordict.get(keys.LEARNER_ACTION).shape[-1]
+        priority = score_robots(self, tensordict, own, reset_left)
         carried = (
             self._carried(tensordict, keys.FLEET_TEACHER),
             self._carried(tensordict, keys.FLEET_ATTENDED),
