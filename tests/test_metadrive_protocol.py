@@ -3,6 +3,9 @@
 
 import csv
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,3 +141,49 @@ class TestRecipe:
         with pytest.raises(SystemExit) as stop:
             cli.main(["teach", "--env", "mars"])
         assert stop.value.code == 2 and "--env" in capsys.readouterr().err
+
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
+    """A benchmark script run as a user runs it (its folder first on ``sys.path``)."""
+    command = [sys.executable, str(BENCHMARKS / name), *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=540)
+
+
+class TestBenchmarkScripts:
+    """The table and the refit, run as scripts: their folder (``benchmarks/``, where the
+    table's outputs live) must not shadow the ``metadrive`` package in the test-map workers."""
+
+    def test_table_then_refit(self, tmp_path):
+        out = tmp_path / "table"
+        flags = ["--episodes", "1", "--horizon", "16", "--num-envs", "1", "--test-maps", "1"]
+        table = run_script(
+            "metadrive_table.py", "--rules", "hg-dagger", "--seeds", "0", *flags,
+            "--eval-workers", "1", "--out", str(out),
+        )  # fmt: skip
+        assert table.returncode == 0, table.stderr[-3000:]
+        assert json.loads((out / "expert.json").read_text())["summary"]["test_maps"] == 1
+        assert "| hg-dagger | 1 |" in (out / "table.md").read_text()
+        run = json.loads((out / "hg-dagger-seed0" / "test_maps.json").read_text())
+        trained = run["runs"]["hg-dagger"]
+
+        refits = tmp_path / "refit.json"
+        refit = run_script(
+            "metadrive_refit.py", str(out / "hg-dagger-seed0" / "checkpoints" / "hg-dagger-seed0"),
+            "--epochs", "1", "2", "--test-maps", "1", "--eval-workers", "1", "--out", str(refits),
+        )  # fmt: skip
+        assert refit.returncode == 0, refit.stderr[-3000:]
+        result = json.loads(refits.read_text())
+        assert result["as_trained"]["success_rate"] == trained["test_success_rate"]
+        assert [r["epochs"] for r in result["refits"]] == [1, 2]
+        for row in result["refits"]:
+            assert row["rows"] == 16 and row["maps"] == 1  # the one episode's teacher rows
+            assert 0.0 <= row["success_rate"] <= 1.0 and row["loss"] > 0
+
+    def test_refit_of_a_folder_without_a_dataset(self, tmp_path):
+        (tmp_path / "config.json").write_text("{}")
+        refit = run_script("metadrive_refit.py", str(tmp_path), "--test-maps", "1")
+        assert refit.returncode != 0
+        assert "No aggregated dataset" in refit.stderr and str(tmp_path) in refit.stderr

@@ -10,10 +10,10 @@ test success rate, test episodic cost, route completion, env steps, wall time), 
 ``OUT/table.md`` and ``OUT/frontier.png`` (training cost against takeover steps, one point a
 run, the test success beside it). Needs the ``metadrive`` extra.
 
-    python benchmarks/metadrive.py --rules hg-dagger,upms,upms-ne --seeds 0 1 2
-    python benchmarks/metadrive.py --rules dagger --seeds 0 --episodes 2 --horizon 100 \\
+    python benchmarks/metadrive_table.py --rules hg-dagger,upms,upms-ne --seeds 0 1 2
+    python benchmarks/metadrive_table.py --rules dagger --seeds 0 --episodes 2 --horizon 100 \\
         --test-maps 5 --out runs/metadrive_short
-    python benchmarks/metadrive.py --rules hg-dagger,upms --table-only   # the stored runs
+    python benchmarks/metadrive_table.py --rules hg-dagger,upms --table-only   # the stored runs
 """
 
 from __future__ import annotations

@@ -1,0 +1,106 @@
+"""Is the MetaDrive learner underfit? Refit a finished run's aggregated data offline, then test.
+
+Reads one run of ``torchrl-upms train metadrive`` (its checkpoint folder
+``OUT/checkpoints/<rule>-seed<seed>/``: the aggregated dataset and ``config.json``'s learner
+recipe), trains a fresh learner of the same recipe on every aggregated row for each
+``--epochs`` value (Adam at ``--lr``, minibatches of ``--batch-size``, the library's
+``train_epochs``), and drives the protocol's unseen test maps with it alone. Beside each refit
+it prints the run's own learner's test numbers (``OUT/test_maps.json``): the run trained 5
+epochs per episode on the growing dataset, so a refit that scores much higher says the
+learner, not the data, limits the test success. Needs the ``metadrive`` extra.
+
+    python benchmarks/metadrive_refit.py runs/metadrive/checkpoints/upms-ne-seed0 --epochs 50
+    python benchmarks/metadrive_refit.py RUN --epochs 5 20 50 --test-maps 10 --out refit.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_upms import keys
+from torchrl_upms.data.learner_io import LEARNER_FACTORIES
+from torchrl_upms.data.recipes import build
+from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
+from torchrl_upms.trainers.aggregation import AggregatedDataset
+from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.trainers.run_files import read_run_config
+from torchrl_upms.trainers.training_phase import train_epochs
+
+SHOWN = ("success_rate", "episodic_cost", "route_completion", "crash_vehicle", "out_of_road")
+
+
+def load_dataset(run_dir: Path) -> AggregatedDataset:
+    """The run's aggregated rows (its last checkpoint's dataset)."""
+    path = run_dir / "checkpoint" / "dataset"
+    if not (path / "meta.pt").is_file():
+        raise FileNotFoundError(f"No aggregated dataset in {run_dir} (expected {path}/meta.pt).")
+    meta = torch.load(path / "meta.pt", weights_only=False)
+    dataset = AggregatedDataset([keys.OBSERVATION], max_size=meta["max_size"])
+    dataset.load(path)
+    return dataset
+
+
+def as_trained(run_dir: Path) -> dict | None:
+    """The run's own test numbers (``OUT/test_maps.json`` beside ``OUT/checkpoints``)."""
+    result = run_dir.parent.parent / "test_maps.json"
+    if not result.is_file():
+        return None
+    runs = json.loads(result.read_text())["runs"]
+    name = read_run_config(run_dir)["algorithm"]["name"]
+    totals = runs.get(name, {})
+    return {k: totals.get(f"test_{k}") for k in SHOWN}
+
+
+def refit(run_dir: Path, epochs: int, args: argparse.Namespace) -> dict:
+    """A fresh learner of the run's recipe trained ``epochs`` passes, then tested."""
+    spec = read_run_config(run_dir)["learner"]
+    dataset = load_dataset(run_dir)
+    torch.manual_seed(args.seed)
+    learner = build(spec, LEARNER_FACTORIES)
+    optimizer = torch.optim.Adam(learner.parameters(), lr=args.lr)
+    started = time.time()
+    loss = train_epochs(
+        dataset, ImitationLoss(learner), optimizer, epochs=epochs, batch_size=args.batch_size
+    )
+    fit_s = time.time() - started
+    rows = evaluate_on_maps(learner.eval(), num_maps=args.test_maps, workers=args.eval_workers)
+    score = summarize(rows)
+    return dict(epochs=epochs, rows=len(dataset), loss=loss, fit_s=fit_s, **score)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("run", type=Path, help="a run's checkpoint folder")
+    parser.add_argument("--epochs", type=int, nargs="+", default=[50], help="passes per refit")
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
+    parser.add_argument("--batch-size", type=int, default=64, help="minibatch size")
+    parser.add_argument("--seed", type=int, default=0, help="the fresh learner's seed")
+    parser.add_argument("--test-maps", type=int, default=50, help="unseen test maps")
+    parser.add_argument("--eval-workers", type=int, default=2, help="test-map processes")
+    parser.add_argument("--out", type=Path, help="also write the rows here (JSON)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load_dataset(args.run)  # a folder without one: the error names it, before any test
+    rows = []
+    own = as_trained(args.run)
+    if own is not None:
+        print("as trained: " + ", ".join(f"{k} {v:.3f}" for k, v in own.items() if v is not None))
+    for epochs in args.epochs:
+        row = refit(args.run, epochs, args)
+        rows.append(row)
+        shown = ", ".join(f"{k} {row[k]:.3f}" for k in SHOWN)
+        print(f"refit {epochs} epochs on {row['rows']} rows (loss {row['loss']:.4f}): {shown}")
+    if args.out:
+        args.out.write_text(json.dumps({"as_trained": own, "refits": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
