@@ -23,8 +23,10 @@ from pathlib import Path
 import torch
 
 from torchrl_upms import keys
+from torchrl_upms.cli.flag_types import NON_NEGATIVE_INT, POSITIVE_FLOAT, POSITIVE_INT, Number
 from torchrl_upms.data.learner_io import LEARNER_FACTORIES
 from torchrl_upms.data.recipes import build
+from torchrl_upms.envs.metadrive import SPLITS
 from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.trainers.aggregation import AggregatedDataset
 from torchrl_upms.trainers.losses import ImitationLoss
@@ -79,12 +81,15 @@ def main() -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("run", type=Path, help="a run's checkpoint folder")
-    parser.add_argument("--epochs", type=int, nargs="+", default=[50], help="passes per refit")
-    parser.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
-    parser.add_argument("--batch-size", type=int, default=64, help="minibatch size")
-    parser.add_argument("--seed", type=int, default=0, help="the fresh learner's seed")
-    parser.add_argument("--test-maps", type=int, default=50, help="unseen test maps")
-    parser.add_argument("--eval-workers", type=int, default=2, help="test-map processes")
+    parser.add_argument(
+        "--epochs", type=POSITIVE_INT, nargs="+", default=[50], help="passes per refit"
+    )
+    parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
+    parser.add_argument("--batch-size", type=POSITIVE_INT, default=64, help="minibatch size")
+    parser.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="the learner's seed")
+    test_maps = Number(int, low=1, high=SPLITS["test"][1])
+    parser.add_argument("--test-maps", type=test_maps, default=50, help="unseen test maps")
+    parser.add_argument("--eval-workers", type=POSITIVE_INT, default=2, help="test processes")
     parser.add_argument("--out", type=Path, help="also write the rows here (JSON)")
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -187,3 +187,8 @@ class TestBenchmarkScripts:
         refit = run_script("metadrive_refit.py", str(tmp_path), "--test-maps", "1")
         assert refit.returncode != 0
         assert "No aggregated dataset" in refit.stderr and str(tmp_path) in refit.stderr
+
+    @pytest.mark.parametrize("flags", [["--epochs", "0"], ["--test-maps", "51"], ["--lr", "-1"]])
+    def test_refit_bad_flags_exit_2(self, flags, tmp_path):
+        refit = run_script("metadrive_refit.py", str(tmp_path), *flags)
+        assert refit.returncode == 2 and flags[0] in refit.stderr, refit.stderr[-2000:]
