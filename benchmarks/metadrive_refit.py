@@ -36,32 +36,35 @@ from torchrl_upms.trainers.training_phase import train_epochs
 SHOWN = ("success_rate", "episodic_cost", "route_completion", "crash_vehicle", "out_of_road")
 
 
-def load_dataset(run_dir: Path) -> AggregatedDataset:
-    """The run's aggregated rows (its last checkpoint's dataset)."""
+def dataset_path(run_dir: Path) -> Path:
+    """Where the run's last checkpoint keeps its aggregated dataset (checked to be there)."""
     path = run_dir / "checkpoint" / "dataset"
     if not (path / "meta.pt").is_file():
         raise FileNotFoundError(f"No aggregated dataset in {run_dir} (expected {path}/meta.pt).")
+    return path
+
+
+def load_dataset(run_dir: Path) -> AggregatedDataset:
+    """The run's aggregated rows, with the shuffling state the run saved."""
+    path = dataset_path(run_dir)
     meta = torch.load(path / "meta.pt", weights_only=False)
     dataset = AggregatedDataset([keys.OBSERVATION], max_size=meta["max_size"])
     dataset.load(path)
     return dataset
 
 
-def as_trained(run_dir: Path) -> dict | None:
-    """The run's own test numbers (``OUT/test_maps.json`` beside ``OUT/checkpoints``)."""
+def as_trained(run_dir: Path, name: str) -> dict | None:
+    """Rule ``name``'s own test numbers (``OUT/test_maps.json`` beside ``OUT/checkpoints``)."""
     result = run_dir.parent.parent / "test_maps.json"
     if not result.is_file():
         return None
-    runs = json.loads(result.read_text())["runs"]
-    name = read_run_config(run_dir)["algorithm"]["name"]
-    totals = runs.get(name, {})
+    totals = json.loads(result.read_text())["runs"].get(name, {})
     return {k: totals.get(f"test_{k}") for k in SHOWN}
 
 
-def refit(run_dir: Path, epochs: int, args: argparse.Namespace) -> dict:
-    """A fresh learner of the run's recipe trained ``epochs`` passes, then tested."""
-    spec = read_run_config(run_dir)["learner"]
-    dataset = load_dataset(run_dir)
+def refit(run_dir: Path, spec: dict, epochs: int, args: argparse.Namespace) -> dict:
+    """A fresh learner of recipe ``spec`` trained ``epochs`` passes, then tested."""
+    dataset = load_dataset(run_dir)  # each refit from the saved shuffling state: order-free
     torch.manual_seed(args.seed)
     learner = build(spec, LEARNER_FACTORIES)
     optimizer = torch.optim.Adam(learner.parameters(), lr=args.lr)
@@ -93,13 +96,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="also write the rows here (JSON)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    load_dataset(args.run)  # a folder without one: the error names it, before any test
+    dataset_path(args.run)  # a folder without one: the error names it, before any test
+    config = read_run_config(args.run)
     rows = []
-    own = as_trained(args.run)
+    own = as_trained(args.run, config["algorithm"]["name"])
     if own is not None:
         print("as trained: " + ", ".join(f"{k} {v:.3f}" for k, v in own.items() if v is not None))
     for epochs in args.epochs:
-        row = refit(args.run, epochs, args)
+        row = refit(args.run, config["learner"], epochs, args)
         rows.append(row)
         shown = ", ".join(f"{k} {row[k]:.3f}" for k in SHOWN)
         print(f"refit {epochs} epochs on {row['rows']} rows (loss {row['loss']:.4f}): {shown}")
