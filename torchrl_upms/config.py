@@ -30,6 +30,7 @@ BACKENDS = ("direct", "process", "ray")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 STORAGES = ("memory", "memmap")
 FIT_RNGS = ("global", "episode")
+RESET_SEEDS = ("episode", "run")
 MAX_FRAMES_PER_BATCH = 16384
 EVAL_SEED_OFFSET = 100_000  # held-out evaluation starts: far from the training seeds
 
@@ -52,6 +53,13 @@ class TrainerConfig:
     batch_size: int = _flag(32, "minibatch size of the training phase")
     seed: int = _flag(0, "seeds torch, the env made from a factory and the dataset shuffle")
     start_pose_seed: int = _flag(1234, "episode i starts at poses drawn with this seed + i")
+    reset_seeds: str = _flag(
+        "episode",
+        "an env without start poses (a gymnasium env): 'episode' seeds its reset before episode "
+        "i with start_pose_seed + i (the same starts for every algorithm), 'run' seeds it once "
+        "with seed and lets its own generator go on (how runs were made before this option)",
+        choices=RESET_SEEDS,
+    )
     eval_horizon: int | None = _flag(None, "steps of each evaluation (default: horizon)")
     eval_every: int = _flag(1, "evaluate after every N-th episode and after the last one")
     fit_rng: str = _flag(
@@ -87,6 +95,7 @@ class TrainerConfig:
         check_choice("TrainerConfig.logger", self.logger, LOGGERS)
         check_choice("TrainerConfig.storage", self.storage, STORAGES)
         check_choice("TrainerConfig.fit_rng", self.fit_rng, FIT_RNGS)
+        check_choice("TrainerConfig.reset_seeds", self.reset_seeds, RESET_SEEDS)
         check_bool("TrainerConfig.skip_first_episode", self.skip_first_episode)
         folder = (str, os.PathLike)
         check_instance("TrainerConfig.checkpoint_dir", self.checkpoint_dir, folder, optional=True)

@@ -32,7 +32,9 @@ SAFETY_COST: NestedKey = ("safety", "cost")  # float: the native cost (0 or 1 on
 CRASH_VEHICLE: NestedKey = ("safety", "crash_vehicle")  # bool: hit a vehicle
 CRASH_OBJECT: NestedKey = ("safety", "crash_object")  # bool: hit an object (cone, barrier...)
 OUT_OF_ROAD: NestedKey = ("safety", "out_of_road")  # bool: off the road (ends the episode)
-SUCCESS: NestedKey = ("safety", "success")  # bool: arrived at the destination
+# bool: the episode ends well on this step (MetaDrive: arrived; LunarLander: landed, at rest;
+# CartPole: balanced to the time limit); success rates count it on the episodes' last steps
+SUCCESS: NestedKey = ("safety", "success")
 ROUTE_COMPLETION: NestedKey = ("safety", "route_completion")  # float: share of the route driven
 
 # Teacher side.
@@ -45,6 +47,7 @@ TEACHER_IN_CONTROL: NestedKey = ("teacher", "in_control")  # bool state: it hold
 LEARNER_ACTION: NestedKey = ("learner", "action")  # mean prediction
 LEARNER_UNCERTAINTY: NestedKey = ("learner", "uncertainty")  # >= 0
 LEARNER_VARIANCE: NestedKey = ("learner", "variance")  # [*batch, action_dim]
+LEARNER_PROBS: NestedKey = ("learner", "probs")  # [*batch, n]: a categorical learner's mean
 
 # Explorer side (never stored in the rollout, only passed between modules).
 EXPLORER_ACTION: NestedKey = ("explorer", "action")

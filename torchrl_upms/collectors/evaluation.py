@@ -18,6 +18,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_upms import keys
+from torchrl_upms.collectors.episode_returns import EpisodeReturns
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses, find_start_pose_env
 
 
@@ -33,6 +34,27 @@ class ActWith(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         self.module(tensordict)
         return tensordict.set(keys.ACTION, tensordict.get(self.action_key))
+
+
+EPISODE_KEYS = ("episodes", "episode_return", "cut_episodes", "cut_return", "success_rate")
+
+
+def episode_counts(rollout: TensorDictBase) -> dict[str, float | int | None]:
+    """:class:`~torchrl_upms.collectors.episode_returns.EpisodeReturns` of a rollout
+    ``[*B, T]`` (its ``("next", "reward")``, ``("next", "done")`` and, where the env writes
+    it, ``("next", "success")``): the keys of :data:`EPISODE_KEYS`."""
+    step = rollout.get("next")
+    present = set(step.keys(True, True))
+    steps = rollout.batch_size[-1]
+    if keys.REWARD not in present or keys.DONE not in present:
+        return {name: None for name in EPISODE_KEYS}
+    returns = EpisodeReturns()
+    success = step.get(keys.SUCCESS).reshape(-1, steps) if keys.SUCCESS in present else None
+    returns.add(
+        step.get(keys.REWARD).reshape(-1, steps), step.get(keys.DONE).reshape(-1, steps), success
+    )
+    result = returns.result()
+    return {name: result[name] for name in EPISODE_KEYS}
 
 
 def _per_robot_sum(step: TensorDictBase, key: NestedKey, robots: int) -> float | None:
@@ -69,8 +91,15 @@ def evaluate(
             :class:`~torchrl_upms.envs.lane.signals.LaneEvalMetrics`: laps, lane error).
 
     Returns:
-        Per robot: ``eval_out_of_bounds`` (events), ``eval_penalties`` (steps),
-        ``eval_return``, ``None`` where the env lacks the key; plus what ``metrics`` returns.
+        Per robot: ``eval_out_of_bounds`` (events), ``eval_penalties`` (steps) and
+        ``eval_return`` (the reward summed over the whole horizon, across the env's own resets:
+        the lane protocol's score), ``None`` where the env lacks the key. Per episode of the
+        env's own (:class:`~torchrl_upms.collectors.episode_returns.EpisodeReturns`):
+        ``eval_episodes`` (episodes that ended within the horizon, all robots),
+        ``eval_episode_return`` (their mean return), ``eval_cut_episodes`` and
+        ``eval_cut_return`` (those still running at the horizon, and their mean return so
+        far) and ``eval_success_rate`` (the share of ended episodes whose last step wrote
+        ``"success"``; None where the env writes none). Plus what ``metrics`` returns.
     """
     if not isinstance(horizon, int) or horizon < 0:
         raise ValueError(f"evaluate(horizon={horizon!r}): horizon must be an int >= 0.")
@@ -85,6 +114,7 @@ def evaluate(
         "eval_out_of_bounds": None,
         "eval_penalties": None,
         "eval_return": None,
+        **{f"eval_{name}": None for name in EPISODE_KEYS},
     }
     if horizon == 0:
         return empty
@@ -104,6 +134,7 @@ def evaluate(
         "eval_penalties": _per_robot_sum(step, keys.PENALTY, robots),
         "eval_return": _per_robot_sum(step, keys.REWARD, robots),
     }
+    out.update({f"eval_{k}": v for k, v in episode_counts(rollout).items()})
     if metrics is not None:
         out.update(metrics(rollout, env))
     return out

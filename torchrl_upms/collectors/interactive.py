@@ -34,6 +34,18 @@ from torchrl_upms.contracts import find_start_pose_env
 from torchrl_upms.mixing.base import MixPolicyBase
 
 
+def seed_env(env: EnvBase, seed: int) -> None:
+    """``env.set_seed(seed)``, or a ``ValueError`` saying that ``env`` cannot be seeded (its
+    episodes would not start from the same states for every algorithm)."""
+    try:
+        env.set_seed(seed)
+    except NotImplementedError as err:
+        raise ValueError(
+            f"{type(env).__name__} cannot be seeded (set_seed: {err}), so every algorithm's "
+            "episodes would start elsewhere: give it _set_seed (or start poses: StartPoseEnv)."
+        ) from err
+
+
 def chunk_steps(horizon: int, num_envs: int, max_frames: int) -> int:
     """The largest divisor of ``horizon`` with ``num_envs * steps <= max_frames``.
 
@@ -154,10 +166,21 @@ class InteractiveCollector:
         self._start_env = None if backend.remote else find_start_pose_env(self.env)
 
     def episode(
-        self, episode: int, start_poses: torch.Tensor | None = None
+        self,
+        episode: int,
+        start_poses: torch.Tensor | None = None,
+        reset_seed: int | None = None,
     ) -> Iterator[TensorDictBase]:
         """Resets every env (at ``start_poses`` if given) and yields the episode's batches
-        (``[*env batch, steps]`` each, ``horizon`` steps in all)."""
+        (``[*env batch, steps]`` each, ``horizon`` steps in all).
+
+        ``reset_seed``: for an env that takes no start poses (a gymnasium env), the env is
+        seeded with it (``env.set_seed``: gymnasium's ``reset(seed=...)``, robot ``i`` of a
+        vector env ``reset_seed + i``) before the reset, so that every algorithm's episode
+        starts from the same states; the env's later resets within the episode follow its own
+        generator. With workers (``backend`` process or ray) each worker's env keeps its own
+        seeding (``seed`` at construction).
+        """
         if scheduled(self.policy):
             self.policy.set_episode(episode, self.horizon)
         if start_poses is not None:
@@ -169,6 +192,8 @@ class InteractiveCollector:
                     "their own)."
                 )
             self._start_env.set_start_poses(start_poses)
+        elif reset_seed is not None and not self.backend.remote and self._start_env is None:
+            seed_env(self.env, int(reset_seed))
         if self.backend.remote:
             with self._watch(f"before episode {episode} (sending the weights)"):
                 self.collector.update_policy_weights_()

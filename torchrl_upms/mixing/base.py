@@ -25,6 +25,7 @@ from torchrl_upms.contracts import LazyTeacher
 from torchrl_upms.mixing._shared import check_action, check_uncertainty, named_batch_errors
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery, explorer_actions
+from torchrl_upms.modules.discrete_actions import DiscreteActions, is_discrete, row_mask, spec_text
 
 QUERY_RULES = ("attentive", "acting", "every")
 # What the mixing policy itself writes or reads from its teacher and learner.
@@ -47,11 +48,11 @@ def policy_keys(teacher, learner, explorer) -> tuple[list[NestedKey], list[Neste
     """A mixing policy's ``in_keys`` (what its parts read, less what they write for each other)
     and ``out_keys``."""
     in_keys: list[NestedKey] = []
+    extra = [k for k in getattr(learner, "out_keys", []) if k not in PRODUCED]
     for module in (teacher, learner, explorer):
         for key in getattr(module, "in_keys", []):
-            if key not in in_keys and key not in PRODUCED:
+            if key not in in_keys and key not in PRODUCED and key not in extra:
                 in_keys.append(key)
-    extra = [k for k in getattr(learner, "out_keys", []) if k not in PRODUCED]
     out_keys = [
         keys.TEACHER_UNCERTAINTY,
         keys.TEACHER_ACTION,
@@ -95,6 +96,38 @@ def learner_action_spec(learner: TensorDictModuleBase) -> TensorSpec | None:
     return spec if isinstance(spec, TensorSpec) else None
 
 
+def check_learner_fits(learner: TensorDictModuleBase, action_spec: TensorSpec | None) -> None:
+    """A ``ValueError`` naming both specs where ``learner`` says what it writes (a ``discrete``
+    attribute, as the library's learners have) and that does not fit ``action_spec``: a float
+    head on a discrete spec, a categorical learner on a continuous one, another ``n`` or
+    encoding."""
+    if action_spec is None or not hasattr(learner, "discrete"):
+        return
+    own = learner.discrete
+    key, name = keys.LEARNER_ACTION, type(learner).__name__
+    if is_discrete(action_spec) and own is None:
+        raise ValueError(
+            f"The env's action spec is {spec_text(action_spec)}, but the learner ({name}) writes "
+            f"float actions to {key!r} (its spec: {spec_text(learner_action_spec(learner))}): "
+            "give it the env's spec, e.g. make_state_learner(obs_dim, "
+            "action_spec=env.action_spec), for a logits head."
+        )
+    if own is None:
+        return
+    if not is_discrete(action_spec):
+        raise ValueError(
+            f"The learner ({name}) is categorical ({spec_text(own.spec)} for {key!r}), but the "
+            f"env's action spec is {spec_text(action_spec)}: a continuous action needs a "
+            "learner without a discrete action_spec."
+        )
+    env = DiscreteActions(action_spec)
+    if (own.n, own.one_hot, own.shape, own.dtype) != (env.n, env.one_hot, env.shape, env.dtype):
+        raise ValueError(
+            f"The learner ({name}) writes {key!r} as {spec_text(own.spec)}, but the env's action "
+            f"spec is {spec_text(action_spec)}: build the learner with action_spec=env.action_spec."
+        )
+
+
 class MixPolicyBase(TensorDictModuleBase):
     """Shared mechanics of the mixing policies; subclasses implement :meth:`decide`.
 
@@ -108,8 +141,13 @@ class MixPolicyBase(TensorDictModuleBase):
             ``"attentive"`` (finite ``U_T``: an attentive teacher labels), ``"every"`` (all).
         teacher_first_episode: in episode 0 (see :meth:`set_episode`) the teacher acts and
             labels everywhere (the paper's protocol: the algorithm registry turns it on).
-        action_spec: the spec of ``"action"`` for :attr:`spec`; defaults to the learner's.
-        validate: check the uncertainties (shape, NaN, sign) on every call.
+        action_spec: the spec of ``"action"`` for :attr:`spec`; defaults to the learner's. A
+            discrete spec (``Categorical``, ``OneHot``) makes every action an index or a one-hot
+            vector in the spec's own encoding and dtype: a learner whose own spec disagrees is
+            refused here, and (``validate``) the learner's and the teacher's actions are
+            checked against it on every call, naming the key and the spec.
+        validate: check the uncertainties (shape, NaN, sign) and the actions (shape, encoding)
+            on every call.
     """
 
     def __init__(
@@ -137,7 +175,11 @@ class MixPolicyBase(TensorDictModuleBase):
         self.register_buffer("schedule", torch.tensor([0, -1, 0], dtype=torch.int64))
         self._schedule_seen = (0, -1, 0)
         self.in_keys, self.out_keys = policy_keys(teacher, learner, explorer)
-        self._spec = mix_spec(action_spec or learner_action_spec(learner))
+        self.action_spec = action_spec or learner_action_spec(learner)
+        self._spec = mix_spec(self.action_spec)
+        check_learner_fits(learner, self.action_spec)
+        # A discrete action spec: its encoding (None: continuous actions).
+        self.discrete = DiscreteActions.from_spec(self.action_spec)
 
     @property
     def spec(self) -> Composite:
@@ -250,7 +292,14 @@ class MixPolicyBase(TensorDictModuleBase):
                 f"{keys.LEARNER_ACTION!r} has shape {list(learner_action.shape)}; the batch is "
                 f"{list(batch)}, so it must be [{', '.join(map(str, batch))}, action_dim]."
             )
-        query = TeacherQuery(self.teacher, tensordict, like=learner_action)
+        if self.validate:
+            self._check_learner_action(learner_action, batch)
+        query = TeacherQuery(
+            self.teacher,
+            tensordict,
+            like=learner_action,
+            spec=self.action_spec if self.validate else None,
+        )
         if self.teacher_only:
             decision = Decision.teacher_everywhere(u_t)
             wanted = torch.ones_like(u_t, dtype=torch.bool)
@@ -264,11 +313,12 @@ class MixPolicyBase(TensorDictModuleBase):
         teacher_acts = source == keys.SOURCE_TEACHER
         teacher_action = query((teacher_acts | wanted).reshape(batch))
         holds = teacher_acts if decision.hands_back is None else teacher_acts & ~decision.hands_back
-        action = self.executed(torch.where(teacher_acts, teacher_action, learner_action), holds)
+        rows = row_mask(teacher_acts, batch, learner_action)  # [*B] for an index action
+        action = self.executed(torch.where(rows, teacher_action, learner_action), holds)
         explores = source == keys.SOURCE_EXPLORER
         if bool(explores.any()):
             chosen = explorer_actions(self, tensordict, explores, like=action)
-            action = torch.where(explores, chosen, action)
+            action = torch.where(row_mask(explores, batch, action), chosen, action)
         if self.validate:
             check_action(action, source)
         tensordict.set(keys.TEACHER_ACTION, teacher_action.clone())
@@ -283,6 +333,17 @@ class MixPolicyBase(TensorDictModuleBase):
         if decision.rule_state is not None:
             self.advance(decision.rule_state)
         return tensordict
+
+    def _check_learner_action(self, action: torch.Tensor, batch: torch.Size) -> None:
+        spec = self.action_spec
+        if self.discrete is not None:
+            self.discrete.check(action, batch, keys.LEARNER_ACTION)
+        elif spec is not None and tuple(action.shape[len(batch) :]) != tuple(spec.shape):
+            raise ValueError(
+                f"{keys.LEARNER_ACTION!r} has shape {list(action.shape)} for the batch "
+                f"{list(batch)}, but the env's action spec is {spec_text(spec)}: the learner's "
+                f"head must give {list(spec.shape)} per row."
+            )
 
     def _run_learner(self, tensordict: TensorDictBase, batch) -> None:
         with named_batch_errors("learner", self.learner, batch):

@@ -8,9 +8,11 @@ from collections.abc import Sequence
 import torch
 from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
 from torchrl_upms.contracts import LazyTeacher
+from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_text
 
 
 def select_rows(
@@ -54,6 +56,9 @@ class TeacherQuery:
         teacher: the teacher module.
         tensordict: the batch of this call (the teacher's uncertainty step already ran).
         like: a tensor shaped like the action (the learner's), for shape, dtype and device.
+        spec: the env's action spec: the teacher's actions are checked against it (their size,
+            and for a discrete spec their encoding), a ``ValueError`` naming
+            ``("teacher", "action")`` and the spec otherwise; None: no check.
 
     Examples:
         >>> import torch
@@ -68,9 +73,15 @@ class TeacherQuery:
     """
 
     def __init__(
-        self, teacher: TensorDictModuleBase, tensordict: TensorDictBase, like: torch.Tensor
+        self,
+        teacher: TensorDictModuleBase,
+        tensordict: TensorDictBase,
+        like: torch.Tensor,
+        spec: TensorSpec | None = None,
     ) -> None:
         self.teacher = teacher
+        self.spec = spec
+        self.discrete = DiscreteActions.from_spec(spec)
         self.tensordict = tensordict
         self.lazy = isinstance(teacher, LazyTeacher)
         self.actions = torch.zeros_like(like)
@@ -91,9 +102,24 @@ class TeacherQuery:
             if values is None:
                 raise KeyError(f"The teacher did not write {keys.TEACHER_ACTION!r}.")
             values = values if every else values[new]
+        target = self.actions.shape if every else self.actions[new].shape
+        if self.spec is not None:
+            self._check(values, target, int(new.sum()))
         if every:
             self.actions.copy_(values.reshape(self.actions.shape))
         else:
-            self.actions[new] = values.to(self.actions.dtype).reshape(self.actions[new].shape)
+            self.actions[new] = values.to(self.actions.dtype).reshape(target)
         self.asked = self.asked | new
         return self.actions
+
+    def _check(self, values: torch.Tensor, target: torch.Size, rows: int) -> None:
+        """The teacher's ``values`` for ``rows`` rows fit ``target`` and the action spec."""
+        if values.numel() != target.numel():
+            raise ValueError(
+                f"The teacher wrote {keys.TEACHER_ACTION!r} of shape {list(values.shape)} for "
+                f"{rows} rows, but the env's action spec is {spec_text(self.spec)} (the learner "
+                f"writes {list(self.actions.shape[len(self.asked.shape) :])} per row)."
+            )
+        if self.discrete is not None:
+            flat = values.reshape(rows, *target[len(target) - len(self.discrete.shape) :])
+            self.discrete.check(flat, (rows,), keys.TEACHER_ACTION)

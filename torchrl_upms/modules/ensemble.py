@@ -12,6 +12,7 @@ from torch import nn
 from torchrl.data import TensorSpec
 
 from torchrl_upms.checks import check_instance
+from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
 from torchrl_upms.modules.uncertainty import UncertaintyBase
 
 
@@ -29,7 +30,11 @@ class EnsembleUncertainty(UncertaintyBase):
         in_keys: the keys fed to each member, in order.
         prefix: the key prefix of the outputs.
         reduction: ``"mean"``, ``"max"`` or ``"sum"`` over action dims.
-        action_spec: optional spec of the action, exposed in :attr:`spec`.
+        action_spec: optional spec of the action, exposed in :attr:`spec`; a discrete one
+            (``Categorical``, ``OneHot``) makes the members' outputs logits over its ``n``
+            actions (a categorical learner: :mod:`~torchrl_upms.modules.uncertainty`).
+        measure: a categorical learner's uncertainty
+            (:data:`~torchrl_upms.modules.categorical_uncertainty.CATEGORICAL_MEASURES`).
 
     Examples:
         >>> import torch
@@ -52,13 +57,14 @@ class EnsembleUncertainty(UncertaintyBase):
         prefix: str = "learner",
         reduction: Literal["mean", "max", "sum"] = "mean",
         action_spec: TensorSpec | None = None,
+        measure: str = DEFAULT_MEASURE,
     ) -> None:
         modules = list(check_instance("modules", modules, (list, tuple, nn.ModuleList)))
         for i, module in enumerate(modules):
             check_instance(f"modules[{i}]", module, nn.Module)
         if len(modules) < 2:
             raise ValueError(f"An ensemble needs at least 2 modules, got {len(modules)}.")
-        super().__init__(in_keys, prefix, reduction, action_spec)
+        super().__init__(in_keys, prefix, reduction, action_spec, measure)
         self.params = TensorDict.from_modules(*modules, as_module=True)
         base = copy.deepcopy(modules[0]).to("meta")
         # Not registered as a submodule: its (meta) parameters must not reach optimizers.

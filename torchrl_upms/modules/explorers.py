@@ -15,6 +15,7 @@ from torchrl.data import Bounded, TensorSpec
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_instance, check_int, check_real
+from torchrl_upms.modules.discrete_actions import DiscreteActions, is_discrete, spec_text
 
 
 def _unbatched(spec: TensorSpec, action_ndim: int) -> TensorSpec:
@@ -87,6 +88,12 @@ class GaussianExplorer(TensorDictModuleBase):
         check_real("sigma", sigma, low=0)
         check_instance("in_key", in_key, (str, tuple))
         check_int("action_ndim", action_ndim, low=1)
+        if is_discrete(action_spec):
+            raise ValueError(
+                f"GaussianExplorer adds noise to a continuous action; the action spec is "
+                f"{spec_text(action_spec)}: use the 'sampled' explorer (the learner's own "
+                "probabilities) or 'uniform'."
+            )
         super().__init__()
         self.action_spec = _unbatched(action_spec, action_ndim)
         self.sigma = float(sigma)
@@ -106,9 +113,65 @@ class GaussianExplorer(TensorDictModuleBase):
         return tensordict
 
 
+class SampledExplorer(TensorDictModuleBase):
+    """A categorical learner's own exploration: an action drawn from its mean probabilities
+    ``("learner", "probs")`` (where a greedy learner would take the most probable one).
+
+    Args:
+        action_spec: the env's discrete action spec (``Categorical`` or ``OneHot``): the draw
+            is written in its encoding and dtype.
+        temperature: the probabilities are raised to ``1 / temperature`` and renormalised (1:
+            the learner's own; larger: flatter).
+        in_key: the probabilities ``[*B, n]``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
+        >>> explorer = SampledExplorer(OneHot(3, dtype=torch.int64))
+        >>> td = TensorDict({("learner", "probs"): torch.tensor([[0.0, 1.0, 0.0]])}, [1])
+        >>> explorer(td)["explorer", "action"].tolist()
+        [[0, 1, 0]]
+    """
+
+    out_keys = [keys.EXPLORER_ACTION]
+
+    def __init__(
+        self,
+        action_spec: TensorSpec,
+        temperature: float = 1.0,
+        *,
+        in_key: NestedKey = keys.LEARNER_PROBS,
+    ) -> None:
+        check_instance("action_spec", action_spec, TensorSpec)
+        check_real("temperature", temperature, low=0, low_open=True)
+        check_instance("in_key", in_key, (str, tuple))
+        if not is_discrete(action_spec):
+            raise ValueError(
+                f"SampledExplorer draws from a categorical learner's probabilities; the action "
+                f"spec is {spec_text(action_spec)}: use 'gaussian' or 'uniform'."
+            )
+        super().__init__()
+        self.actions = DiscreteActions(action_spec)
+        self.temperature = float(temperature)
+        self.in_key = in_key
+        self.in_keys = [in_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Writes ``("explorer", "action")``: one draw per row from ``in_key``'s probabilities."""
+        probs = tensordict.get(self.in_key)
+        if self.temperature != 1.0:
+            probs = probs.clamp_min(0).pow(1.0 / self.temperature)
+        flat = probs.reshape(-1, probs.shape[-1])
+        index = torch.multinomial(flat, 1).reshape(probs.shape[:-1])
+        tensordict.set(keys.EXPLORER_ACTION, self.actions.encode(index))
+        return tensordict
+
+
 EXPLORERS: dict[str, Callable[[TensorSpec], TensorDictModuleBase]] = {
     "uniform": UniformExplorer,
     "gaussian": GaussianExplorer,
+    "sampled": SampledExplorer,
 }
 
 

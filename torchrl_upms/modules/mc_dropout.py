@@ -13,6 +13,7 @@ from torchrl.data import TensorSpec
 
 from torchrl_upms._utils.compat import is_batch_or_instance_norm, is_dropout
 from torchrl_upms.checks import check_bool, check_instance, check_int
+from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
 from torchrl_upms.modules.uncertainty import UncertaintyBase
 
 CHUNK_ELEMENTS = 1 << 20  # 4 MiB of float32 input per chunk of the expanded batch
@@ -93,7 +94,11 @@ class MCDropoutUncertainty(UncertaintyBase):
         prefix: the key prefix of the outputs.
         reduction: ``"mean"`` (the paper), ``"max"`` or ``"sum"`` over action dims.
         trunk: an optional deterministic feature extractor run once per row.
-        action_spec: optional spec of the action, exposed in :attr:`spec`.
+        action_spec: optional spec of the action, exposed in :attr:`spec`; a discrete one
+            (``Categorical``, ``OneHot``) makes ``module``'s outputs logits over its ``n``
+            actions (a categorical learner: :mod:`~torchrl_upms.modules.uncertainty`).
+        measure: a categorical learner's uncertainty
+            (:data:`~torchrl_upms.modules.categorical_uncertainty.CATEGORICAL_MEASURES`).
         require_dropout: raise a ``ValueError`` when ``module`` has no dropout with ``p > 0``
             (every sample would be the same, ``U_L = 0`` forever); False allows it on purpose.
         chunk_elements: the most input elements of the expanded batch per forward of the
@@ -126,6 +131,7 @@ class MCDropoutUncertainty(UncertaintyBase):
         trunk: nn.Module | None = None,
         action_spec: TensorSpec | None = None,
         require_dropout: bool = True,
+        measure: str = DEFAULT_MEASURE,
         chunk_elements: int | None = CHUNK_ELEMENTS,
     ) -> None:
         check_instance("module", module, nn.Module)
@@ -142,7 +148,7 @@ class MCDropoutUncertainty(UncertaintyBase):
                 "(e.g. models.mlp_head(..., dropout=0.1)), use EnsembleUncertainty, or pass "
                 "require_dropout=False for a deterministic learner (U_L = 0) on purpose."
             )
-        super().__init__(in_keys, prefix, reduction, action_spec)
+        super().__init__(in_keys, prefix, reduction, action_spec, measure)
         self.module = module
         self.trunk = trunk
         self.num_samples = int(num_samples)

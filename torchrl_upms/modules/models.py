@@ -13,9 +13,12 @@ from typing import Any, Literal, cast
 import torch
 from tensordict import NestedKey
 from torch import nn
+from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_choice, check_instance, check_int, check_real, check_size
+from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
+from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_text
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
@@ -117,8 +120,28 @@ def check_learner_args(num_samples, dropout, action_dim, in_key) -> None:
     """The factories' shared arguments, each named when wrong."""
     check_int("num_samples", num_samples, low=1)
     check_real("dropout", dropout, low=0, high=1, high_open=True)
-    check_int("action_dim", action_dim, low=1)
+    check_int("action_dim", action_dim, low=1, optional=True)
     check_instance("in_key", in_key, (str, tuple))
+
+
+def head_width(action_dim: int | None, action_spec: TensorSpec | None) -> int:
+    """The learner head's outputs: ``n`` logits for a discrete ``action_spec``, else the
+    action's size (``action_dim``, or the spec's last dim, or 2 for ``(v, omega)``); a
+    ``ValueError`` naming both when ``action_dim`` contradicts the spec."""
+    check_instance("action_spec", action_spec, TensorSpec, optional=True)
+    discrete = DiscreteActions.from_spec(action_spec)
+    if discrete is not None:
+        width, what = discrete.n, "logits"
+    elif action_spec is not None:
+        width, what = int(action_spec.shape[-1]) if action_spec.shape else 1, "action dims"
+    else:
+        return 2 if action_dim is None else int(action_dim)
+    if action_dim is not None and action_dim != width:
+        raise ValueError(
+            f"action_dim={action_dim} contradicts action_spec {spec_text(action_spec)} "
+            f"({width} {what}): give one of them."
+        )
+    return width
 
 
 def make_camera_learner(
@@ -127,8 +150,10 @@ def make_camera_learner(
     num_samples: int = 25,
     dropout: float = 0.1,
     mc: Literal["head", "full"] = "head",
-    action_dim: int = 2,
+    action_dim: int | None = None,
     in_key: NestedKey = keys.PIXELS,
+    action_spec: TensorSpec | None = None,
+    measure: str = DEFAULT_MEASURE,
 ) -> MCDropoutUncertainty:
     """The authors' kind of CNN learner with MC dropout (188k parameters at 60x80).
 
@@ -141,8 +166,12 @@ def make_camera_learner(
             the residual block (the authors' setting): every sample runs the residual block and
             the head; the stem before the first dropout (standardise, conv, pool) runs once
             per image, as it gives every sample the same value.
-        action_dim: the size of the action (``(v, omega)``: 2).
+        action_dim: the size of the action (default: the spec's, else 2 for ``(v, omega)``).
         in_key: where the images are.
+        action_spec: the env's action spec; a discrete one (``Categorical``, ``OneHot``) gives
+            a categorical learner (a logits head; its action in the spec's encoding).
+        measure: a categorical learner's uncertainty (mutual information by default:
+            :mod:`~torchrl_upms.modules.categorical_uncertainty`).
 
     Examples:
         >>> import torch
@@ -158,12 +187,14 @@ def make_camera_learner(
     check_choice("mc", mc, MC_MODES)
     check_size("camera_size", camera_size, low=8)
     check_learner_args(num_samples, dropout, action_dim, in_key)
+    width = head_width(action_dim, action_spec)
     trunk = LaneCNNTrunk(dropout=dropout if mc == "full" else 0.0)
     with torch.no_grad():
         features = trunk(torch.zeros(1, *camera_size, 3)).shape[-1]
-    head = mlp_head(features, (64, 32), action_dim, dropout)
+    head = mlp_head(features, (64, 32), width, dropout)
     # dropout=0 asked for: U_L = 0 on purpose
     deterministic: dict[str, Any] = {"require_dropout": dropout > 0}
+    deterministic.update(action_spec=action_spec, measure=measure)
     if mc == "head":
         return MCDropoutUncertainty(
             head, num_samples, in_keys=[in_key], trunk=trunk, **deterministic
@@ -177,25 +208,54 @@ def make_camera_learner(
 def make_state_learner(
     obs_dim: int,
     *,
-    action_dim: int = 2,
+    action_dim: int | None = None,
     hidden: Sequence[int] = (64, 64),
     num_samples: int = 25,
     dropout: float = 0.1,
     in_key: NestedKey = keys.OBSERVATION,
+    action_spec: TensorSpec | None = None,
+    measure: str = DEFAULT_MEASURE,
 ) -> MCDropoutUncertainty:
     """An MLP learner with MC dropout for vector observations.
+
+    Args:
+        obs_dim: the observation's size.
+        action_dim: the action's size (default: the spec's, else 2 for ``(v, omega)``).
+        hidden: the hidden layers' widths.
+        num_samples: MC dropout samples.
+        dropout: the drop probability after each hidden layer.
+        in_key: where the observation is.
+        action_spec: the env's action spec; a discrete one (``Categorical``, ``OneHot``) gives
+            a categorical learner: ``n`` logits, its action the most probable one in the spec's
+            encoding, ``U_L`` the samples' mutual information (``measure``, in ``[0, log n]``).
+        measure: a categorical learner's uncertainty
+            (:mod:`~torchrl_upms.modules.categorical_uncertainty`).
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
+        >>> from torchrl.data import OneHot
         >>> learner = make_state_learner(7)
         >>> learner(TensorDict({"observation": torch.randn(3, 7)}, [3]))["learner", "action"].shape
         torch.Size([3, 2])
+        >>> categorical = make_state_learner(8, action_spec=OneHot(4, dtype=torch.int64))
+        >>> td = categorical(TensorDict({"observation": torch.randn(3, 8)}, [3]))
+        >>> td["learner", "action"].dtype, td["learner", "action"].sum(-1).tolist()
+        (torch.int64, [1, 1, 1])
+        >>> bool((td["learner", "uncertainty"] <= torch.log(torch.tensor(4.0))).all())
+        True
     """
     check_int("obs_dim", obs_dim, low=1)
     check_instance("hidden", hidden, (list, tuple))
     for i, width in enumerate(hidden):
         check_int(f"hidden[{i}]", width, low=1)
     check_learner_args(num_samples, dropout, action_dim, in_key)
-    head = mlp_head(obs_dim, hidden, action_dim, dropout)
-    return MCDropoutUncertainty(head, num_samples, in_keys=[in_key], require_dropout=dropout > 0)
+    head = mlp_head(obs_dim, hidden, head_width(action_dim, action_spec), dropout)
+    return MCDropoutUncertainty(
+        head,
+        num_samples,
+        in_keys=[in_key],
+        require_dropout=dropout > 0,
+        action_spec=action_spec,
+        measure=measure,
+    )

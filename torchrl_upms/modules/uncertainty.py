@@ -12,6 +12,18 @@ batched forward, and write under ``prefix`` (``"learner"`` by default):
 
 The variance is the population variance over samples (``correction=0``).
 
+Given a discrete ``action_spec`` (``Categorical`` or ``OneHot``), the samples are logits over
+the ``n`` actions and the estimator is a categorical learner: it writes
+
+* ``(prefix, "action")``: the most probable action of the samples' mean probabilities, in the
+  spec's own encoding and dtype (an index or a one-hot vector; greedy, in eval mode too);
+* ``(prefix, "probs")``: those mean probabilities ``[*B, n]``;
+* ``(prefix, "uncertainty")``: ``measure`` of the samples
+  (:mod:`~torchrl_upms.modules.categorical_uncertainty`: mutual information by default, in
+  ``[0, log n]``).
+
+A NaN logit is refused with a ``ValueError`` naming the key and the spec.
+
 The learner contract: any module writing ``("learner", "action")`` and
 ``("learner", "uncertainty")`` (``[*B, 1]``, ``>= 0``) on every row can be mixed; a
 ``predict(*inputs)`` method (both estimators here have one) is what the trainer fits.
@@ -26,7 +38,14 @@ from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, TensorSpec
 
+from torchrl_upms import keys
 from torchrl_upms.checks import check_choice, check_instance
+from torchrl_upms.modules.categorical_uncertainty import (
+    CATEGORICAL_MEASURES,
+    DEFAULT_MEASURE,
+    categorical_summary,
+)
+from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_text
 
 REDUCTIONS = ("mean", "max", "sum")
 
@@ -48,8 +67,10 @@ class UncertaintyBase(TensorDictModuleBase):
         prefix: str,
         reduction: str,
         action_spec: TensorSpec | None,
+        measure: str = DEFAULT_MEASURE,
     ) -> None:
         check_choice("reduction", reduction, REDUCTIONS)
+        check_choice("measure", measure, CATEGORICAL_MEASURES)
         check_instance("in_keys", in_keys, (str, list, tuple))
         check_instance("prefix", prefix, str)
         check_instance("action_spec", action_spec, TensorSpec, optional=True)
@@ -61,7 +82,14 @@ class UncertaintyBase(TensorDictModuleBase):
         self.action_key = (prefix, "action")
         self.variance_key = (prefix, "variance")
         self.uncertainty_key = (prefix, "uncertainty")
-        self.out_keys = [self.action_key, self.uncertainty_key, self.variance_key]
+        # A discrete spec: a categorical learner (logits samples), see the module docstring.
+        self.discrete = DiscreteActions.from_spec(action_spec)
+        self.measure = measure
+        self.probs_key = (prefix, keys.LEARNER_PROBS[-1])
+        if self.discrete is None:
+            self.out_keys = [self.action_key, self.uncertainty_key, self.variance_key]
+        else:
+            self.out_keys = [self.action_key, self.uncertainty_key, self.probs_key]
         spec = Composite()
         if action_spec is not None:
             spec[self.action_key] = action_spec.clone()
@@ -87,11 +115,34 @@ class UncertaintyBase(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Writes the mean of :meth:`samples` (the action), their per-dim variance and its reduction
-        (the uncertainty ``[*B, 1]``) under the module's prefix."""
+        (the uncertainty ``[*B, 1]``) under the module's prefix; for a categorical learner the
+        most probable action, the mean probabilities and ``measure`` (module docstring)."""
         samples = self.samples(tensordict)
+        if self.discrete is not None:
+            return self._write_categorical(tensordict, samples)
         mean = samples.mean(0)
         variance = samples.var(0, correction=0) if samples.shape[0] > 1 else torch.zeros_like(mean)
         tensordict.set(self.action_key, mean)
         tensordict.set(self.variance_key, variance)
         tensordict.set(self.uncertainty_key, _reduce(variance, self.reduction))
+        return tensordict
+
+    def _write_categorical(self, tensordict: TensorDictBase, logits: torch.Tensor):
+        discrete = self.discrete
+        assert discrete is not None
+        if logits.shape[-1] != discrete.n:
+            raise ValueError(
+                f"{type(self).__name__} wrote logits of width {logits.shape[-1]} for "
+                f"{self.action_key!r}, but the action spec is {spec_text(discrete.spec)}: the "
+                f"head must have {discrete.n} outputs."
+            )
+        if bool(torch.isnan(logits).any()):
+            raise ValueError(
+                f"{type(self).__name__}'s logits for {self.action_key!r} hold NaN (action spec "
+                f"{spec_text(discrete.spec)}): the network diverged or its input is NaN."
+            )
+        probs, uncertainty = categorical_summary(logits, self.measure)
+        tensordict.set(self.action_key, discrete.encode(probs.argmax(-1)))
+        tensordict.set(self.probs_key, probs)
+        tensordict.set(self.uncertainty_key, uncertainty)
         return tensordict

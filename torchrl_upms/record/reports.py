@@ -157,10 +157,30 @@ CSV_COLUMNS = (
 
 
 EXTRA_PREFIXES = ("fleet_", "test_", "conformal_")  # written after CSV_COLUMNS where rows have them
+# The env's own episodes within a training episode and an evaluation (the tally's and
+# evaluate()'s): written after CSV_COLUMNS where any row's env ended an episode (an env that
+# never ends one, as the lane env, has only cut episodes whose return is "reward").
+EPISODE_COLUMNS = (
+    "episodes",
+    "episode_return",
+    "cut_episodes",
+    "cut_return",
+    "success_rate",
+    "eval_episodes",
+    "eval_episode_return",
+    "eval_cut_episodes",
+    "eval_cut_return",
+    "eval_success_rate",
+)
+
+
+def _ended_episodes(rows: list[dict]) -> bool:
+    return any((r.get("episodes") or 0) + (r.get("eval_episodes") or 0) > 0 for r in rows)
 
 
 def write_metrics_csv(rows: Iterable[dict], path: str | Path) -> Path:
-    """Writes one row per (algorithm, seed, episode) with :data:`CSV_COLUMNS`, then a fleet
+    """Writes one row per (algorithm, seed, episode) with :data:`CSV_COLUMNS`, then the env's
+    own episodes (:data:`EPISODE_COLUMNS`, where any row's env ended one), then a fleet
     run's metrics (``fleet_*``, :mod:`~torchrl_upms.fleet.metrics`), a protocol's test scores
     (``test_*``, e.g. MetaDrive's test maps) and a calibrated interval's coverage
     (``conformal_*``, :mod:`~torchrl_upms.mixing.quantile_tracking`) where the rows have them.
@@ -179,9 +199,11 @@ def write_metrics_csv(rows: Iterable[dict], path: str | Path) -> Path:
     extra = [
         k for k in dict.fromkeys(k for r in rows for k in r) if str(k).startswith(EXTRA_PREFIXES)
     ]
+    episodes = list(EPISODE_COLUMNS) if _ended_episodes(rows) else []
     path = Path(path)
     with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=[*CSV_COLUMNS, *extra], extrasaction="ignore")
+        fields = [*CSV_COLUMNS, *episodes, *extra]
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
     return path

@@ -28,6 +28,7 @@ from torchrl_upms import keys
 from torchrl_upms._utils.compat import storage_tensordict
 from torchrl_upms.config import STORAGES
 from torchrl_upms.contracts import IntermittentTeacher
+from torchrl_upms.modules.discrete_actions import row_mask
 
 TEACHER_LABEL_RULES = ("queried", "acting")
 # A fresh sampler's state (no order drawn), from its public state_dict(): loading it makes the
@@ -179,16 +180,18 @@ class AggregatedDataset:
         if missing:
             raise KeyError(f"The batch lacks the observation keys {missing}.")
         picked = flat[keep]
-        label = torch.where(
-            teacher_rows[keep].unsqueeze(-1),
-            picked.get(keys.TEACHER_ACTION),
-            picked.get(keys.LEARNER_ACTION),
-        )
         n = int(keep.sum())
+        learner_label = picked.get(keys.LEARNER_ACTION)
+        label = torch.where(
+            row_mask(teacher_rows[keep], (n,), learner_label),
+            picked.get(keys.TEACHER_ACTION),
+            learner_label,
+        )
         out = TensorDict(
             {k: picked.get(k) for k in self.obs_keys}, batch_size=[n], device=flat.device
         )
-        out.set(keys.LABEL, label.detach().float())
+        # float labels as float32; a discrete action keeps the env's encoding and dtype
+        out.set(keys.LABEL, label.detach().float() if label.is_floating_point() else label.detach())
         out.set(keys.LABEL_SOURCE, (~teacher_rows[keep]).long().unsqueeze(-1))
         out.set(keys.EPISODE, torch.full((n, 1), int(episode), dtype=torch.long))
         return out

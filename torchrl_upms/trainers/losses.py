@@ -24,13 +24,24 @@ from torchrl_upms.contracts import TrainableLearner
 
 
 class ImitationLoss(LossModule):
-    """Mean squared error between the learner's training prediction and the label.
+    """Mean squared error between the learner's training prediction and the label; for a
+    categorical learner (one built with a discrete ``action_spec``: its ``discrete``
+    attribute) the cross-entropy of its logits to the label's class.
 
     The prediction is ``learner.predict(*inputs)`` for a
     :class:`~torchrl_upms.contracts.TrainableLearner` (one stochastic pass of an MC-dropout
     learner ``[B, A]``, or every ensemble member ``[K, B, A]``), else the learner's mean action.
     An ensemble's ``[K, B, A]`` is compared with the label ``[B, A]`` expanded to ``[K, B, A]``:
     every member fits every row.
+
+    A categorical learner's prediction is one stochastic pass of logits ``[B, n]`` (or
+    ``[K, B, n]``); the label holds the env's encoding (an index or a one-hot vector) and is
+    turned into its class. This is ours rather than torchrl's ``BCLoss(loss_function=
+    "cross_entropy")`` because that loss reads the prediction from the key it reads the label
+    from, takes class indices only (not the one-hot labels of a ``OneHot`` spec), runs the
+    module's forward (for an MC-dropout learner the mean over every sample, not one stochastic
+    pass of logits) and does not broadcast an ensemble's ``[K, B, n]``; the value is the same
+    ``F.cross_entropy`` (``tests/test_discrete_actions.py`` compares the two on a plain actor).
 
     Args:
         learner: the module trained (its parameters are used as they are: the optimizer owns
@@ -76,10 +87,35 @@ class ImitationLoss(LossModule):
 
     def forward(self, batch: TensorDictBase) -> TensorDictBase:
         """The mean squared error of :meth:`prediction` to the label (every member's, for an
-        ensemble), as ``"loss_imitation"``."""
+        ensemble), or a categorical learner's cross-entropy, as ``"loss_imitation"``."""
         pred = self.prediction(batch)
-        label = batch.get(self.tensor_keys.label).to(pred)
+        label = batch.get(self.tensor_keys.label)
+        discrete = getattr(self.learner, "discrete", None)
+        if discrete is not None or not label.is_floating_point():
+            return self._cross_entropy(pred, label, discrete, batch)
+        label = label.to(pred)
         if pred.dim() == label.dim() + 1:  # an ensemble: one prediction per member
             label = label.expand_as(pred)
         loss = (pred - label).pow(2).mean()
+        return TensorDict({"loss_imitation": loss}, batch_size=[])
+
+    def _cross_entropy(self, logits, label, discrete, batch) -> TensorDictBase:
+        key = self.tensor_keys.label
+        if discrete is None:
+            raise ValueError(
+                f"{key!r} holds {label.dtype} labels (a discrete action), but the learner "
+                f"({type(self.learner).__name__}) is not categorical: build it with the env's "
+                "discrete action_spec (make_state_learner(obs_dim, action_spec=env.action_spec))."
+            )
+        if label.is_floating_point():
+            raise ValueError(
+                f"{key!r} holds float labels, but the learner is categorical ({discrete!r}): "
+                "the labels must be the env's discrete actions."
+            )
+        discrete.check(label, batch.batch_size, key)
+        target = discrete.index(label, batch_ndim=len(batch.batch_size))
+        if logits.dim() == target.dim() + 2:  # an ensemble: [K, B, n]
+            target = target.expand(logits.shape[:-1])
+        n = logits.shape[-1]
+        loss = torch.nn.functional.cross_entropy(logits.reshape(-1, n), target.reshape(-1))
         return TensorDict({"loss_imitation": loss}, batch_size=[])
