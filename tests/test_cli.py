@@ -363,7 +363,13 @@ class TestExportCommand:
         err = cli_error(capsys, *args)
         assert f"--out {out} is not empty; pass --overwrite to replace it" in err
         assert (out / "keep.txt").read_text() == "mine"  # left as it was
-        main([*args, "--overwrite"])
+        err = cli_error(capsys, *args, "--overwrite")  # not a previous export: refused
+        assert "is not an export (it has no .torchrl_upms_export.json)" in err
+        assert [p.name for p in out.iterdir()] == ["keep.txt"]
+        (out / "keep.txt").unlink()
+        main(args)
+        (out / "keep.txt").write_text("stale")
+        main([*args, "--overwrite"])  # a previous export: replaced
         assert not (out / "keep.txt").exists() and (out / "meta" / "info.json").is_file()
 
     @pytest.mark.parametrize(

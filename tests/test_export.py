@@ -255,8 +255,13 @@ class TestBadInput:
         with pytest.raises(FileExistsError, match="overwrite=True"):
             export(runs["state"], tmp_path / "out")
         assert (tmp_path / "out" / "mine.txt").read_text() == "keep"
-        export(runs["state"], tmp_path / "out", overwrite=True)
-        assert not (tmp_path / "out" / "mine.txt").exists()
+        with pytest.raises(FileExistsError, match="not an export"):  # not a previous export
+            export(runs["state"], tmp_path / "out", overwrite=True)
+        assert (tmp_path / "out" / "mine.txt").read_text() == "keep"
+        export(runs["state"], tmp_path / "lr")
+        (tmp_path / "lr" / "mine.txt").write_text("stale")
+        export(runs["state"], tmp_path / "lr", overwrite=True)  # a previous export: replaced
+        assert not (tmp_path / "lr" / "mine.txt").exists()
 
     @pytest.mark.parametrize("how", ["truncate", "missing-file", "missing-record"])
     def test_a_damaged_record_names_the_file(self, runs, tmp_path, how):

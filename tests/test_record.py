@@ -53,7 +53,8 @@ def full(tmp_path_factory):
 
 def assert_same_record(a: Path, b: Path) -> None:
     ra, rb = load_record(a), load_record(b)
-    assert len(ra) == len(rb) and ra.meta == rb.meta
+    assert len(ra) == len(rb) and ra.meta.pop("run_id") != rb.meta.pop("run_id")  # two runs
+    assert ra.meta == rb.meta  # every committed append's rows and checksums alike
     sa, sb = ra.steps(), rb.steps()
     assert set(sa.keys(True, True)) == set(sb.keys(True, True))
     for key in sa.keys(True, True):

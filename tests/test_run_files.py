@@ -1,4 +1,4 @@
-"""Every run with a checkpoint_dir leaves config.json (when it is made) and its final
+"""Every run with a checkpoint_dir leaves config.json (when it starts) and its final
 learner.pt (when train returns), from Python as from the recipes; load_learner gives the
 trained net back, bit-equal on the evaluation starts."""
 
@@ -28,15 +28,20 @@ def trainer(run_dir, algorithm="upms-ne", **kw):
 
 class TestRunFiles:
     @pytest.mark.parametrize("algorithm", ["upms-ne", "hg-dagger"])
-    def test_config_written_when_made(self, tmp_path, algorithm):
+    def test_config_written_when_the_run_starts(self, tmp_path, algorithm):
         t = trainer(tmp_path / "run", algorithm, seed=3)
-        settings = json.loads((tmp_path / "run" / "config.json").read_text())
+        assert not (tmp_path / "run").exists()  # made: nothing written before train()
+        config = tmp_path / "run" / "config.json"
+        seen = []  # config.json as episode 0's training phase finds it
+        t.register_training_hook(lambda done, total: seen.append(json.loads(config.read_text())))
+        t.train()
+        t.close()
+        settings = seen[0]
         assert settings["algorithm"]["name"] == algorithm
         assert settings["trainer"]["seed"] == 3 and settings["trainer"]["episodes"] == 2
         assert settings["backend"]["backend"] == "direct"
         assert {"torch", "torchrl", "tensordict", "python"} <= set(settings["versions"])
-        assert not (tmp_path / "run" / "learner.pt").exists()  # not trained yet
-        t.close()
+        assert settings["run_id"] == t.run_id and len(t.run_id) == 32
 
     def test_final_learner_bit_equal_on_the_eval_starts(self, tmp_path):
         t = trainer(tmp_path / "run")

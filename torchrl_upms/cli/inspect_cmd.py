@@ -18,6 +18,9 @@ from pathlib import Path
 from torchrl_upms.cli import inspect_trajectory
 from torchrl_upms.cli.flag_types import EXISTING_PATH
 from torchrl_upms.cli.flags import command_parser
+from torchrl_upms.data.record import load_record, record_dir
+from torchrl_upms.data.run_check import check_run
+from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
 from torchrl_upms.trainers.run_files import read_run_config
 
 # (metrics.csv column, table header); the steps of who drove first.
@@ -70,6 +73,17 @@ def table(rows: list[dict]) -> str:
     return "\n".join([*lines, "| " + " | ".join(totals) + " |"])
 
 
+def check_record(parser: argparse.ArgumentParser, run_dir: Path) -> None:
+    """A run's record, where it has one, checked whole (its checksums, its run id, its counts
+    against the run's own): ``parser.error`` (exit 2, the file named) otherwise."""
+    if not (record_dir(run_dir) / "meta.json").is_file():
+        return  # no record: the table needs none, --trajectory names the missing file
+    try:
+        check_run(load_record(run_dir))
+    except (FileNotFoundError, ValueError, CorruptCheckpointError) as err:
+        parser.error(f"--run {run_dir}: {err}")
+
+
 def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's parser."""
     parser = command_parser(
@@ -87,6 +101,7 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
     parser = make_parser(prog)
     args = parser.parse_args(argv)
     inspect_trajectory.check_flags(parser, args)
+    check_record(parser, Path(args.run))
     if args.trajectory is not None:
         inspect_trajectory.main(parser, args)
         return

@@ -11,6 +11,7 @@ from its flags; :func:`train_recipe` builds and runs it.
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -19,13 +20,19 @@ from typing import Any
 import torch
 from torchrl.envs import EnvBase
 
+from torchrl_upms._utils.locks import FolderLockedError, hold_lock
 from torchrl_upms.cli.flags import demonstrations_from_flags, from_flags
 from torchrl_upms.config import BackendConfig, TrainerConfig
+from torchrl_upms.record.record_checksums import RecordDamagedError
 from torchrl_upms.record.reports import write_metrics_csv
-from torchrl_upms.trainers.run_files import run_config, write_run_config
+from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
+from torchrl_upms.trainers.run_binding import RunMismatchError
+from torchrl_upms.trainers.run_files import CONFIG_FILE, run_config
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 RUNS = "checkpoints"  # OUT/checkpoints/<run>/
+# A run refused before it starts: exit 2, the message naming the file.
+REFUSED = (FolderLockedError, RunMismatchError, RecordDamagedError, CorruptCheckpointError)
 
 
 def run_folder(out: str | Path, run: str) -> Path:
@@ -122,8 +129,10 @@ def start_run(
     env: Mapping[str, Any],
     evaluation: Mapping[str, Any],
 ) -> Path:
-    """Writes the run's ``config.json`` (the trainer's settings, the recipes, the flags)."""
-    settings = run_config(
+    """Gives the trainer the run's ``config.json`` settings (its own, the recipes, the flags):
+    :meth:`~torchrl_upms.trainers.trainer.InteractiveTrainer.train` writes them once a resume
+    is checked; the file's path."""
+    trainer.run_settings = run_config(
         algorithm=trainer.algorithm,
         config=trainer.config,
         backend=trainer.backend,
@@ -133,7 +142,7 @@ def start_run(
         flags=vars(args),
         command=[Path(sys.argv[0]).name, *sys.argv[1:]],
     )
-    return write_run_config(run_dir, settings)
+    return Path(run_dir) / CONFIG_FILE
 
 
 def train_run(
@@ -148,14 +157,23 @@ def train_run(
     resume: bool = False,
     made: Sequence[EnvBase] = (),
 ) -> list[dict]:
-    """Runs ``trainer`` as a recipe does: ``config.json`` first (:func:`start_run`), the
+    """Runs ``trainer`` as a recipe does: under the run folder's lock, the old run removed whole
+    first with ``--replace``, ``config.json``'s settings given (:func:`start_run`), the
     teaching session attached (a person's ESC stops the run; training shows in the view), the
     trainer, the session and the envs ``made`` for this run (instances the trainer does not
-    close) closed whatever happens; the run's rows."""
-    start_run(run_dir, trainer, args, learner=learner, env=env, evaluation=evaluation)
-    teaching.attach(trainer)
+    close) closed whatever happens; the run's rows. A run refused before it starts (another
+    writer holds the folder; a resumed checkpoint or record of another run, or damaged) exits
+    with status 2, the file named, the folder as it was."""
     try:
-        return trainer.train(resume=resume)
+        with hold_lock(run_dir, f"The run folder {run_dir}"):
+            if getattr(args, "replace", False) and run_dir.is_dir():
+                shutil.rmtree(run_dir)  # the old run whole: nothing of it mixes with this one
+            start_run(run_dir, trainer, args, learner=learner, env=env, evaluation=evaluation)
+            teaching.attach(trainer)
+            return trainer.train(resume=resume)
+    except REFUSED as err:
+        print(f"{Path(sys.argv[0]).name}: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     finally:
         trainer.close()
         teaching.finish_run()

@@ -32,6 +32,7 @@ from torchrl_upms.cli.flags import (
     add_output_flags,
     from_flags,
 )
+from torchrl_upms.cli.run_checks import add_run_flags
 from torchrl_upms.config import BackendConfig
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.input import InputDevice, ScriptedInput
@@ -89,6 +90,7 @@ def add_recipe_flags(
     add_teacher_flags(parser)  # --teacher script|human|simulated-human and their flags
     add_demonstration_flags(parser)  # --demos PATH and how its rows are read
     add_output_flags(parser, progress=progress)  # --no-progress, --verbose
+    add_run_flags(parser)  # --replace
     parser.set_defaults(**(defaults or {}))
 
 

@@ -17,7 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_upms.data.record import load_record
+from torchrl_upms.data.run_check import check_run
 from torchrl_upms.data.target import exporting
+from torchrl_upms.trainers.run_binding import RUN_ID
 
 FORMATS = ("lerobot", "minari")
 
@@ -44,24 +46,39 @@ def export(
             Minari.
 
     Written beside ``out`` and renamed into place at the end: a failed or killed export
-    leaves ``out`` as it was.
+    leaves ``out`` as it was. Before anything is written the record is checked: its
+    checksums, and in a run's folder its run id and its counts against the run's own
+    (:mod:`~torchrl_upms.data.run_check`); ``out`` may be neither the run, nor inside it, nor
+    hold it, and ``overwrite`` replaces only a previous export (:mod:`~torchrl_upms.data.target`).
 
     Raises:
-        ValueError: an unknown format; a damaged record (the file named).
+        ValueError: an unknown format; a damaged record, or another run's (the file named,
+            :class:`~torchrl_upms.trainers.run_binding.RunMismatchError`); ``out`` is or
+            holds the source, or lies inside it.
         FileNotFoundError: no record at ``run_dir`` (the missing file named).
-        FileExistsError: ``out`` is not empty and ``overwrite`` is False.
+        FileExistsError: ``out`` is not empty and ``overwrite`` is False, or is not a
+            previous export.
+        FolderLockedError: another export to ``out`` is being written.
     """
     if format not in FORMATS:
         raise ValueError(f"Unknown export format {format!r}; the formats are {FORMATS}.")
-    record = load_record(run_dir)
+    record = load_record(run_dir)  # every committed row against its checksum
+    check_run(record)  # the run's record: its id, and its counts, episode by episode
+    source = record.path.parent if record.path.name == "record" else record.path
     out = Path(out)
-    with exporting(out, overwrite=overwrite) as tmp:
+    marker = {"format": format, RUN_ID: record.meta.get(RUN_ID), "frames": len(record)}
+    with exporting(out, overwrite=overwrite, source=source, marker=marker) as tmp:
         if format == "lerobot":
             from torchrl_upms.data.export_lerobot import write_lerobot
 
-            write_lerobot(record, tmp, **options)
+            written = write_lerobot(record, tmp, **options)
         else:
             from torchrl_upms.data.export_minari import write_minari
 
-            write_minari(record, tmp, **options)
+            written = write_minari(record, tmp, **options)
+        if written != len(record):  # before the dataset is published
+            raise RuntimeError(
+                f"The {format} export of {record.path} wrote {written} frames, the record "
+                f"holds {len(record)}: not published."
+            )
     return out

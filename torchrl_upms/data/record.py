@@ -43,6 +43,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.record.episodes import FORMAT, META, ROWS_DIR, check_rows_files
+from torchrl_upms.record.record_checksums import verify_appends
 
 
 def record_dir(path: str | Path) -> Path:
@@ -124,7 +125,9 @@ def load_record(path: str | Path) -> Record:
 
     Raises:
         FileNotFoundError: ``meta.json`` or a rows file is missing (named).
-        ValueError: a file is truncated or damaged (named), or ``meta.json`` is not a record's.
+        ValueError: a file is truncated or damaged (named), or ``meta.json`` is not a record's;
+            :class:`~torchrl_upms.record.record_checksums.RecordDamagedError` where a
+            committed row differs from its checksum, or the row count from the appends.
     """
     path = record_dir(path)
     meta_file = path / META
@@ -138,6 +141,7 @@ def load_record(path: str | Path) -> Record:
         raise ValueError(f"{meta_file} is not an episode record's (format {meta.get('format')}).")
     folder = path / ROWS_DIR
     if int(meta["rows"]) == 0:
+        verify_appends(None, meta, path)
         return Record(path, meta, TensorDict({}, batch_size=[0]))
     check_rows_files(folder)
     rows = TensorDict.load_memmap(folder)
@@ -145,4 +149,5 @@ def load_record(path: str | Path) -> Record:
         raise ValueError(
             f"{meta_file} counts {meta['rows']} rows but {folder} holds {rows.shape[0]}."
         )
+    verify_appends(rows, meta, path)  # every committed row against its checksum
     return Record(path, meta, rows)

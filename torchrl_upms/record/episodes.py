@@ -40,7 +40,6 @@ Examples:
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 from pathlib import Path
@@ -51,11 +50,17 @@ from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.data import TensorStorage
 
 from torchrl_upms import keys
+from torchrl_upms.record.record_checksums import (
+    APPENDS,
+    META,
+    append_entry,
+    check_rows_files,
+    verify_appends,
+)
 
 ROWS_DIR = "rows"
-META = "meta.json"
 FORMAT = "torchrl_upms.record"
-VERSION = 1
+VERSION = 2  # 2: meta.json holds the checksums of every committed append
 # Not recorded: torchrl's collector counters.
 SKIPPED = ("collector",)
 # Outcomes of the step: recorded on every row (the other "next" keys found at the root too are
@@ -104,29 +109,6 @@ def write_json(path: Path, value: dict) -> None:
     os.replace(tmp, path)
 
 
-def check_rows_files(folder: Path) -> None:
-    """Raises if a ``.memmap`` file of the memory-mapped TensorDict in ``folder`` is missing or
-    of the wrong size (naming it): TensorDict's loader would silently zero-fill it."""
-    folder = Path(folder)
-    if not (folder / META).is_file():
-        raise FileNotFoundError(f"The record's rows are missing: no {folder / META}.")
-    for meta_file in sorted(folder.rglob(META)):
-        entries = json.loads(meta_file.read_text())
-        for name, entry in entries.items():
-            if not isinstance(entry, dict) or "dtype" not in entry:
-                continue
-            file = meta_file.parent / f"{name}.memmap"
-            itemsize = torch.empty((), dtype=getattr(torch, entry["dtype"].split(".")[-1]))
-            expected = math.prod(entry["shape"]) * itemsize.element_size()
-            if not file.is_file():
-                raise FileNotFoundError(f"The record file {file} is missing.")
-            if file.stat().st_size != expected:
-                raise ValueError(
-                    f"The record file {file} is truncated or damaged: "
-                    f"{file.stat().st_size} bytes, expected {expected}."
-                )
-
-
 class EpisodeRecord:
     """Appends every collected row of a run to ``path/rows`` (memory-mapped, on disk).
 
@@ -159,6 +141,8 @@ class EpisodeRecord:
         self._keys: tuple[list[tuple], list[tuple]] | None = None
         self._episode: int | None = None
         self._step = 0
+        self._appends: list[dict[str, Any]] = []  # meta.json's, one per commit
+        self._committed = 0  # the rows the appends cover
 
     @property
     def storage(self) -> TensorStorage:
@@ -236,6 +220,7 @@ class EpisodeRecord:
         if folder.exists():  # a record of an earlier, not resumed run
             shutil.rmtree(folder)
         self.path.mkdir(parents=True, exist_ok=True)
+        self._appends, self._committed = [], 0
         size = max(self.capacity, rows.shape[0])
         self._td = template.expand(size).memmap_like(folder, num_threads=0)
 
@@ -264,21 +249,35 @@ class EpisodeRecord:
 
     def commit(self, episode: int) -> None:
         """Writes ``meta.json``: the rows so far belong to complete episodes up to
-        ``episode`` (called after the checkpoint of ``episode`` is written)."""
+        ``episode`` (called after the checkpoint of ``episode`` is written), with the
+        checksums of the rows appended since the last commit
+        (:mod:`~torchrl_upms.record.record_checksums`)."""
         meta = {"format": FORMAT, "version": VERSION, "rows": self.rows, "episode": episode}
         if self._keys is not None:
             meta["next_keys"] = [list(k) for k in self._keys[1]]
+        if self._td is not None and self.rows > self._committed:
+            entry = append_entry(self._td, self._committed, self.rows, episode=episode)
+            self._appends.append(entry)
+            self._committed = self.rows
         self.path.mkdir(parents=True, exist_ok=True)
-        write_json(self.path / META, {**meta, **self.info})
+        write_json(self.path / META, {**meta, APPENDS: self._appends, **self.info})
 
     def rewind(self, rows: int) -> None:
         """Continues after the first ``rows`` rows (a resumed run: the count its checkpoint
-        stored); the rows after them are written again."""
+        stored); the rows after them are written again. The committed rows kept are checked
+        against their checksums first (:class:`~torchrl_upms.record.record_checksums.
+        RecordDamagedError`, the file named)."""
         folder = self.path / ROWS_DIR
+        self._appends, self._committed = [], 0
         if rows > 0:
             check_rows_files(folder)
             self._td = TensorDict.load_memmap(folder)
             meta = json.loads((self.path / META).read_text()) if (self.path / META).exists() else {}
+            kept = [e for e in meta.get(APPENDS, []) if e["end"] <= rows]
+            if APPENDS in meta:
+                end = kept[-1]["end"] if kept else 0
+                verify_appends(self._td, {"rows": end, APPENDS: kept}, self.path)
+                self._appends, self._committed = kept, end
             nexts = meta.get("next_keys")
             if nexts is None:
                 nexts = [k for k in map(_key, self._td.keys(True, True)) if k[0] == "next"]

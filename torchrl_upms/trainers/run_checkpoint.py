@@ -44,11 +44,14 @@ from torchrl.checkpoint import (
 
 from torchrl_upms.contracts import find_start_pose_env
 from torchrl_upms.trainers.checkpoint import (
+    STATE_FILE,
     checkpoint_to_resume,
     read_checkpoint,
     tensor_bytes,
     write_checkpoint,
 )
+from torchrl_upms.trainers.run_binding import RUN_ID, RunMismatchError, check_same_run, json_run_id
+from torchrl_upms.trainers.run_files import CONFIG_FILE
 
 _PARTS = StateDictCheckpointAdapter(payload_format="torch")
 _ROWS = DumpLoadCheckpointAdapter()
@@ -148,6 +151,7 @@ class RunCheckpoint:
             self.parts["models"] = models
         self.dataset = dataset
         self.record = record
+        self.run_id: str | None = None  # the run's (run_binding), saved with every episode
 
     def exists(self) -> bool:
         """Whether a complete checkpoint is there to resume from."""
@@ -156,6 +160,7 @@ class RunCheckpoint:
     def save(self, episode: int, metrics: list[dict[str, Any]]) -> Path:
         """Writes the state after ``episode`` atomically, with the metrics rows so far."""
         extra = {"episode": episode, "algorithm": self.algorithm, "metrics": metrics}
+        extra[RUN_ID] = self.run_id
         if self.record is not None:
             extra["record_rows"] = self.record.rows
         size = self.dataset.nbytes() + sum(
@@ -177,7 +182,9 @@ class RunCheckpoint:
 
         Raises:
             FileNotFoundError: there is no checkpoint.
-            ValueError: the checkpoint is of another algorithm (nothing is restored).
+            RunMismatchError: the checkpoint is of another algorithm, of another run than
+                ``config.json`` or the record beside it (nothing is restored), or a part's
+                state does not fit this run's (the part named).
             CorruptCheckpointError: checkpoints are there but none is intact.
         """
         path = checkpoint_to_resume(self.path)
@@ -185,20 +192,32 @@ class RunCheckpoint:
             raise FileNotFoundError(f"No checkpoint at {self.path} (nor {self.path}.old).")
         saved = read_checkpoint(path)
         if saved["algorithm"] != self.algorithm:
-            raise ValueError(
+            raise RunMismatchError(
                 f"The checkpoint at {self.path} is of {saved['algorithm']!r}, not "
                 f"{self.algorithm!r}."
             )
+        ids = {str(path / STATE_FILE): saved.get(RUN_ID)}
+        ids[str(self.path.parent / CONFIG_FILE)] = json_run_id(self.path.parent / CONFIG_FILE)
+        if self.record is not None:
+            ids[str(self.record.path / "meta.json")] = json_run_id(self.record.path / "meta.json")
+        check_same_run(ids)
+        self.run_id = saved.get(RUN_ID)
         in_state = saved.get("parts", {})  # written before the parts had directories
         for name, part in self.parts.items():
-            if name in in_state:
-                part.load_state_dict(in_state[name])
-            elif (path / name).is_dir():
-                _load(_PARTS, part, path / name)
-            else:  # a part added since that checkpoint was written
-                warnings.warn(
-                    f"{path} holds no {name!r}; it keeps its current state.", stacklevel=2
-                )
+            try:
+                if name in in_state:
+                    part.load_state_dict(in_state[name])
+                elif (path / name).is_dir():
+                    _load(_PARTS, part, path / name)
+                else:  # a part added since that checkpoint was written
+                    warnings.warn(
+                        f"{path} holds no {name!r}; it keeps its current state.", stacklevel=2
+                    )
+            except (RuntimeError, KeyError, ValueError) as err:
+                raise RunMismatchError(
+                    f"The checkpoint's {name!r} at {path / name} does not fit this run's "
+                    f"{name}: {err}"
+                ) from err
         _load(_ROWS, self.dataset, path / _ROWS_DIR)
         if self.record is not None:
             if "record_rows" not in saved:  # written without a record: it starts here

@@ -1,10 +1,11 @@
 """The files of a run's folder: ``config.json`` (every setting, the algorithm, the recipes, the
 versions, the commit) and the final ``learner.pt``.
 
-A trainer with a ``checkpoint_dir`` writes ``config.json`` there when it is made
-(:func:`write_run_config`), so a crashed run still tells how it was made, and ``learner.pt``
+A trainer with a ``checkpoint_dir`` writes ``config.json`` there when its run starts, once a
+resumed checkpoint is checked (:func:`write_run_config`; a refused resume leaves the file as it
+was), so a crashed run still tells how it was made, and ``learner.pt``
 (:func:`save_learner`) when :meth:`~torchrl_upms.trainers.trainer.InteractiveTrainer.train`
-returns; a recipe rewrites ``config.json`` with its learner, env and evaluation recipes
+returns; a recipe gives the trainer its learner, env and evaluation recipes for ``config.json``
 (:mod:`~torchrl_upms.data.recipes`), which rebuild the learner
 (:func:`~torchrl_upms.data.learner_io.load_learner`) and its evaluation env.
 

@@ -35,8 +35,9 @@ from torchrl_upms.trainers.algorithms import make_algorithm
 from torchrl_upms.trainers.demonstrations import check_demonstrations
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.registry import Algorithm
+from torchrl_upms.trainers.run_binding import new_run_id
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
-from torchrl_upms.trainers.run_files import run_config, write_run_config
+from torchrl_upms.trainers.run_files import run_config
 
 
 def check_trainer_arguments(
@@ -152,9 +153,11 @@ class RunParts:
         self.checkpoint = self.record = None
         if config.checkpoint_dir is not None and config.record:  # every step, beside it
             self.record = make_record(self.env, self.algorithm, config, rows)
-        if config.checkpoint_dir is not None:  # how the run was made, before it runs
-            settings = run_config(algorithm=self.algorithm, config=config, backend=backend)
-            write_run_config(config.checkpoint_dir, settings)
+        # How the run was made: config.json, written by train() once the resume is checked.
+        self.run_settings: dict[str, Any] = {}
+        self.run_id = new_run_id()  # a resumed run takes its checkpoint's
+        if config.checkpoint_dir is not None:
+            self.run_settings = run_config(algorithm=self.algorithm, config=config, backend=backend)
             self.checkpoint = RunCheckpoint(
                 config.checkpoint_dir,
                 self.algorithm.name,

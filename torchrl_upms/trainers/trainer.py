@@ -1,7 +1,9 @@
 """InteractiveTrainer: the paper's Alg. 3 (batched online interactive imitation learning).
 
 Per episode ``i``: every env restarts at start poses drawn with seed ``start_pose_seed + i``
-(the same for every algorithm); the mixing policy drives ``horizon`` steps; every batch is
+(the same for every algorithm; an env without start poses, a gymnasium env, is seeded with it
+before its reset instead, ``InteractiveCollector.episode``'s ``reset_seed``, unless
+``config.reset_seeds == "run"``); the mixing policy drives ``horizon`` steps; every batch is
 aggregated by the algorithm's label rule and tallied; then the learner trains on the whole
 aggregated set (:class:`~torchrl_upms.trainers.losses.ImitationLoss`, AdaGrad at 1e-3, ``epochs`` x
 ``batch_size``), and the rule's own models
@@ -31,6 +33,7 @@ from typing import Any
 
 import torch
 
+from torchrl_upms._utils.locks import hold_lock
 from torchrl_upms.collectors.interactive import InteractiveCollector
 from torchrl_upms.config import episode_range
 from torchrl_upms.contracts import draw_start_poses
@@ -38,8 +41,9 @@ from torchrl_upms.fleet.metrics import FleetTally, run_totals
 from torchrl_upms.mixing.episode_models import module_device
 from torchrl_upms.record.loggers import log_row
 from torchrl_upms.trainers.aggregation import keep_given_labels
+from torchrl_upms.trainers.run_binding import RUN_ID
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
-from torchrl_upms.trainers.run_files import save_learner
+from torchrl_upms.trainers.run_files import save_learner, write_run_config
 from torchrl_upms.trainers.run_parts import RunParts
 from torchrl_upms.trainers.tally import EpisodeTally
 from torchrl_upms.trainers.training_phase import train_epochs
@@ -112,7 +116,19 @@ class InteractiveTrainer(RunParts):
 
     # ----------------------------------------------------------------- train
     def train(self, resume: bool = False) -> list[dict[str, Any]]:
-        """Runs the remaining episodes; returns one metrics row per episode (all of them)."""
+        """Runs the remaining episodes; returns one metrics row per episode (all of them).
+
+        With a ``checkpoint_dir``, the run folder's lock is held throughout (a second writer
+        is refused: :class:`~torchrl_upms._utils.locks.FolderLockedError`), a resumed
+        checkpoint is checked against the folder's run first
+        (:class:`~torchrl_upms.trainers.run_binding.RunMismatchError`: nothing is written
+        then), and ``config.json`` is written after that, before episode 0."""
+        if self.config.checkpoint_dir is None:
+            return self._train(resume)
+        with hold_lock(self.config.checkpoint_dir, f"The run folder {self.config.checkpoint_dir}"):
+            return self._train(resume)
+
+    def _train(self, resume: bool) -> list[dict[str, Any]]:
         self.stop_requested = False
         torch.manual_seed(self.config.seed)
         if self._collector is None:  # workers make their envs and are seeded from config.seed
@@ -128,6 +144,8 @@ class InteractiveTrainer(RunParts):
         start = 0
         if resume and self.checkpoint is not None and self.checkpoint.exists():
             start = self.load_checkpoint() + 1
+        if self.config.checkpoint_dir is not None:  # every check passed: how the run was made
+            self._bind_run()
         for episode in episode_range(self.config, start, self.algorithm.name):
             row = self._run_episode(episode)
             self.metrics.append(row)
@@ -151,7 +169,10 @@ class InteractiveTrainer(RunParts):
             added += self.dataset.add_rows(self.demonstrations)
         skipped, collector = episode == 0 and self.config.skip_first_episode, self._collector
         assert collector is not None  # made by train()
-        batches = () if skipped else collector.episode(episode, self.start_poses(episode))
+        seed = None  # reset_seeds="episode": the same starts for every algorithm
+        if self.config.reset_seeds == "episode":
+            seed = self.config.start_pose_seed + episode
+        batches = () if skipped else collector.episode(episode, self.start_poses(episode), seed)
         for batch in batches:
             batch = keep_given_labels(self.teacher, batch)
             tally.add(batch)
@@ -194,6 +215,16 @@ class InteractiveTrainer(RunParts):
             return phase()
 
     # ------------------------------------------------------------ checkpoint
+    def _bind_run(self) -> None:
+        """The run's id (a resumed checkpoint's, else this run's) in its checkpoint, record and
+        ``config.json``, which is written now."""
+        assert self.checkpoint is not None and self.config.checkpoint_dir is not None
+        self.run_id = self.checkpoint.run_id or self.run_id
+        self.checkpoint.run_id = self.run_id
+        if self.record is not None:
+            self.record.info[RUN_ID] = self.run_id
+        write_run_config(self.config.checkpoint_dir, {**self.run_settings, RUN_ID: self.run_id})
+
     def save_checkpoint(self, episode: int) -> Path:
         """Writes the state after ``episode`` atomically (learner, optimizer, rows, RNGs)."""
         return self._require_checkpoint().save(episode, self.metrics)

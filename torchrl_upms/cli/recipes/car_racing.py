@@ -37,6 +37,7 @@ from torchrl_upms.cli.flags import (
     require_positive,
     torchrl_messages,
 )
+from torchrl_upms.cli.run_checks import check_run_folders
 from torchrl_upms.cli.run_folder import finish_run, run_folder, train_recipe
 from torchrl_upms.cli.teaching import Teaching, add_recipe_flags, check_teacher_flags
 from torchrl_upms.collectors.evaluation import evaluate
@@ -91,6 +92,7 @@ def main(
     check_teacher_flags(parser, args)
     # An unknown or empty name: exit 2, the known names listed.
     algorithms = algorithms_flag(parser, args.algorithm)
+    check_run_folders(parser, args, algorithms, [args.seed])
     with torchrl_messages(args.verbose):
         run(args, algorithms, prog)
 

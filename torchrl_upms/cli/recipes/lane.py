@@ -36,6 +36,7 @@ from torchrl_upms.cli.flags import (
 )
 from torchrl_upms.cli.fleet_flags import add_fleet_flags, check_fleet_flags
 from torchrl_upms.cli.fleet_teaching import FleetTeaching
+from torchrl_upms.cli.run_checks import check_run_folders
 from torchrl_upms.cli.run_folder import finish_run, run_folder, train_run
 from torchrl_upms.cli.teaching import Teaching, add_recipe_flags, check_teacher_flags
 from torchrl_upms.config import TrainerConfig
@@ -139,6 +140,7 @@ def parse_args(
         parser.error("--compile-signals is an option of the built-in env (--env lane)")
     # An unknown or empty name: exit 2, the known names listed.
     args.algorithms = algorithms_flag(parser, args.algorithm)
+    check_run_folders(parser, args, args.algorithms, range(args.seed, args.seed + args.seeds))
     return args
 
 

@@ -38,6 +38,7 @@ from torchrl_upms.cli.flags import (
     command_parser,
     torchrl_messages,
 )
+from torchrl_upms.cli.run_checks import check_run_folders
 from torchrl_upms.cli.run_folder import finish_run, run_folder, train_recipe
 from torchrl_upms.cli.teaching import Teaching, add_recipe_flags, check_teacher_flags
 from torchrl_upms.config import BackendConfig, TrainerConfig
@@ -125,6 +126,7 @@ def main(
     algorithms = algorithms_flag(parser, args.algorithm)  # unknown or empty: exit 2
     with torchrl_messages(args.verbose):
         run(args, algorithms, prog)
+    check_run_folders(parser, args, algorithms, [args.seed])
 
 
 def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> None:
