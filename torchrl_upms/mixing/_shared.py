@@ -101,6 +101,16 @@ def named_batch_errors(role: str, module, batch: torch.Size):
         ) from err
 
 
+def refuse_discrete(policy, why: str) -> None:
+    """A ``ValueError`` naming the rule and the action spec where ``policy`` has a discrete
+    action spec that its rule cannot take (``why``)."""
+    if getattr(policy, "discrete", None) is not None:
+        raise ValueError(
+            f"{type(policy).__name__} cannot run on the discrete action spec "
+            f"{policy.discrete!r}: {why}."
+        )
+
+
 def require_spec(policy_cls: type, observation_spec) -> None:
     """A rule with a model sized from the observations cannot guess them."""
     if observation_spec is None:

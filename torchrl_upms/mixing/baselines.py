@@ -17,6 +17,7 @@ from torchrl_upms.mixing._shared import is_deterministic
 from torchrl_upms.mixing.base import MixPolicyBase
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery
+from torchrl_upms.modules.discrete_actions import action_distance
 
 
 class TeacherPolicy(MixPolicyBase):
@@ -157,7 +158,8 @@ class EnsembleDAggerPolicy(MixPolicyBase):
     ) -> Decision:
         everywhere = torch.ones(tensordict.batch_size, dtype=torch.bool, device=u_t.device)
         expert = query(everywhere)
-        gap = (tensordict.get(keys.LEARNER_ACTION) - expert).norm(dim=-1, keepdim=True)
+        learner = tensordict.get(keys.LEARNER_ACTION)  # a discrete action: 1 where they differ
+        gap = action_distance(learner, expert, self.discrete, len(tensordict.batch_size))
         learner_ok = (gap <= self.tau) & (u_l <= self.chi)
         return Decision.gate(~learner_ok, u_t, u_l)
 

@@ -17,6 +17,15 @@ is called in, exactly where the interval reaches the tolerance. With ``graded`` 
 teacher's ``U_T`` falls with its distance to its gate in the same unit (``U_T = 1/2`` at half
 the gate's distance, :func:`~torchrl_upms.modules.teachers.graded_uncertainty`).
 
+On a discrete action spec (a categorical learner, :mod:`~torchrl_upms.modules.discrete_actions`)
+the interval is a prediction set: the score of a label is ``1 - p_L(label)`` (the learner's mean
+probability of the teacher's action: the LAC score of Sadinle, Lei and Wasserman 2019, "Least
+Ambiguous Set-Valued Classifiers with Bounded Error Levels"), the set ``C_q = {a : 1 - p_L(a)
+<= q_t}`` (with the learner's own action always in it), and ``U_L = |C_q| - 1``: 0 where the
+calibrated set is the learner's action alone, ``>= 1`` (the state is impossible, the teacher
+is called in) where two or more actions are plausible at the target coverage. ``tau`` plays
+no part there; ``lr`` and ``q_init`` default to 0.5 (scores lie in ``[0, 1]``).
+
 Each labelled step (the teacher acted, or every step under ``query="every"``) updates the
 quantile with weight ``1 / p``, ``p`` the probability the rule asked for that label (UA-RPM's
 ``p_T``, with UA-RS's hand-over to ``E'`` when an explorer is given; 1 where the teacher held
@@ -61,7 +70,8 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         tau: the action deviation the teacher tolerates (action units, ``> 0``): the interval
             half-width at which the teacher is called in.
         alpha: the target miscoverage of the interval.
-        lr, q_init, max_weight: the tracker's step size, starting quantile and weight clip.
+        lr, q_init, max_weight: the tracker's step size, starting quantile and weight clip
+            (``lr`` and ``q_init`` default to 2.0 and 1.0; on a discrete action to 0.5 and 0.5).
         graded: a graded teacher uncertainty instead of ``inf`` while it is absent.
         query: ``"acting"`` (labels where the teacher acts, with probability ``p``) or
             ``"every"`` (every row is labelled, ``p = 1``). ``"attentive"`` is refused: its
@@ -91,8 +101,8 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         *,
         tau: float = 0.1,
         alpha: float = 0.1,
-        lr: float = 2.0,
-        q_init: float = 1.0,
+        lr: float | None = None,
+        q_init: float | None = None,
         max_weight: float = 10.0,
         graded: bool = False,
         query: Literal["acting", "every"] = "acting",
@@ -110,6 +120,9 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         if graded:
             check_graded(type(self).__name__, teacher)
         self.tau, self.graded = float(tau), bool(graded)
+        default_lr, default_q = (2.0, 1.0) if self.discrete is None else (0.5, 0.5)
+        lr = default_lr if lr is None else lr
+        q_init = default_q if q_init is None else q_init
         self.tracker = IntermittentQuantileTracker(alpha, lr, q_init, max_weight)
         new = {
             keys.CONFORMAL_Q: Unbounded(shape=(1,)),
@@ -142,9 +155,36 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         return variance.clamp_min(0.0).sqrt().clamp_min(SIGMA_FLOOR)
 
     def calibrated_uncertainty(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``U_L = q_t * max_j sigma_j / tau`` ``[*B, 1]``."""
+        """``U_L = q_t * max_j sigma_j / tau`` ``[*B, 1]``; on a discrete action the calibrated
+        set's size less one (module docstring)."""
         q = self.tracker.current().float()
+        if self.discrete is not None:
+            probs = self.probs(tensordict)
+            plausible = (1.0 - probs) <= q
+            top = torch.nn.functional.one_hot(probs.argmax(-1), probs.shape[-1]).bool()
+            return ((plausible | top).sum(-1, keepdim=True) - 1).float()
         return q * (self.sigma(tensordict) / self.tau).amax(-1, keepdim=True)
+
+    def probs(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """A categorical learner's mean probabilities ``[*B, n]``."""
+        probs = tensordict.get(keys.LEARNER_PROBS, None)
+        if probs is None:
+            raise KeyError(
+                f"{type(self).__name__} on a discrete action reads {keys.LEARNER_PROBS!r}, which "
+                "the learner did not write: use a categorical learner (make_state_learner(..., "
+                "action_spec=env.action_spec))."
+            )
+        return probs
+
+    def scores(self, out: TensorDictBase) -> torch.Tensor:
+        """Each row's normalised score ``[*B, 1]`` against the teacher's action (any value
+        where it gave none): ``max_j |a_T - a_L|_j / sigma_j``, or ``1 - p_L(a_T)``."""
+        if self.discrete is not None:
+            probs = self.probs(out)
+            index = self.discrete.index(out.get(keys.TEACHER_ACTION), len(out.batch_size))
+            return 1.0 - probs.gather(-1, index.unsqueeze(-1))
+        error = (out.get(keys.TEACHER_ACTION) - out.get(keys.LEARNER_ACTION)).abs()
+        return (error / self.sigma(out)).amax(-1, keepdim=True)
 
     # ------------------------------------------------------------------ the rule
     def weighed_learner_uncertainty(
@@ -205,9 +245,7 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
             if self.query == "every":
                 p_label = torch.ones_like(p_label)
         self._pending = None
-        error = (out.get(keys.TEACHER_ACTION) - out.get(keys.LEARNER_ACTION)).abs()
-        scores = (error / self.sigma(out)).amax(-1, keepdim=True)
-        result = self.tracker.step(scores, labelled, p_label.reshape(shape))
+        result = self.tracker.step(self.scores(out), labelled, p_label.reshape(shape))
         out.set(keys.CONFORMAL_Q, q)
         out.set(keys.CONFORMAL_UNCERTAINTY, calibrated.reshape(shape).float())
         out.set(keys.CONFORMAL_MISS, result["miss"])

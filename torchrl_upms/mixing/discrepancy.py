@@ -57,6 +57,7 @@ from torchrl_upms.mixing.episode_models import (
     module_device,
     small_mlp,
 )
+from torchrl_upms.modules.discrete_actions import action_distance
 
 EXPERT = "expert"  # the teacher's action, in the classifier's rows
 HELD_OUT = "held_out"  # bool: the learner never trained on the row
@@ -155,7 +156,8 @@ class DiscrepancyClassifier(EpisodeModel):
             actions = chunked(
                 lambda r: learner(r.select(*self.in_keys)).get(keys.LEARNER_ACTION), rows
             )
-        gap = (actions - rows.get(EXPERT).to(actions)).norm(dim=-1, keepdim=True)
+        discrete = getattr(learner, "discrete", None)  # a discrete action: 1 where they differ
+        gap = action_distance(actions, rows.get(EXPERT), discrete, 1)
         return (gap > self.tau).float()
 
     def fit(self, dataset, learner) -> dict[str, float]:

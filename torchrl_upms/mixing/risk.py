@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_real
-from torchrl_upms.mixing._shared import require_spec
+from torchrl_upms.mixing._shared import refuse_discrete, require_spec
 from torchrl_upms.mixing.conformal import ConformalRationalMixPolicy
 from torchrl_upms.mixing.safety_critic import critic_for
 
@@ -72,6 +72,10 @@ class RiskRationalMixPolicy(ConformalRationalMixPolicy):
         require_spec(type(self), observation_spec)
         check_real("risk_level", risk_level, 0.0, 1.0, low_open=True)
         super().__init__(teacher, learner, action_spec=action_spec, **kwargs)
+        refuse_discrete(
+            self,
+            "its safety critic Q(s, a) takes a continuous action",
+        )
         self.risk_level = float(risk_level)
         self.critic = critic_for(self, learner, observation_spec, critic_seed, gamma=gamma)
 

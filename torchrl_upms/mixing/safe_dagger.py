@@ -19,11 +19,12 @@ from tensordict import TensorDictBase
 from torchrl.data import Binary, Bounded
 
 from torchrl_upms import keys
-from torchrl_upms.mixing._shared import default_seed, in_control, require_spec
+from torchrl_upms.mixing._shared import default_seed, in_control, refuse_discrete, require_spec
 from torchrl_upms.mixing.base import MixPolicyBase
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.discrepancy import DiscrepancyClassifier
 from torchrl_upms.mixing.query import TeacherQuery
+from torchrl_upms.modules.discrete_actions import action_distance
 
 
 class SafeDAggerPolicy(MixPolicyBase):
@@ -167,6 +168,10 @@ class LazyDAggerPolicy(SafeDAggerPolicy):
         super().__init__(teacher, learner, **kwargs)
         self.beta_h, self.tau_auto = float(beta_h), float(tau_auto)
         self.noise_std = float(noise_std)
+        if self.noise_std > 0:
+            refuse_discrete(
+                self, "its noise on the teacher's action is Gaussian (pass noise_std=0)"
+            )
 
     def decide(
         self, tensordict: TensorDictBase, u_t: torch.Tensor, u_l: torch.Tensor, query: TeacherQuery
@@ -174,7 +179,11 @@ class LazyDAggerPolicy(SafeDAggerPolicy):
         held = in_control(tensordict, type(self).__name__)
         drives = held | (self.classifier.probability(tensordict) > self.beta_h)
         expert = query(drives)  # the teacher drives these rows: its action is known
-        gap = ((tensordict.get(keys.LEARNER_ACTION) - expert) ** 2).sum(-1, keepdim=True)
+        learner = tensordict.get(keys.LEARNER_ACTION)
+        if self.discrete is None:
+            gap = ((learner - expert) ** 2).sum(-1, keepdim=True)
+        else:  # 1 where the two actions differ
+            gap = action_distance(learner, expert, self.discrete, len(tensordict.batch_size))
         release = gap < self.tau_auto * self.classifier.tau**2
         return Decision.gate(drives, u_t, u_l, hands_back=release)
 

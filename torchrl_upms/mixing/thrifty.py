@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_upms import keys
-from torchrl_upms.mixing._shared import in_control, require_spec
+from torchrl_upms.mixing._shared import in_control, refuse_discrete, require_spec
 from torchrl_upms.mixing.base import MixPolicyBase
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.query import TeacherQuery
@@ -72,6 +72,9 @@ class ThriftyDAggerPolicy(MixPolicyBase):
     ) -> None:
         require_spec(type(self), observation_spec)
         super().__init__(teacher, learner, action_spec=action_spec, **kwargs)
+        refuse_discrete(
+            self, "its safety critic Q(s, a) and its switch-back gap take a continuous action"
+        )
         self.critic = critic_for(
             self, learner, observation_spec, critic_seed, alpha_h=alpha_h, gamma=gamma
         )

@@ -168,3 +168,22 @@ def row_mask(mask: torch.Tensor, batch: torch.Size | tuple, like: torch.Tensor) 
     """
     trailing = like.dim() - len(batch)
     return mask.reshape(*batch, *([1] * trailing))
+
+
+def action_distance(
+    a: torch.Tensor, b: torch.Tensor, discrete: DiscreteActions | None, batch_ndim: int
+) -> torch.Tensor:
+    """``[*B, 1]``: the Euclidean distance between two actions ``[*B, *action]``; for a
+    discrete spec 1 where they differ and 0 where they agree (:meth:`DiscreteActions.features`).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Categorical
+        >>> actions = DiscreteActions(Categorical(3))
+        >>> action_distance(torch.tensor([0, 2]), torch.tensor([0, 1]), actions, 1).flatten()
+        tensor([0., 1.])
+    """
+    if discrete is None:
+        return (a - b.to(a)).norm(dim=-1, keepdim=True)
+    fa, fb = discrete.features(a, batch_ndim), discrete.features(b, batch_ndim)
+    return (fa - fb).norm(dim=-1, keepdim=True)

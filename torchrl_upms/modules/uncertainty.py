@@ -18,6 +18,8 @@ the ``n`` actions and the estimator is a categorical learner: it writes
 * ``(prefix, "action")``: the most probable action of the samples' mean probabilities, in the
   spec's own encoding and dtype (an index or a one-hot vector; greedy, in eval mode too);
 * ``(prefix, "probs")``: those mean probabilities ``[*B, n]``;
+* ``(prefix, "variance")``: the samples' variance of each probability ``[*B, n]`` (what
+  DropoutDAgger's threshold reads);
 * ``(prefix, "uncertainty")``: ``measure`` of the samples
   (:mod:`~torchrl_upms.modules.categorical_uncertainty`: mutual information by default, in
   ``[0, log n]``).
@@ -89,7 +91,12 @@ class UncertaintyBase(TensorDictModuleBase):
         if self.discrete is None:
             self.out_keys = [self.action_key, self.uncertainty_key, self.variance_key]
         else:
-            self.out_keys = [self.action_key, self.uncertainty_key, self.probs_key]
+            self.out_keys = [
+                self.action_key,
+                self.uncertainty_key,
+                self.variance_key,
+                self.probs_key,
+            ]
         spec = Composite()
         if action_spec is not None:
             spec[self.action_key] = action_spec.clone()
@@ -144,5 +151,7 @@ class UncertaintyBase(TensorDictModuleBase):
         probs, uncertainty = categorical_summary(logits, self.measure)
         tensordict.set(self.action_key, discrete.encode(probs.argmax(-1)))
         tensordict.set(self.probs_key, probs)
+        spread = torch.softmax(logits, -1).var(0, correction=0) if logits.shape[0] > 1 else None
+        tensordict.set(self.variance_key, torch.zeros_like(probs) if spread is None else spread)
         tensordict.set(self.uncertainty_key, uncertainty)
         return tensordict
