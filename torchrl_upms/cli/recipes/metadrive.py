@@ -108,7 +108,9 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
     )
     parser.add_argument("--out", default="runs/metadrive", help="the output folder")
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
-    parser.set_defaults(episodes=10, horizon=750, epochs=5, batch_size=64)
+    # reset_seeds="run": the simulator seeded once per run, as the stored table (benchmarks/
+    # metadrive) was made; "episode" gives every rule the same maps per episode.
+    parser.set_defaults(episodes=10, horizon=750, epochs=5, batch_size=64, reset_seeds="run")
     # The simulators run in --num-envs processes already: this process steps them.
     parser.set_defaults(**vars(BackendConfig()))
     add_recipe_flags(parser, defaults, progress=True)  # --teacher, --demos, output
@@ -124,9 +126,9 @@ def main(
     check_demonstration_flags(parser, args)
     check_teacher_flags(parser, args)
     algorithms = algorithms_flag(parser, args.algorithm)  # unknown or empty: exit 2
+    check_run_folders(parser, args, algorithms, [args.seed])
     with torchrl_messages(args.verbose):
         run(args, algorithms, prog)
-    check_run_folders(parser, args, algorithms, [args.seed])
 
 
 def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> None:
