@@ -1,0 +1,302 @@
+"""A run folder is the user's data: no command overwrites, deletes, mixes or misreads it.
+
+Real runs of the command (``torchrl-upms train lane``, tiny: state, 2 episodes x 8 steps) in this
+process, real damage (files truncated, zeroed, swapped between runs, edited), a real second
+process holding a lock; every refusal exits 2 naming the file or flag, and leaves every file of
+the output folder byte for byte as it was (``filecmp`` on each, and the same set of files).
+"""
+
+import contextlib
+import filecmp
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_upms._utils.locks import lock_file
+from torchrl_upms.cli.main import main
+from torchrl_upms.data import export, load_record
+from torchrl_upms.data.run_check import check_totals
+from torchrl_upms.trainers.checkpoint import read_checkpoint
+from torchrl_upms.trainers.run_binding import RunMismatchError
+
+LANE = ["--obs", "state", "--episodes", "2", "--horizon", "8", "--eval-envs", "1"]
+LANE += ["--epochs", "1", "--threads", "1", "--no-progress"]
+
+
+def train(out: Path, *flags: str) -> None:
+    main(["train", "lane", *LANE, "--out", str(out), *flags])
+
+
+def refused(capsys, *argv: str) -> str:
+    """``torchrl-upms ARGV`` in this process, expected to exit 2 without a traceback: stderr."""
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_:
+        main(list(argv))
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2, err
+    assert "Traceback" not in err
+    return err
+
+
+def files(root: Path) -> list[Path]:
+    return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
+
+
+def assert_unchanged(before: Path, after: Path) -> None:
+    """Every file of ``before`` (a copy taken earlier) byte-identical in ``after``, no more."""
+    assert files(before) == files(after)
+    for name in files(before):
+        assert filecmp.cmp(before / name, after / name, shallow=False), name
+
+
+@contextlib.contextmanager
+def copy_of(root: Path, tmp_path: Path):
+    """``root`` copied to ``tmp_path/out`` (to damage), and a second copy to compare with."""
+    out = tmp_path / "out"
+    shutil.copytree(root, out)
+    yield out
+
+
+def frozen(out: Path, tmp_path: Path) -> Path:
+    """A copy of ``out`` as it is now."""
+    shutil.copytree(out, tmp_path / "before")
+    return tmp_path / "before"
+
+
+@contextlib.contextmanager
+def held_by_another_process(folder: Path):
+    """``folder``'s lock held by a second process (flock, as the command takes it)."""
+    lock = lock_file(os.path.abspath(folder))
+    code = (
+        "import fcntl, os, sys, time\n"
+        "fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT)\n"
+        "fcntl.flock(fd, fcntl.LOCK_EX)\n"
+        "os.write(fd, f'{os.getpid()}\\n'.encode())\n"
+        "print('held', flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(lock)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+        yield proc.pid
+    finally:
+        proc.kill()
+        proc.wait()
+        lock.unlink(missing_ok=True)
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """OUT with four finished runs: upms and dagger, seeds 0 and 1."""
+    torch.manual_seed(0)
+    out = tmp_path_factory.mktemp("base") / "out"
+    train(out, "--algorithm", "upms,dagger", "--seeds", "2")
+    return out
+
+
+def run_of(out: Path, name: str = "upms-seed0") -> Path:
+    return out / "checkpoints" / name
+
+
+class TestTrainKeepsRuns:
+    def test_a_second_train_into_the_run_is_refused(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(out))
+            assert f"{run_of(out)} already holds the run upms-seed0" in err
+            assert "--resume" in err and "--replace" in err
+            assert_unchanged(before, out)
+
+    @pytest.mark.parametrize("where", ["is", "lies inside"])
+    def test_an_out_in_a_run_folder_is_refused(self, base, tmp_path, capsys, where):
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            target = run_of(out) if where == "is" else run_of(out) / "sub"
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(target))
+            assert f"--out {target} {where} the run folder {run_of(out)}" in err
+            assert_unchanged(before, out)
+
+    def test_an_empty_out_is_refused(self, tmp_path, monkeypatch, capsys):
+        monkeypatch.chdir(tmp_path)
+        assert "--out must name a folder, got ''" in refused(
+            capsys, "train", "lane", *LANE, "--out", ""
+        )
+        assert not any(tmp_path.iterdir())
+
+    def test_resume_and_replace_together_are_refused(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
+                          "--replace")  # fmt: skip
+            assert "--resume continues a run and --replace removes it" in err
+
+    def test_replace_removes_the_old_run_whole(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            old_id = json.loads((run_of(out) / "config.json").read_text())["run_id"]
+            train(out, "--replace", "--no-record", "--algorithm", "upms")
+            assert not (run_of(out) / "record").exists()  # the old record went with its run
+            assert json.loads((run_of(out) / "config.json").read_text())["run_id"] != old_id
+            for other in ("dagger-seed0", "upms-seed1", "dagger-seed1"):  # not replaced
+                assert_unchanged(run_of(before, other), run_of(out, other))
+            err = refused(capsys, "export", "--run", str(run_of(out)), "--out",
+                          str(tmp_path / "x"), "--format", "lerobot")  # fmt: skip
+            assert "No episode record" in err  # not the old run's record as this run's
+
+    @pytest.mark.parametrize(
+        "flags,message",
+        [(["--horizon", "16"], "--horizon 16 differs from the run's 8"),
+         (["--map", "loop_empty"], "--map 'loop_empty' differs from the run's 'udem1'"),
+         (["--obs", "camera"], "--obs 'camera' differs from the run's 'state'")],
+    )  # fmt: skip
+    def test_resume_with_another_protocol_is_refused(self, base, tmp_path, capsys, flags, message):
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
+                          "--episodes", "3", *flags)  # fmt: skip
+            assert message in err and str(run_of(out) / "config.json") in err
+            assert_unchanged(before, out)
+
+    def test_a_second_writer_is_refused_naming_the_lock(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            with held_by_another_process(run_of(out)) as pid:
+                err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--replace",
+                              "--algorithm", "upms")  # fmt: skip
+                lock = lock_file(os.path.abspath(run_of(out)))
+                assert f"is being written by process {pid} (lock {lock})" in err
+            assert_unchanged(before, out)  # --replace removed nothing: refused first
+
+
+class TestRefusedResume:
+    """A refused ``--resume`` leaves the folder byte for byte as it was (config.json too)."""
+
+    @pytest.mark.parametrize(
+        "swap,message",
+        [("checkpoint", "is of 'dagger', not 'upms'"),
+         ("record", "record/meta.json belongs to the run")],
+    )  # fmt: skip
+    def test_another_run_s_file(self, base, tmp_path, capsys, swap, message):
+        with copy_of(base, tmp_path) as out:
+            donor = "dagger-seed0" if swap == "checkpoint" else "upms-seed1"
+            shutil.rmtree(run_of(out) / swap)
+            shutil.copytree(run_of(out, donor) / swap, run_of(out) / swap)
+            before = frozen(out, tmp_path)
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
+                          "--episodes", "3", "--algorithm", "upms")  # fmt: skip
+            assert message in err
+            assert_unchanged(before, out)
+
+    def test_a_changed_record_file(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            source = run_of(out) / "record" / "rows" / "mix" / "source.memmap"
+            assert any(source.read_bytes())  # episode 1: the learner drove
+            source.write_bytes(bytes(source.stat().st_size))  # zeroed, the same size
+            before = frozen(out, tmp_path)
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
+                          "--episodes", "3", "--algorithm", "upms")  # fmt: skip
+            assert f"The record file {source} changed" in err
+            assert_unchanged(before, out)
+
+
+def damage(run_dir: Path, how: str, donor: Path) -> str:
+    """Damages the run's record ``how``; the text the refusal must hold."""
+    record = run_dir / "record"
+    if how == "rows-cut":
+        meta = json.loads((record / "meta.json").read_text())
+        meta["rows"] = 3
+        (record / "meta.json").write_text(json.dumps(meta))
+        return f"{record / 'meta.json'} counts 3 rows but its committed appends hold 16"
+    if how == "source-zeroed":
+        source = record / "rows" / "mix" / "source.memmap"
+        source.write_bytes(bytes(source.stat().st_size))  # every frame the teacher's
+        return f"The record file {source} changed"
+    shutil.rmtree(record)  # another run's record (same shapes, another seed)
+    shutil.copytree(donor / "record", record)
+    return f"{record / 'meta.json'} belongs to the run"
+
+
+class TestRecordBound:
+    def test_one_run_id_and_every_append_checksummed(self, base):
+        run_dir = run_of(base)
+        config = json.loads((run_dir / "config.json").read_text())
+        meta = json.loads((run_dir / "record" / "meta.json").read_text())
+        state = read_checkpoint(run_dir / "checkpoint")
+        assert config["run_id"] == meta["run_id"] == state["run_id"]
+        spans = [(a["start"], a["end"], a["episode"]) for a in meta["appends"]]
+        assert spans == [(0, 8, 0), (8, 16, 1)]  # one per episode's commit
+        append = meta["appends"][1]
+        assert {"action.memmap", "mix/source.memmap", "observation.memmap"} <= set(append["sha256"])
+        ids = {json.loads((run_of(base, n) / "config.json").read_text())["run_id"]
+               for n in ("upms-seed0", "upms-seed1", "dagger-seed0", "dagger-seed1")}  # fmt: skip
+        assert len(ids) == 4
+
+    @pytest.mark.parametrize("how", ["rows-cut", "source-zeroed", "swapped"])
+    @pytest.mark.parametrize("command", ["export", "inspect"])
+    def test_a_changed_record_is_refused(self, base, tmp_path, capsys, how, command):
+        with copy_of(base, tmp_path) as out:
+            message = damage(run_of(out), how, run_of(out, "upms-seed1"))
+            before = frozen(out, tmp_path)
+            argv = ["--run", str(run_of(out))]
+            if command == "export":
+                argv += ["--out", str(tmp_path / "x"), "--format", "lerobot"]
+            assert message in refused(capsys, command, *argv)
+            assert_unchanged(before, out)
+            assert not (tmp_path / "x").exists()
+
+    @pytest.mark.parametrize("count", ["frames", "teacher_steps", "interventions"])
+    def test_counts_other_than_the_run_s_are_refused(self, base, count):
+        record = load_record(run_of(base))
+        metrics = read_checkpoint(run_of(base) / "checkpoint")["metrics"]
+        check_totals(record, metrics, "state.pt")  # the run's own: agree
+        forged = [{**row, count: int(row[count]) + 1} for row in metrics]
+        with pytest.raises(RunMismatchError, match="in episode 0, the run counts"):
+            check_totals(record, forged, "state.pt")
+
+
+class TestExportKeepsRuns:
+    @pytest.mark.parametrize("target", ["run", "record", "out", "inside-run"])
+    @pytest.mark.parametrize("source", ["run", "record"])
+    def test_never_over_its_source_or_a_run(self, base, tmp_path, capsys, target, source):
+        pytest.importorskip("pyarrow")
+        with copy_of(base, tmp_path) as out:
+            before = frozen(out, tmp_path)
+            run_dir = run_of(out)
+            where = {"run": run_dir, "record": run_dir / "record", "out": out,
+                     "inside-run": run_dir / "lerobot"}[target]  # fmt: skip
+            src = run_dir if source == "run" else run_dir / "record"
+            err = refused(capsys, "export", "--run", str(src), "--out", str(where),
+                          "--format", "lerobot", "--overwrite")  # fmt: skip
+            assert f"--out {where}" in err
+            assert_unchanged(before, out)
+
+    def test_overwrite_replaces_only_a_previous_export(self, base, tmp_path, capsys):
+        pytest.importorskip("pyarrow")
+        other = tmp_path / "other"
+        shutil.copytree(run_of(base, "dagger-seed0"), other / "checkpoints" / "dagger-seed0")
+        before = frozen(other, tmp_path)
+        argv = ["export", "--run", str(run_of(base)), "--format", "lerobot", "--overwrite"]
+        err = refused(capsys, *argv, "--out", str(other))  # a folder of runs, not an export
+        assert "is not an export" in err
+        assert_unchanged(before, other)
+        main([*argv, "--out", str(tmp_path / "lr")])
+        main([*argv, "--out", str(tmp_path / "lr")])  # its own previous export: replaced
+        assert (tmp_path / "lr" / ".torchrl_upms_export.json").is_file()
+
+    def test_a_second_export_to_one_target_is_refused(self, base, tmp_path, capsys):
+        pytest.importorskip("pyarrow")
+        target = tmp_path / "lr"
+        with held_by_another_process(target) as pid:
+            with pytest.raises(Exception, match=f"being written by process {pid}"):
+                export(run_of(base), target)
+            err = refused(capsys, "export", "--run", str(run_of(base)), "--out", str(target),
+                          "--format", "lerobot")  # fmt: skip
+            assert f"The export target {target} is being written by process {pid}" in err
+        assert not target.exists()
