@@ -300,3 +300,90 @@ class TestExportKeepsRuns:
                           "--format", "lerobot")  # fmt: skip
             assert f"The export target {target} is being written by process {pid}" in err
         assert not target.exists()
+
+
+class TestLoadLearnerNamesItsFile:
+    RECIPE = "the recipe torchrl_upms.modules.models.make_state_learner(obs_dim=7)"
+
+    @pytest.mark.parametrize(
+        "how,message",
+        [("empty", "learner.pt is empty: no weights for {recipe}"),
+         ("truncated", "learner.pt cannot be read (truncated or damaged)"),
+         ("other-shape", "learner.pt does not fit {recipe}: Error(s) in loading state_dict"),
+         ("not-a-state-dict", "learner.pt holds a Tensor, not a state_dict for {recipe}")],
+    )  # fmt: skip
+    def test_a_bad_learner_file(self, base, tmp_path, capsys, how, message):
+        from torchrl_upms.data.learner_io import load_learner
+        from torchrl_upms.modules.models import make_state_learner
+
+        run_dir = tmp_path / "run"
+        shutil.copytree(run_of(base), run_dir)
+        weights = run_dir / "learner.pt"
+        if how == "empty":
+            weights.write_bytes(b"")
+        elif how == "truncated":
+            weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
+        elif how == "other-shape":
+            torch.save(make_state_learner(5).state_dict(), weights)
+        else:
+            torch.save(torch.zeros(3), weights)
+        message = message.format(recipe=self.RECIPE)
+        with pytest.raises(ValueError) as err:
+            load_learner(run_dir)
+        assert str(weights) in str(err.value) and message in str(err.value)
+        assert message in refused(capsys, "eval", "--run", str(run_dir))  # the command: exit 2
+
+
+def lerobot_demos(base: Path, tmp_path: Path, change) -> Path:
+    """The base run exported to LeRobot, its parquet rows changed by ``change(table)``."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    out = tmp_path / "demos"
+    export(run_of(base), out)
+    (file,) = (out / "data").glob("chunk-*/file-*.parquet")
+    pq.write_table(change(pq.read_table(file)), file)
+    return out
+
+
+def with_value(table, column: str, row: int, value: float):
+    """``table`` with the first entry of ``column``'s row ``row`` set to ``value``."""
+    import numpy as np
+    import pyarrow as pa
+
+    data = np.array(table.column(column).to_pylist(), dtype=np.float32)
+    data.reshape(len(data), -1)[row, 0] = value
+    array = pa.array(data.tolist(), type=table.schema.field(column).type)
+    return table.set_column(table.schema.get_field_index(column), column, array)
+
+
+class TestDemonstrationsCheckedWhole:
+    @pytest.mark.parametrize(
+        "column,value,message",
+        [("observation.state", float("nan"), "'observation' is not finite at row 5"),
+         ("observation.state", float("inf"), "'observation' is not finite at row 5"),
+         ("action", float("nan"), "'label' is not finite at row 5"),
+         ("action", 50.0, "'label' is outside the action spec's bounds")],
+    )  # fmt: skip
+    def test_a_bad_value_is_refused_naming_its_row(
+        self, base, tmp_path, capsys, column, value, message
+    ):
+        demos = lerobot_demos(base, tmp_path, lambda t: with_value(t, column, 5, value))
+        out = tmp_path / "new"
+        err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--demos", str(demos),
+                      "--demos-label", "executed")  # fmt: skip
+        assert f"--demos {demos}: The demonstrations' {message}" in err
+        if "bounds" in message:
+            assert "at row 5 (of 16 rows): [50.0" in err
+        assert not out.exists() or files(out) == []  # no run written
+
+    def test_an_empty_dataset_is_refused(self, base, tmp_path, capsys):
+        demos = lerobot_demos(base, tmp_path, lambda t: t.slice(0, 0))
+        err = refused(capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"),
+                      "--demos", str(demos))  # fmt: skip
+        assert f"The LeRobot dataset at {demos} holds no frame (an empty dataset)" in err
+
+    def test_another_run_s_record_is_refused(self, base, tmp_path, capsys):
+        with copy_of(base, tmp_path) as out:
+            message = damage(run_of(out), "swapped", run_of(out, "upms-seed1"))
+            err = refused(capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"),
+                          "--demos", str(run_of(out)))  # fmt: skip
+            assert message in err

@@ -180,6 +180,7 @@ def demonstrations_from_flags(args: argparse.Namespace, learner: Any, env: Any, 
     if args.demos is None:
         return None
     from torchrl_upms.data.demonstrations import load_demonstrations
+    from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
     from torchrl_upms.trainers.demonstrations import check_demonstrations
 
     try:
@@ -196,7 +197,7 @@ def demonstrations_from_flags(args: argparse.Namespace, learner: Any, env: Any, 
         finally:
             if made:
                 spec_env.close()
-    except (FileNotFoundError, KeyError, ValueError) as err:
+    except (FileNotFoundError, KeyError, ValueError, CorruptCheckpointError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         sys.stderr.write(f"{prog or Path(sys.argv[0]).name}: error: --demos {args.demos}: "
                          f"{message}\n")  # fmt: skip

@@ -30,6 +30,7 @@ from tensordict import NestedKey
 
 from torchrl_upms import keys
 from torchrl_upms.data.record import load_record, record_dir
+from torchrl_upms.data.run_check import check_run
 from torchrl_upms.record.episodes import META
 
 SOURCE_FORMATS = ("record", "lerobot", "minari")
@@ -72,7 +73,10 @@ def read_frames(
 
 
 def _record(path: Path, obs_keys: list, key_map: dict) -> Frames:
-    record = load_record(path)
+    record = load_record(path)  # its checksums
+    check_run(record)  # in a run's folder: the run's, its counts the run's own
+    if len(record) == 0:
+        raise ValueError(f"The record at {record.path} holds no row (no episode committed).")
     steps = record.steps()
     have = set(steps.keys(True, True))
     frames: Frames = {}
@@ -145,6 +149,8 @@ def _lerobot(path: Path, obs_keys: list, key_map: dict) -> Frames:
         raise FileNotFoundError(f"The LeRobot dataset at {path} has no data/*/*.parquet file.")
     table = pa.concat_tables([pq.read_table(f) for f in files])
     table = table.sort_by("index")
+    if len(table) == 0:
+        raise ValueError(f"The LeRobot dataset at {path} holds no frame (an empty dataset).")
     frames: Frames = {}
     for key in obs_keys:
         name = _feature(features, key, key_map, path)

@@ -33,6 +33,7 @@ Examples:
 from __future__ import annotations
 
 import os
+import pickle
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -69,7 +70,9 @@ def load_learner(
     Raises:
         FileNotFoundError: ``config.json`` or ``learner.pt`` missing (the file named).
         ValueError: the config has no learner recipe (and no ``learner`` given), or names an
-            unknown factory.
+            unknown factory; ``learner.pt`` is empty, truncated or damaged, or its weights do
+            not fit the learner (the file, the recipe and the mismatch named).
+        pickle.UnpicklingError: ``learner.pt`` holds objects, not only tensors (not loaded).
     """
     check_instance("learner", learner, nn.Module, optional=True)
     weights = Path(run_dir) / LEARNER_FILE
@@ -86,7 +89,28 @@ def load_learner(
             f"No {LEARNER_FILE} in {run_dir}: the run did not finish (expected {weights})."
         )
     if learner is None:
+        made = f"the recipe {spec.get('factory')}({_kwargs(spec)})"
         learner = build(spec, LEARNER_FACTORIES, factories)
-    state = torch.load(weights, map_location=map_location, weights_only=True)
-    learner.load_state_dict(state)
+    else:
+        made = f"the learner given ({type(learner).__name__})"
+    if weights.stat().st_size == 0:
+        raise ValueError(f"{weights} is empty: no weights for {made}.")
+    try:
+        state = torch.load(weights, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:  # objects, not only tensors: not loaded
+        raise pickle.UnpicklingError(f"{weights} holds more than weights: {err}") from err
+    except (EOFError, RuntimeError, OSError, ValueError) as err:
+        raise ValueError(
+            f"{weights} cannot be read (truncated or damaged): {type(err).__name__}: {err}"
+        ) from err
+    if not isinstance(state, Mapping):
+        raise ValueError(f"{weights} holds a {type(state).__name__}, not a state_dict for {made}.")
+    try:
+        learner.load_state_dict(state)
+    except RuntimeError as err:
+        raise ValueError(f"{weights} does not fit {made}: {err}") from err
     return learner.eval()
+
+
+def _kwargs(spec: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in dict(spec.get("kwargs") or {}).items())

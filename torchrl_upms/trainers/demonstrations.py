@@ -7,7 +7,9 @@ self-label) and ``"episode"`` (the source's episode) are optional and default to
 directory, a Minari dataset or a run's episode record. :func:`check_demonstrations` holds them
 against the env's specs before anything runs: every observation's shape (and kind: integer
 pixels stay integer) and the label's shape must be the env's, each mismatch named with both
-shapes; a floating observation or label is cast to the spec's dtype.
+shapes; a floating observation or label is cast to the spec's dtype. Every row is checked, before
+anything runs: no NaN or infinity in an observation or the label, every label inside the action
+spec's bounds, and at least one row; the key and the first bad row are named.
 
 Examples:
     >>> import torch
@@ -58,6 +60,34 @@ def _fit(name: str, value: torch.Tensor, shape, dtype: torch.dtype, spec_name: s
     )
 
 
+def _list(value: torch.Tensor) -> list[float] | float:
+    flat = [round(float(v), 6) for v in value.reshape(-1)]
+    return flat[0] if len(set(flat)) == 1 else flat
+
+
+def _bounds(spec: TensorSpec) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """A continuous spec's bounds (None, None: unbounded, or not a box)."""
+    space = getattr(spec, "space", None)
+    low, high = getattr(space, "low", None), getattr(space, "high", None)
+    if not isinstance(low, torch.Tensor) or not isinstance(high, torch.Tensor):
+        return None, None
+    if not low.is_floating_point():
+        return None, None
+    return low.cpu(), high.cpu()
+
+
+def _check_rows(name: str, value: torch.Tensor, ok: torch.Tensor, what: str) -> None:
+    """Raises naming the first row of ``value`` where ``ok`` fails, and its value."""
+    good = ok.reshape(ok.shape[0], -1).all(-1)
+    if bool(good.all()):
+        return
+    row = int((~good).nonzero()[0])
+    raise ValueError(
+        f"The demonstrations' {name} is {what} at row {row} (of {value.shape[0]} rows): "
+        f"{value[row].reshape(-1)[:8].tolist()}."
+    )
+
+
 def check_demonstrations(
     demonstrations: TensorDictBase,
     obs_keys: Sequence[NestedKey],
@@ -76,7 +106,8 @@ def check_demonstrations(
         TypeError: ``demonstrations`` is not a TensorDict.
         KeyError: an observation key or ``"label"`` is missing (named).
         ValueError: a shape or dtype does not fit the env's (both named), a batch that is not
-            one-dimensional, or a non-finite label.
+            one-dimensional or empty, a NaN or an infinity in an observation or the label, or a
+            label outside the action spec's bounds (the key and the first bad row named).
     """
     check_instance("demonstrations", demonstrations, TensorDictBase)
     if demonstrations.batch_dims != 1:
@@ -85,6 +116,8 @@ def check_demonstrations(
             f"{_shape(demonstrations.batch_size)}."
         )
     n = demonstrations.shape[0]
+    if n == 0:
+        raise ValueError("The demonstrations hold no row (an empty dataset).")
     present = set(demonstrations.keys(True, True))
     wanted = [*obs_keys, keys.LABEL]
     missing = [k for k in wanted if k not in present]
@@ -94,12 +127,18 @@ def check_demonstrations(
     for key in obs_keys:
         spec = observation_spec[key]
         value = demonstrations.get(key)
-        out.set(key, _fit(repr(key), value, spec.shape, spec.dtype, "observation spec"))
+        value = _fit(repr(key), value, spec.shape, spec.dtype, "observation spec")
+        if value.is_floating_point():
+            _check_rows(repr(key), value, torch.isfinite(value), "not finite")
+        out.set(key, value)
     label = _fit(repr(keys.LABEL), demonstrations.get(keys.LABEL), action_spec.shape,
                  torch.float32, "action spec")  # fmt: skip
-    if not bool(torch.isfinite(label).all()):
-        bad = int((~torch.isfinite(label)).any(-1).nonzero()[0])
-        raise ValueError(f"The demonstrations' {keys.LABEL!r} is not finite at row {bad}.")
+    _check_rows(repr(keys.LABEL), label, torch.isfinite(label), "not finite")
+    low, high = _bounds(action_spec)
+    if low is not None and high is not None:
+        inside = (label >= low.to(label.dtype)) & (label <= high.to(label.dtype))
+        _check_rows(repr(keys.LABEL), label, inside,
+                    f"outside the action spec's bounds [{_list(low)}, {_list(high)}]")  # fmt: skip
     out.set(keys.LABEL, label)
     for key in (keys.LABEL_SOURCE, keys.EPISODE):
         value = demonstrations.get(key, None)
