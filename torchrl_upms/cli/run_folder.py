@@ -53,10 +53,12 @@ def recipe_trainer(
     prog: str | None = None,
     ray_options: Mapping[str, Any] | None = None,
     progress: bool = False,
+    explorer: str = "gaussian",
 ) -> InteractiveTrainer:
     """The trainer of a gym recipe's run, from the recipe's flags.
 
-    Adam at ``--lr`` on the learner, the Gaussian explorer, the teaching session's backend (a
+    Adam at ``--lr`` on the learner, the ``explorer`` (Gaussian by default; a discrete
+    action's: ``"sampled"``), the teaching session's backend (a
     person's or a simulated person's session runs in this process) or else the
     :class:`~torchrl_upms.config.BackendConfig` flags (``ray_options``: the local cluster's),
     the :class:`~torchrl_upms.config.TrainerConfig` flags with the checkpoint and the episode
@@ -74,6 +76,7 @@ def recipe_trainer(
         prog: the program's name in a ``--demos`` error.
         ray_options: the Ray backend's options (None: none).
         progress: whether the trainer shows a progress bar.
+        explorer: the explorer's name (:data:`~torchrl_upms.modules.explorers.EXPLORERS`).
 
     Examples:
         >>> import argparse, tempfile
@@ -107,7 +110,7 @@ def recipe_trainer(
         learner,
         algorithm,
         optimizer=torch.optim.Adam(learner.parameters(), lr=args.lr),
-        explorer="gaussian",
+        explorer=explorer,
         backend=teaching.backend() or from_flags(BackendConfig, args, options=ray_options),
         config=from_flags(
             TrainerConfig,
@@ -198,6 +201,7 @@ def train_recipe(
     prog: str | None = None,
     ray_options: Mapping[str, Any] | None = None,
     progress: bool = False,
+    explorer: str = "gaussian",
 ) -> tuple[InteractiveTrainer, list[dict]]:
     """One run of a gym recipe: its trainer (:func:`recipe_trainer`) run by :func:`train_run`.
 
@@ -220,13 +224,14 @@ def train_recipe(
         prog: the program's name in a ``--demos`` error.
         ray_options: the Ray backend's options (None: none).
         progress: whether the trainer shows a progress bar.
+        explorer: the explorer's name.
 
     Returns:
         The trainer (closed; its learner trained) and the run's rows, one per episode.
     """
     trainer = recipe_trainer(
         env, teacher, learner, algorithm, args, teaching=teaching, run_dir=run_dir, out=out,
-        prog=prog, ray_options=ray_options, progress=progress,
+        prog=prog, ray_options=ray_options, progress=progress, explorer=explorer,
     )  # fmt: skip
     rows = train_run(
         run_dir, trainer, teaching, args, learner=learner_spec, env=env_spec,

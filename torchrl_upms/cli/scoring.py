@@ -35,6 +35,8 @@ ENV_FACTORIES = (
     "torchrl_upms.envs.make.make_env",
     "torchrl_upms.envs.pendulum.make_pendulum_env",
     "torchrl_upms.envs.car_racing.make_car_racing_env",
+    "torchrl_upms.envs.lunar_lander.make_lunar_lander_env",
+    "torchrl_upms.envs.cart_pole.make_cart_pole_env",
 )
 METRICS_FACTORIES = ("torchrl_upms.cli.scoring.lane_metrics",)
 

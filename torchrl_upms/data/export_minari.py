@@ -2,7 +2,9 @@
 
 One Minari episode per trajectory of the record (one env's steps of one protocol episode,
 split after done steps): ``T + 1`` observations (the recorded next observation ends it),
-``T`` executed actions, rewards, terminations (``("next", "terminated")``) and truncations
+``T`` executed actions (a discrete action as gymnasium's ``Discrete(n)`` index, whatever the
+env's TorchRL encoding; the LeRobot export keeps that encoding), rewards, terminations
+(``("next", "terminated")``) and truncations
 (``("next", "truncated")``, and the last step of a trajectory that ended with its protocol
 episode). The observations are ``"observation"`` and every image observation (a ``Dict``
 space when there are several, the images stored exactly: no JPEG). ``infos`` follow
@@ -25,10 +27,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.data.export_lerobot import INFO_KEYS, image_keys
 from torchrl_upms.data.record import Record
+from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_from_json
 
 
 @contextlib.contextmanager
@@ -59,6 +63,23 @@ def _space(values: torch.Tensor):
     return spaces.Box(-np.inf, np.inf, shape, np.float32)
 
 
+def action_space_and_values(record: Record, steps: TensorDictBase):
+    """The dataset's action space and a function giving a trajectory's actions in it: a
+    discrete action spec (the record's ``action_spec``) as gymnasium's ``Discrete(n)`` with
+    index actions (a one-hot action turned into its index), else a float ``Box``."""
+    from gymnasium import spaces
+
+    discrete = spec_from_json(record.meta.get("action_spec"))
+    if discrete is None:
+        return _space(steps.get(keys.ACTION)), lambda traj: traj.get(keys.ACTION).numpy()
+    actions = DiscreteActions(discrete)
+
+    def values(traj: TensorDictBase) -> np.ndarray:
+        return actions.index(traj.get(keys.ACTION), batch_ndim=1).numpy()
+
+    return spaces.Discrete(actions.n), values
+
+
 def observation_keys(record: Record) -> list[tuple[str, ...]]:
     """The exported observations: ``"observation"`` (where there is one) and the images."""
     obs = [k for k in record.observation_keys if k == (keys.OBSERVATION,)]
@@ -80,6 +101,7 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
     steps = record.steps()
     have = set(steps.keys(True, True))
     buffers, total = [], 0
+    action_space, actions = action_space_and_values(record, steps)
     for i, index in enumerate(record.trajectory_indices()):
         traj = record.trajectory(index)
         obs = {
@@ -101,7 +123,7 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
         buffers.append(
             EpisodeBuffer(
                 id=i, observations=obs[names[0]] if len(names) == 1 else obs,
-                actions=traj.get(keys.ACTION).numpy(),
+                actions=actions(traj),
                 rewards=traj.get(keys.next_key(keys.REWARD)).reshape(-1).numpy(),
                 terminations=terminated, truncations=truncated, infos=infos,
             )
@@ -114,7 +136,7 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
     with datasets_path(out):
         minari.create_dataset_from_buffers(
             dataset_id=dataset_id, buffer=buffers, observation_space=observation_space,
-            action_space=_space(steps.get(keys.ACTION)), data_format="hdf5",
+            action_space=action_space, data_format="hdf5",
             algorithm_name=str(record.meta.get("algorithm")), jpeg_encoding=False,
             description="Every step of an interactive imitation learning run (torchrl_upms).",
         )  # fmt: skip

@@ -31,6 +31,7 @@ Examples:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import torch
 from torchrl.data import (
@@ -98,6 +99,15 @@ class DiscreteActions:
     def __repr__(self) -> str:
         return f"DiscreteActions({spec_text(self.spec)})"
 
+    def to_json(self) -> dict:
+        """The spec as JSON data (a run's learner recipe): :func:`spec_from_json` reads it."""
+        return {
+            "encoding": "one_hot" if self.one_hot else "index",
+            "n": self.n,
+            "shape": list(self.shape),
+            "dtype": str(self.dtype).removeprefix("torch."),
+        }
+
     def batch_shape(self, action: torch.Tensor) -> torch.Size:
         """The batch dims of ``action`` (its leading dims before the encoding's)."""
         return action.shape[: action.dim() - len(self.shape)]
@@ -158,6 +168,27 @@ class DiscreteActions:
             )
 
 
+def spec_from_json(data: Mapping | TensorSpec | None) -> TensorSpec | None:
+    """A discrete spec from :meth:`DiscreteActions.to_json`'s data (a spec or None as it is).
+
+    Examples:
+        >>> spec = spec_from_json({"encoding": "one_hot", "n": 4, "dtype": "int64"})
+        >>> type(spec).__name__, spec.shape, spec.dtype
+        ('OneHot', torch.Size([4]), torch.int64)
+    """
+    if data is None or isinstance(data, TensorSpec):
+        return data
+    if not isinstance(data, Mapping) or data.get("encoding") not in ("one_hot", "index"):
+        raise ValueError(
+            f"action_spec {data!r}: give a TensorSpec, or a discrete one as JSON data "
+            "({'encoding': 'one_hot' or 'index', 'n': N, 'dtype': 'int64'})."
+        )
+    n, dtype = int(data["n"]), getattr(torch, str(data.get("dtype", "int64")))
+    if data["encoding"] == "one_hot":
+        return OneHot(n, dtype=dtype)
+    return Categorical(n, shape=tuple(data.get("shape", ())), dtype=dtype)
+
+
 def row_mask(mask: torch.Tensor, batch: torch.Size | tuple, like: torch.Tensor) -> torch.Tensor:
     """A per-row bool ``mask`` (``[*B]`` or ``[*B, 1]``) shaped to broadcast against ``like``
     ``[*B, *action]`` (an index action ``[*B]`` included).
@@ -185,5 +216,5 @@ def action_distance(
     """
     if discrete is None:
         return (a - b.to(a)).norm(dim=-1, keepdim=True)
-    fa, fb = discrete.features(a, batch_ndim), discrete.features(b, batch_ndim)
-    return (fa - fb).norm(dim=-1, keepdim=True)
+    differ = discrete.index(a, batch_ndim) != discrete.index(b, batch_ndim)
+    return differ.float().unsqueeze(-1)  # the features' distance, exactly

@@ -18,7 +18,7 @@ from torchrl.data import TensorSpec
 from torchrl_upms import keys
 from torchrl_upms.checks import check_choice, check_instance, check_int, check_real, check_size
 from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
-from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_text
+from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_from_json, spec_text
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
@@ -128,7 +128,7 @@ def head_width(action_dim: int | None, action_spec: TensorSpec | None) -> int:
     """The learner head's outputs: ``n`` logits for a discrete ``action_spec``, else the
     action's size (``action_dim``, or the spec's last dim, or 2 for ``(v, omega)``); a
     ``ValueError`` naming both when ``action_dim`` contradicts the spec."""
-    check_instance("action_spec", action_spec, TensorSpec, optional=True)
+    action_spec = spec_from_json(action_spec)
     discrete = DiscreteActions.from_spec(action_spec)
     if discrete is not None:
         width, what = discrete.n, "logits"
@@ -187,6 +187,7 @@ def make_camera_learner(
     check_choice("mc", mc, MC_MODES)
     check_size("camera_size", camera_size, low=8)
     check_learner_args(num_samples, dropout, action_dim, in_key)
+    action_spec = spec_from_json(action_spec)
     width = head_width(action_dim, action_spec)
     trunk = LaneCNNTrunk(dropout=dropout if mc == "full" else 0.0)
     with torch.no_grad():
@@ -225,9 +226,11 @@ def make_state_learner(
         num_samples: MC dropout samples.
         dropout: the drop probability after each hidden layer.
         in_key: where the observation is.
-        action_spec: the env's action spec; a discrete one (``Categorical``, ``OneHot``) gives
-            a categorical learner: ``n`` logits, its action the most probable one in the spec's
-            encoding, ``U_L`` the samples' mutual information (``measure``, in ``[0, log n]``).
+        action_spec: the env's action spec (or a discrete one as JSON data,
+            ``DiscreteActions.to_json()``, as a run's learner recipe holds it); a discrete one
+            (``Categorical``, ``OneHot``) gives a categorical learner: ``n`` logits, its action
+            the most probable one in the spec's encoding, ``U_L`` the samples' mutual
+            information (``measure``, in ``[0, log n]``).
         measure: a categorical learner's uncertainty
             (:mod:`~torchrl_upms.modules.categorical_uncertainty`).
 
@@ -250,6 +253,7 @@ def make_state_learner(
     for i, width in enumerate(hidden):
         check_int(f"hidden[{i}]", width, low=1)
     check_learner_args(num_samples, dropout, action_dim, in_key)
+    action_spec = spec_from_json(action_spec)
     head = mlp_head(obs_dim, hidden, head_width(action_dim, action_spec), dropout)
     return MCDropoutUncertainty(
         head,

@@ -50,6 +50,7 @@ from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.data import TensorStorage
 
 from torchrl_upms import keys
+from torchrl_upms.modules.discrete_actions import row_mask
 from torchrl_upms.record.record_checksums import (
     APPENDS,
     META,
@@ -200,13 +201,15 @@ class EpisodeRecord:
         out.set(keys.RECORD_LEARNER_VERSION, torch.full((n, 1), int(episode) - 1))
         if self.label_rule is not None:
             teacher, self_rows = (m.cpu() for m in self.label_rule.select(flat))
+            learner = flat.get(keys.LEARNER_ACTION).cpu()
             label = torch.where(
-                teacher.unsqueeze(-1),
+                row_mask(teacher, teacher.shape, learner),
                 flat.get(keys.TEACHER_ACTION).cpu(),
-                flat.get(keys.LEARNER_ACTION).cpu(),
-            ).float()
+                learner,
+            )
+            label = label.float() if label.is_floating_point() else label  # a discrete: its dtype
             kept = (teacher | self_rows).unsqueeze(-1)
-            out.set(keys.LABEL, label * kept)
+            out.set(keys.LABEL, label * row_mask(kept, teacher.shape, label))
             out.set(keys.RECORD_AGGREGATED, kept)
         return out
 

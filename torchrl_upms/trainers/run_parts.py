@@ -27,6 +27,7 @@ from torchrl_upms.config import BackendConfig, TrainerConfig, with_overrides
 from torchrl_upms.contracts import EvalMetricsFn
 from torchrl_upms.fleet import FleetPolicy, FleetTeacher
 from torchrl_upms.mixing.episode_models import episode_models, module_device
+from torchrl_upms.modules.discrete_actions import DiscreteActions
 from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.episodes import EpisodeRecord
 from torchrl_upms.record.loggers import make_logger
@@ -63,11 +64,14 @@ def check_trainer_arguments(
 
 def make_record(env: EnvBase, algorithm: Algorithm, config: TrainerConfig, rows: int):
     """The run's :class:`~torchrl_upms.record.episodes.EpisodeRecord` in
-    ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate)."""
+    ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate,
+    and a discrete action spec: ``DiscreteActions.to_json()``)."""
     base = getattr(env, "base_env", env)
     info = {"algorithm": algorithm.name, "seed": config.seed, "horizon": config.horizon}
     rate = getattr(base, "frame_rate", None)
     info["fps"] = float(rate) if isinstance(rate, (int, float)) else None
+    discrete = DiscreteActions.from_spec(env.full_action_spec_unbatched[env.action_key])
+    info["action_spec"] = None if discrete is None else discrete.to_json()  # for the exports
     path = f"{config.checkpoint_dir}/record"
     return EpisodeRecord(path, rows, label_rule=algorithm.labels, info=info)
 
