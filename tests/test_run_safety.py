@@ -8,6 +8,7 @@ the output folder byte for byte as it was (``filecmp`` on each, and the same set
 
 import contextlib
 import filecmp
+import importlib.util
 import json
 import os
 import shutil
@@ -387,3 +388,46 @@ class TestDemonstrationsCheckedWhole:
             err = refused(capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"),
                           "--demos", str(run_of(out)))  # fmt: skip
             assert message in err
+
+
+class TestSmallCases:
+    @pytest.mark.parametrize(
+        "flags,message",
+        [(["--screenshot", "view.png"], "--screenshot applies to --teacher human only, not script"),
+         (["--takeover", "toggle"], "--takeover applies to --teacher human only, not script"),
+         (["--no-view"], "--no-view applies to --teacher human only, not script"),
+         (["--teacher", "simulated-human", "--input", "gamepad"],
+          "--input applies to --teacher human only, not simulated-human"),
+         (["--reaction-delay", "0.2"],
+          "--reaction-delay applies to --teacher simulated-human only, not script"),
+         (["--teacher", "human", "--input", "replay", "--replay", ".", "--screenshot", "a.png"],
+          "--screenshot saves the live view: not with --no-view or --input replay"),
+         (["--fleet-robots", "2", "--fleet-priority-params", "order=CU,order=UC"],
+          "order is given twice in 'order=CU,order=UC'")],
+    )  # fmt: skip
+    def test_a_flag_that_does_not_apply_is_refused(self, tmp_path, capsys, flags, message):
+        out = tmp_path / "out"
+        assert message in refused(capsys, "train", "lane", *LANE, "--out", str(out), *flags)
+        assert not out.exists()
+
+    def test_export_to_an_empty_out_is_refused(self, base, tmp_path, monkeypatch, capsys):
+        monkeypatch.chdir(tmp_path)
+        err = refused(capsys, "export", "--run", str(run_of(base)), "--out", "",
+                      "--format", "lerobot")  # fmt: skip
+        assert "--out must name a directory, got ''" in err
+        assert not any(tmp_path.iterdir())
+
+    def test_a_missing_extra_is_named_in_one_line(self, tmp_path, capsys):
+        if importlib.util.find_spec("metadrive") is not None:
+            pytest.skip("MetaDrive is installed here")
+        err = refused(capsys, "train", "metadrive", "--out", str(tmp_path / "out"))
+        line = "metadrive needs the metadrive extra (MetaDrive; metadrive is not installed): "
+        assert err.splitlines()[-1].endswith(line + "pip install 'torchrl_upms[metadrive]'")
+        assert not (tmp_path / "out").exists()
+
+    @pytest.mark.parametrize("command", [["train", "car-racing"], ["teach", "--env", "car-racing"]])
+    def test_box2d_absent_is_named(self, tmp_path, monkeypatch, capsys, command):
+        monkeypatch.setitem(sys.modules, "Box2D", None)  # as Python sees a package not installed
+        err = refused(capsys, *command, "--out", str(tmp_path / "out"))
+        assert "car-racing needs the box2d extra" in err.splitlines()[-1]
+        assert "pip install 'torchrl_upms[box2d]'" in err

@@ -63,12 +63,18 @@ def parse_params(text: str) -> dict[str, Any]:
     Examples:
         >>> parse_params("order=CUR,cv_thresh=0.5,free_teachers=false")
         {'order': 'CUR', 'cv_thresh': 0.5, 'free_teachers': False}
+        >>> parse_params("order=CU,order=UC")
+        Traceback (most recent call last):
+        ...
+        ValueError: order is given twice in 'order=CU,order=UC': give each once
     """
     out: dict[str, Any] = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
         name, sep, value = item.partition("=")
         if not sep or not name.strip():
             raise ValueError(f"{item!r} is not NAME=VALUE")
+        if name.strip() in out:
+            raise ValueError(f"{name.strip()} is given twice in {text!r}: give each once")
         value = value.strip()
         for kind in (int, float):
             try:

@@ -26,6 +26,7 @@ import argparse
 import importlib
 import sys
 
+from torchrl_upms.cli.extras import check_extra
 from torchrl_upms.cli.flags import command_parser
 
 # The training recipes: the name on the command line -> the module with its main(argv).
@@ -53,7 +54,9 @@ def train(argv: list[str]) -> None:
     )
     parser.add_argument("flags", nargs=argparse.REMAINDER, help="the recipe's flags")
     args = parser.parse_args(argv)
-    _recipe(args.recipe).main(args.flags, prog=f"{PROG} train {args.recipe}")
+    prog = f"{PROG} train {args.recipe}"
+    check_extra(parser, _recipe(args.recipe), args.recipe, args.flags, prog)
+    _recipe(args.recipe).main(args.flags, prog=prog)
 
 
 def teach(argv: list[str]) -> None:
@@ -63,6 +66,7 @@ def teach(argv: list[str]) -> None:
     parser.add_argument("--env", choices=RECIPES, default="lane")
     args, flags = parser.parse_known_args(argv)
     prog = f"{PROG} teach" + ("" if args.env == "lane" else f" --env {args.env}")
+    check_extra(parser, _recipe(args.env), args.env, flags, prog, {"teacher": "human"})
     _recipe(args.env).main(flags, prog=prog, defaults={"teacher": "human"})
 
 

@@ -21,6 +21,7 @@ before the example writes anything; a replay, and a gamepad with ``--no-view``, 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from torchrl.envs import EnvBase
@@ -94,8 +95,38 @@ def add_recipe_flags(
     parser.set_defaults(**(defaults or {}))
 
 
+# The teacher flags that apply to one kind of teacher only (their argument names).
+HUMAN_ONLY = ("input", "replay", "takeover", "no_view", "screenshot")
+FLAWS = tuple(f.name for f in dataclasses.fields(HumanFlaws))
+
+
+def check_flags_apply(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``parser.error`` for a teacher flag given (not at its default) that the chosen
+    ``--teacher`` does not read: a person's flags, the simulated person's flaws, and
+    ``--screenshot`` without a live view.
+
+    Examples:
+        >>> parser = argparse.ArgumentParser(prog="train")
+        >>> add_teacher_flags(parser)
+        >>> check_flags_apply(parser, parser.parse_args(["--teacher", "human"]))
+        >>> check_flags_apply(parser, parser.parse_args(["--takeover", "toggle"]))
+        Traceback (most recent call last):
+        ...
+        SystemExit: 2
+    """
+    owners = {name: "human" for name in HUMAN_ONLY} | {name: "simulated-human" for name in FLAWS}
+    for name, owner in owners.items():
+        if owner != args.teacher and getattr(args, name) != parser.get_default(name):
+            flag = "--" + name.replace("_", "-")
+            parser.error(f"{flag} applies to --teacher {owner} only, not {args.teacher}")
+    if args.screenshot is not None and (args.no_view or args.input == "replay"):
+        parser.error("--screenshot saves the live view: not with --no-view or --input replay")
+
+
 def check_teacher_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """Errors out (``parser.error``) on flags that cannot work together."""
+    """Errors out (``parser.error``) on flags that cannot work together, or that the chosen
+    teacher does not read (:func:`check_flags_apply`)."""
+    check_flags_apply(parser, args)
     if args.teacher != "human":
         return
     if getattr(args, "num_envs", 1) != 1 and getattr(args, "fleet_robots", None) is None:
