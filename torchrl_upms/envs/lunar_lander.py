@@ -19,6 +19,12 @@ teacher, its crash as the safety violation and its landing as the success.
   states it fires on 7% (discrete) and 2% (continuous) of them; on a uniformly random policy's
   on 36-38% (20 episodes each, seeds 0-19 and 100-119).
 
+Reproducibility: gymnasium's LunarLander keeps one Box2D world per env and only replaces its
+bodies at a reset, so the world's contact order carries over from episode to episode: the same
+seed replays the same episode on a fresh env, not always on one that has flown before (seen
+here: one learner scored -189.2 on a fresh 10-lander env and -195.7 on the same env again).
+Evaluate on a fresh env (the recipe makes one per evaluation, as ``torchrl-upms eval`` does).
+
 Examples:
     >>> env = make_lunar_lander_env()
     >>> env.action_spec.shape, env.action_spec.dtype

@@ -142,7 +142,6 @@ def run_task(task: GymTask, args: argparse.Namespace, algorithms: list[str], pro
     env_kwargs = {dest: getattr(args, dest) for _, dest, _ in task.env_flags}
     env_spec = recipe(task.env_factory, num_envs=args.num_envs, **env_kwargs)
     env_factory = functools.partial(task.make_env, **env_spec["kwargs"])
-    eval_env = task.make_env(num_envs=args.eval_envs, **env_kwargs)
     eval_horizon = args.eval_horizon or args.horizon
     evaluation = {  # how a saved learner is scored (torchrl-upms eval)
         "env": recipe(task.env_factory, num_envs=args.eval_envs, **env_kwargs),
@@ -150,14 +149,20 @@ def run_task(task: GymTask, args: argparse.Namespace, algorithms: list[str], pro
         "seeds": [EVAL_SEED],
         "metrics": None,
     }
-    spec = eval_env.action_spec_unbatched
+    probe = task.make_env(num_envs=1, **env_kwargs)  # the specs
+    spec = probe.action_spec_unbatched
     discrete = DiscreteActions.from_spec(spec)
-    obs_dim = int(eval_env.observation_spec_unbatched[keys.OBSERVATION].shape[-1])
+    obs_dim = int(probe.observation_spec_unbatched[keys.OBSERVATION].shape[-1])
+    probe.close()
 
     def score(actor, action_key=keys.LEARNER_ACTION) -> dict:
-        return evaluate(
-            actor, eval_env, horizon=eval_horizon, seed=EVAL_SEED, action_key=action_key
-        )
+        # A fresh env each time: Box2D keeps one world per env across resets, and its contact
+        # order carries over, so a reused env would not replay the same episodes.
+        env = task.make_env(num_envs=args.eval_envs, **env_kwargs)
+        try:
+            return evaluate(actor, env, horizon=eval_horizon, seed=EVAL_SEED, action_key=action_key)
+        finally:
+            env.close()
 
     teacher_score = score(task.teacher_factory(spec, always=True), keys.TEACHER_ACTION)
     teaching = Teaching(args, out)
