@@ -494,3 +494,38 @@ class TestRecipe:
         with pytest.raises(SystemExit) as err:
             main(["train", "lunar-lander", "--teacher", "human", "--out", str(tmp_path / "x")])
         assert err.value.code == 2 and not (tmp_path / "x").exists()
+
+
+class TestNothingWritten:
+    """A refused learner or teacher leaves no run behind."""
+
+    @pytest.mark.parametrize("fault", ["float_head", "teacher_index"])
+    def test_refused_before_anything_is_written(self, tmp_path, fault):
+        env = make_cart_pole_env()
+        spec = env.action_spec_unbatched
+        if fault == "float_head":
+            teacher, learner = make_cart_pole_teacher(spec), make_state_learner(4, action_dim=2)
+        else:  # a teacher that answers with indices on a one-hot spec
+            teacher = GatedTeacher(
+                lambda td: torch.zeros(td.batch_size, dtype=torch.long),
+                lambda td: torch.ones(*td.batch_size, 1, dtype=torch.bool),
+                sticky=False,
+            )
+            learner = make_state_learner(4, action_spec=spec)
+        run = tmp_path / "run"
+        with pytest.raises(ValueError, match=r"OneHot\(n=2"):
+            trainer = InteractiveTrainer(
+                env,
+                teacher,
+                learner,
+                "supervised",
+                episodes=1,
+                horizon=8,
+                progress=False,
+                log_dir=str(tmp_path / "logs"),
+                checkpoint_dir=str(run),
+            )
+            trainer.train()
+        left = sorted(p.name for p in run.rglob("*")) if run.exists() else []
+        assert not [name for name in left if name in ("config.json", "checkpoint", "learner.pt")]
+        assert not (run / "record").exists() or not any((run / "record").iterdir())

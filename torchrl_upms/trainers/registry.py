@@ -68,9 +68,10 @@ class Algorithm:
         **kwargs,
     ) -> MixPolicyBase:
         """Builds the rule's policy; ``explorer`` is required (and used) when :attr:`explorer`
-        is set, and ignored otherwise. The env's unbatched ``observation_spec`` and
-        ``action_spec`` reach the rules that need them (:attr:`needs_env_specs`) and
-        are ignored by the others."""
+        is set, and ignored otherwise. The env's unbatched ``action_spec`` reaches every rule
+        (the mixing checks the learner's and the teacher's actions against it: a float head on
+        a discrete spec is refused); its ``observation_spec`` the rules that need it
+        (:attr:`needs_env_specs`)."""
         if self.explorer and explorer is None:
             raise ValueError(f"Algorithm {self.name!r} needs an explorer.")
         params = {**PROTOCOL, **self.params, **kwargs}
@@ -78,6 +79,8 @@ class Algorithm:
             params["explorer"] = explorer
         if self.needs_env_specs:
             params.update(observation_spec=observation_spec, action_spec=action_spec)
+        elif action_spec is not None:
+            params["action_spec"] = action_spec
         return self.policy_cls(teacher, learner, **params)
 
 
