@@ -3,6 +3,7 @@ uncertainty, the checks, the loss, the labels, the explorer, the rules, episodes
 the gymnasium tasks (LunarLander, CartPole) through a real collector and the recipe."""
 
 import csv
+import importlib.util
 import math
 
 import pytest
@@ -41,6 +42,13 @@ SPECS = {
     "index1": Categorical(4, shape=(1,)),
 }
 REFUSED = ("thrifty-dagger", "upms-risk", "lazy-dagger")  # by name, on a discrete spec
+# LunarLander needs Box2D (the box2d extra): those tests run where it is installed
+box2d = [
+    pytest.mark.box2d,
+    pytest.mark.skipif(
+        importlib.util.find_spec("Box2D") is None, reason="Box2D (the box2d extra) is not installed"
+    ),
+]
 
 
 def obs(n: int = 5, dim: int = 8) -> TensorDict:
@@ -336,6 +344,8 @@ class TestEpisodeReturns:
         assert math.isclose(a["episode_return"], b["episode_return"], rel_tol=1e-5)
         assert math.isclose(a["cut_return"], b["cut_return"], rel_tol=1e-5)
 
+    @pytest.mark.box2d
+    @pytest.mark.skipif(importlib.util.find_spec("Box2D") is None, reason="needs the box2d extra")
     def test_evaluate_counts_episodes_not_the_horizon_sum(self):
         """gymnasium's heuristic on LunarLander: one episode's return, not the sum of the
         several it flies in the horizon."""
@@ -350,7 +360,9 @@ class TestEpisodeReturns:
 
 class TestGymnasiumTasks:
     @pytest.mark.parametrize(
-        "make", [make_lunar_lander_env, make_cart_pole_env], ids=["lander", "cart_pole"]
+        "make",
+        [pytest.param(make_lunar_lander_env, marks=box2d), make_cart_pole_env],
+        ids=["lander", "cart_pole"],
     )
     @pytest.mark.parametrize("encoding", [False, True], ids=["one_hot", "index"])
     def test_env_specs(self, make, encoding):
@@ -492,7 +504,7 @@ class TestRecipe:
         from torchrl_upms.cli.main import main
 
         with pytest.raises(SystemExit) as err:
-            main(["train", "lunar-lander", "--teacher", "human", "--out", str(tmp_path / "x")])
+            main(["train", "cart-pole", "--teacher", "human", "--out", str(tmp_path / "x")])
         assert err.value.code == 2 and not (tmp_path / "x").exists()
 
 

@@ -41,7 +41,6 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.envs.box2d.lunar_lander import heuristic
 from tensordict import TensorDictBase
 from torchrl.data import TensorSpec
 from torchrl.envs import GymEnv, GymWrapper, TransformedEnv
@@ -136,6 +135,9 @@ class HeuristicAction:
         self.env = SimpleNamespace(unwrapped=SimpleNamespace(continuous=continuous))
 
     def __call__(self, tensordict: TensorDictBase) -> torch.Tensor:
+        # gymnasium's box2d module imports Box2D (the box2d extra): only when it is asked
+        from gymnasium.envs.box2d.lunar_lander import heuristic
+
         obs = tensordict.get(keys.OBSERVATION)
         rows = obs.reshape(-1, obs.shape[-1]).detach().cpu().numpy().astype(np.float64)
         actions = np.array([heuristic(self.env, row) for row in rows])
