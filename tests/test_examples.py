@@ -113,6 +113,37 @@ class TestCarRacing:
         assert rows[0]["safety_violations"] != ""  # CarRacing writes out_of_bounds
 
 
+class TestGymnasiumTasks:
+    """The discrete-action examples: a categorical learner, the env's own episodes counted."""
+
+    @pytest.mark.parametrize(
+        "name, extra",
+        [
+            ("cart_pole.py", []),
+            pytest.param("lunar_lander.py", [], marks=[pytest.mark.box2d, needs("Box2D", "box2d")]),
+            pytest.param(
+                "lunar_lander.py",
+                ["--continuous"],
+                marks=[pytest.mark.box2d, needs("Box2D", "box2d")],
+            ),
+        ],
+        ids=["cart_pole", "lunar_lander", "lunar_lander_continuous"],
+    )
+    def test_two_episodes(self, tmp_path, name, extra):
+        stdout = run_example(
+            name,
+            tmp_path,
+            *extra,
+            *("--episodes", "2", "--horizon", "60", "--eval-envs", "2", "--eval-horizon", "80"),
+            *("--epochs", "1", "--algorithm", "upms-ne"),
+        )
+        assert "expert queries" in stdout and "teacher alone" in stdout
+        rows = read_rows(tmp_path / "out" / "metrics.csv")
+        assert [r["episode"] for r in rows] == ["0", "1"]
+        assert rows[0]["interventions"] == "60"
+        assert rows[-1]["safety_violations"] != ""  # the crash, the fall: out_of_bounds
+
+
 class TestTable1Jobs:
     @pytest.mark.slow
     def test_jobs_give_the_counts_of_one_job_at_the_same_threads(self, tmp_path):
