@@ -12,6 +12,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded, Categorical, MultiOneHot, OneHot
+from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_upms import keys
@@ -30,7 +31,7 @@ from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_from_jso
 from torchrl_upms.modules.ensemble import EnsembleUncertainty
 from torchrl_upms.modules.explorers import GaussianExplorer, SampledExplorer
 from torchrl_upms.modules.models import make_camera_learner, make_state_learner, mlp_head
-from torchrl_upms.modules.teachers import GatedTeacher
+from torchrl_upms.modules.teachers import GatedTeacher, with_teacher_state
 from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
 from torchrl_upms.trainers.algorithms import algorithm_names
 from torchrl_upms.trainers.losses import ImitationLoss
@@ -410,6 +411,30 @@ class TestGymnasiumTasks:
             assert torch.equal(starts["dagger"], expected)
         else:
             assert not torch.equal(starts["upms-ne"][1:], expected[1:])
+
+
+class UnseedableCartPole(GymEnv):
+    def _set_seed(self, seed):
+        raise NotImplementedError("this env draws its own starts")
+
+
+class TestSeeding:
+    def test_an_env_that_cannot_be_seeded_says_so(self, tmp_path):
+        env = with_teacher_state(UnseedableCartPole("CartPole-v1"))
+        spec = env.action_spec_unbatched
+        trainer = InteractiveTrainer(
+            env,
+            make_cart_pole_teacher(spec),
+            make_state_learner(4, action_spec=spec, hidden=(8,)),
+            "supervised",
+            episodes=1,
+            horizon=8,
+            progress=False,
+            log_dir=str(tmp_path),
+        )
+        with pytest.raises(ValueError, match="cannot be seeded.*draws its own starts"):
+            trainer.train()
+        trainer.close()
 
 
 class TestRulesEndToEnd:

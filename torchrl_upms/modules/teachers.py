@@ -127,8 +127,11 @@ class GatedTeacher(TeacherBase):
             :func:`teacher_state_primer` on the env.
         in_keys: the keys ``act`` reads; only those are copied for the rows it is asked on.
             Defaults to ``act.in_keys`` when ``act`` is a module, else every entry.
-        always: attend on every row, whatever ``should_intervene`` says (supervised
-            learning); the sticky hold is then moot and off.
+        always: attend on every row (``U_T = 0``), whatever ``should_intervene`` says: the
+            teacher's own score, or a rule that should weigh an attentive teacher everywhere;
+            the sticky hold is then moot and off. Not needed for the rules that ask the
+            teacher on every row anyway (``supervised``, ``ensemble-dagger``,
+            ``label_every_step=True``): they ask its action whatever its gate says.
         ratio: an optional callable ``tensordict -> [*B, 1]``: how far the state is toward the
             gate (``>= 1`` where ``should_intervene`` fires, 0 at the ideal state), read by a
             graded teacher uncertainty (:func:`graded_uncertainty`, :meth:`gate_ratio`).
