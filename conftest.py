@@ -20,6 +20,7 @@ torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))  # were torch imported
 # file: (module it needs, extra/marker)
 EXTRA_MODULES = {
     "car_racing.py": ("Box2D", "box2d"),
+    "lunar_lander.py": ("Box2D", "box2d"),
     "gym_hil.py": ("gym_hil", "gym_hil"),
     "gym_hil_gym.py": ("gym_hil", "gym_hil"),
     "metadrive.py": ("metadrive", "metadrive"),

@@ -35,6 +35,8 @@ RECIPES = {
     "pendulum": "torchrl_upms.cli.recipes.pendulum",
     "car-racing": "torchrl_upms.cli.recipes.car_racing",
     "metadrive": "torchrl_upms.cli.recipes.metadrive",
+    "lunar-lander": "torchrl_upms.cli.recipes.lunar_lander",
+    "cart-pole": "torchrl_upms.cli.recipes.cart_pole",
 }
 PROG = "torchrl-upms"
 
