@@ -9,8 +9,12 @@ are busy, threads that spin waiting for each other slow each step many times ove
 
 import importlib.util
 import os
+import tempfile
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch is imported: read at its import
+# The command's cached parsers (torchrl_upms.cli.parser_cache) in a folder of this session's,
+# not the user's cache: the tests' processes inherit it.
+os.environ.setdefault("TORCHRL_UPMS_CACHE", tempfile.mkdtemp(prefix="torchrl_upms_parsers_"))
 
 import pytest  # noqa: E402
 import torch  # noqa: E402

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Callable
@@ -171,6 +172,17 @@ def _int_list(text: str) -> None:
         [int(part) for part in text.split(",")]
     except ValueError:
         raise ValueError("must be integers, comma-separated (e.g. 0,2)") from None
+
+
+def _suffix(suffixes: tuple[str, ...], text: str) -> None:
+    if Path(text).suffix not in suffixes:
+        raise ValueError(f"{text}: the file must end in one of {', '.join(suffixes)}")
+
+
+def suffix_type(suffixes: tuple[str, ...]) -> Checked:
+    """A file flag's type: the name must end in one of ``suffixes`` (a plain object: a
+    command's parser is cached, :mod:`~torchrl_upms.cli.parser_cache`)."""
+    return Checked(functools.partial(_suffix, tuple(suffixes)), "file name")
 
 
 def _map(text: str) -> None:

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_upms.cli.flag_types import INT_LIST, Checked, config_type
-from torchrl_upms.trainers.algorithms import parse_algorithms
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
@@ -113,8 +112,11 @@ def from_flags(config_cls: type, args: argparse.Namespace, **fixed) -> Any:
 
 
 def algorithms_flag(parser: argparse.ArgumentParser, spec: str) -> list[str]:
-    """:func:`parse_algorithms` for a command line: a bad name or an empty list is
-    ``parser.error`` (exit 2, the known names listed) before any work."""
+    """:func:`~torchrl_upms.trainers.algorithms.parse_algorithms` for a command line: a bad
+    name or an empty list is ``parser.error`` (exit 2, the known names listed) before any
+    work (the registry imported here: the command's parsers need no torch)."""
+    from torchrl_upms.trainers.algorithms import parse_algorithms
+
     try:
         return parse_algorithms(spec)
     except ValueError as err:

@@ -19,7 +19,7 @@ from typing import Any
 from tensordict import TensorDictBase
 
 from torchrl_upms import keys
-from torchrl_upms.cli.flag_types import ANY_INT, Checked
+from torchrl_upms.cli.flag_types import ANY_INT, suffix_type
 from torchrl_upms.data.record import load_record
 from torchrl_upms.envs.lane.keys import ROBOT_POSE
 from torchrl_upms.record.trajectory_video import VIDEO_SUFFIXES
@@ -39,16 +39,6 @@ COLUMNS = (
 )
 # Positions a path is drawn from, where the record has them (the lane envs' robot pose).
 POSITION_KEYS = (ROBOT_POSE,)
-
-
-def suffix_type(suffixes: tuple[str, ...]) -> Checked:
-    """A file flag's type: the name must end in one of ``suffixes``."""
-
-    def check(text: str) -> None:
-        if Path(text).suffix not in suffixes:
-            raise ValueError(f"{text}: the file must end in one of {', '.join(suffixes)}")
-
-    return Checked(check, "file name")
 
 
 def add_flags(parser: argparse.ArgumentParser) -> None:

@@ -26,8 +26,10 @@ import argparse
 import importlib
 import sys
 
+import torchrl_upms
 from torchrl_upms.cli.extras import check_extra
 from torchrl_upms.cli.flags import command_parser
+from torchrl_upms.cli.parser_cache import parse_early
 
 # The training recipes: the name on the command line -> the module with its main(argv).
 RECIPES = {
@@ -57,6 +59,7 @@ def train(argv: list[str]) -> None:
     parser.add_argument("flags", nargs=argparse.REMAINDER, help="the recipe's flags")
     args = parser.parse_args(argv)
     prog = f"{PROG} train {args.recipe}"
+    parse_early(RECIPES[args.recipe], args.flags, prog)  # --help, a bad flag: before torch
     check_extra(parser, _recipe(args.recipe), args.recipe, args.flags, prog)
     _recipe(args.recipe).main(args.flags, prog=prog)
 
@@ -68,23 +71,27 @@ def teach(argv: list[str]) -> None:
     parser.add_argument("--env", choices=RECIPES, default="lane")
     args, flags = parser.parse_known_args(argv)
     prog = f"{PROG} teach" + ("" if args.env == "lane" else f" --env {args.env}")
+    parse_early(RECIPES[args.env], flags, prog, {"teacher": "human"})
     check_extra(parser, _recipe(args.env), args.env, flags, prog, {"teacher": "human"})
     _recipe(args.env).main(flags, prog=prog, defaults={"teacher": "human"})
 
 
 def evaluate(argv: list[str]) -> None:
     """``eval --run DIR``: a run's saved learner scored (:mod:`~torchrl_upms.cli.eval_cmd`)."""
+    parse_early("torchrl_upms.cli.eval_cmd", argv, f"{PROG} eval")
     importlib.import_module("torchrl_upms.cli.eval_cmd").main(argv, prog=f"{PROG} eval")
 
 
 def inspect(argv: list[str]) -> None:
     """``inspect --run DIR``: a run's episodes (:mod:`~torchrl_upms.cli.inspect_cmd`)."""
+    parse_early("torchrl_upms.cli.inspect_cmd", argv, f"{PROG} inspect")
     importlib.import_module("torchrl_upms.cli.inspect_cmd").main(argv, prog=f"{PROG} inspect")
 
 
 def export(argv: list[str]) -> None:
     """``export --run DIR --out OUT --format F``: a run's episode record as a dataset
     (:mod:`~torchrl_upms.cli.export_cmd`)."""
+    parse_early("torchrl_upms.cli.export_cmd", argv, f"{PROG} export")
     importlib.import_module("torchrl_upms.cli.export_cmd").main(argv, prog=f"{PROG} export")
 
 
@@ -99,6 +106,9 @@ def main(argv: list[str] | None = None) -> None:
         PROG, __doc__, "Train, teach, evaluate, inspect and export safe interactive imitation "
         "learning.",
     )  # fmt: skip
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {torchrl_upms.__version__}"
+    )
     parser.add_argument("command", choices=COMMANDS, help="train, teach, eval, inspect or export")
     parser.add_argument("flags", nargs=argparse.REMAINDER, help="the command's flags")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
