@@ -566,3 +566,69 @@ class TestNothingWritten:
         left = sorted(p.name for p in run.rglob("*")) if run.exists() else []
         assert not [name for name in left if name in ("config.json", "checkpoint", "learner.pt")]
         assert not (run / "record").exists() or not any((run / "record").iterdir())
+
+
+class TestDemonstrations:
+    """A discrete run's data back in: its labels keep the encoding; a bad label is named."""
+
+    @pytest.mark.parametrize("name", list(SPECS))
+    def test_labels_checked_in_the_spec_encoding(self, name):
+        from torchrl.data import Composite, Unbounded
+
+        from torchrl_upms.trainers.demonstrations import check_demonstrations
+
+        spec, obs_spec = SPECS[name], Composite(observation=Unbounded(shape=(8,)))
+        actions = DiscreteActions(spec)
+        good = obs().set(keys.LABEL, actions.encode(torch.tensor([0, 1, 2, 3, 0])))
+        rows = check_demonstrations(good, ["observation"], obs_spec, spec)
+        assert rows[keys.LABEL].dtype == spec.dtype
+        bad = good.clone()
+        bad[keys.LABEL][3] = 7 if not actions.one_hot else 2  # out of range / not one-hot
+        with pytest.raises(ValueError, match=r"flat row 3 .*n=4"):
+            check_demonstrations(bad, ["observation"], obs_spec, spec)
+        floats = good.clone().set(keys.LABEL, good[keys.LABEL].float())
+        with pytest.raises(ValueError, match="float32"):
+            check_demonstrations(floats, ["observation"], obs_spec, spec)
+
+    @pytest.mark.parametrize("source", ["record", "lerobot", "minari"])
+    def test_a_discrete_run_warm_starts_another(self, tmp_path, source):
+        from torchrl_upms.data.demonstrations import load_demonstrations
+
+        spec = make_cart_pole_env().action_spec_unbatched
+
+        def trainer(folder, **kwargs):
+            learner = make_state_learner(4, action_spec=spec, hidden=(8,))
+            return InteractiveTrainer(
+                make_cart_pole_env,
+                make_cart_pole_teacher(spec),
+                learner,
+                "upms-ne",
+                episodes=1,
+                horizon=40,
+                epochs=1,
+                progress=False,
+                log_dir=str(tmp_path),
+                checkpoint_dir=str(folder),
+                **kwargs,
+            )
+
+        first = trainer(tmp_path / "first")
+        first.train()
+        path = tmp_path / "first"
+        if source == "lerobot":
+            pytest.importorskip("pyarrow")
+            from torchrl_upms.data.export import export
+
+            path = tmp_path / "lerobot"
+            export(tmp_path / "first", path, format="lerobot")
+        if source == "minari":  # gymnasium's Discrete(n) indices, back to the one-hot spec
+            pytest.importorskip("minari")
+            from torchrl_upms.data.export import export
+
+            path = tmp_path / "minari"
+            export(tmp_path / "first", path, format="minari")
+        demos = load_demonstrations(path, ["observation"])
+        assert len(demos) == 40 and not demos[keys.LABEL].is_floating_point()
+        second = trainer(tmp_path / "second", demonstrations=demos, skip_first_episode=True)
+        rows = second.train()
+        assert rows[0]["demonstrations"] == 40 and rows[0]["dataset_size"] == 40

@@ -37,6 +37,11 @@ SOURCE_FORMATS = ("record", "lerobot", "minari")
 Frames = dict[Any, torch.Tensor]
 
 
+def as_float_unless_integer(values: torch.Tensor) -> torch.Tensor:
+    """Float values as float32; integer ones (a discrete action) as they are."""
+    return values.float() if values.is_floating_point() else values
+
+
 def _name(key: NestedKey) -> str:
     return key if isinstance(key, str) else "_".join(key)
 
@@ -164,7 +169,9 @@ def _lerobot(path: Path, obs_keys: list, key_map: dict) -> Frames:
             )
         else:
             frames["obs", key] = _column(table, name, feature["shape"])
-    frames["action"] = _column(table, "action", features["action"]["shape"]).float()
+    frames["action"] = as_float_unless_integer(
+        _column(table, "action", features["action"]["shape"])
+    )
     for ours, columns in LEROBOT_COLUMNS.items():
         for name in columns:
             if name in table.column_names:
@@ -254,6 +261,6 @@ def _minari(path: Path, obs_keys: list, key_map: dict) -> Frames:
     if not parts:
         raise ValueError(f"The Minari dataset at {found[0]} has no episode.")
     frames = {k: torch.cat(v) for k, v in parts.items()}
-    frames["action"] = frames["action"].float()
+    frames["action"] = as_float_unless_integer(frames["action"])
     frames["episode"], frames["order"] = frames["episode"].long(), frames["order"].long()
     return frames

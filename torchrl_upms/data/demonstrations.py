@@ -129,7 +129,8 @@ def load_demonstrations(
         raise ValueError(f"No demonstration row at {path} with label={label!r}, "
                          f"episodes={episodes}.")  # fmt: skip
     rows = TensorDict({k: frames["obs", k][order] for k in obs_keys}, batch_size=[len(order)])
-    rows.set(keys.LABEL, target[order].float())
+    target = target[order]  # a discrete action keeps its integer encoding
+    rows.set(keys.LABEL, target.float() if target.is_floating_point() else target)
     rows.set(keys.LABEL_SOURCE, source[order].unsqueeze(-1))
     rows.set(keys.EPISODE, frames["episode"][order].unsqueeze(-1))
     return rows

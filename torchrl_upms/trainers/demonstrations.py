@@ -9,7 +9,9 @@ against the env's specs before anything runs: every observation's shape (and kin
 pixels stay integer) and the label's shape must be the env's, each mismatch named with both
 shapes; a floating observation or label is cast to the spec's dtype. Every row is checked, before
 anything runs: no NaN or infinity in an observation or the label, every label inside the action
-spec's bounds, and at least one row; the key and the first bad row are named.
+spec's bounds (a discrete spec: every label one of its actions, in its encoding and dtype;
+integer labels in the other encoding, indices or one-hot rows, are turned into it), and at
+least one row; the key and the first bad row are named.
 
 Examples:
     >>> import torch
@@ -38,6 +40,7 @@ from torchrl.data import TensorSpec
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_instance
+from torchrl_upms.modules.discrete_actions import DiscreteActions
 
 
 def _shape(value: torch.Size | Sequence[int]) -> list[int]:
@@ -131,6 +134,14 @@ def check_demonstrations(
         if value.is_floating_point():
             _check_rows(repr(key), value, torch.isfinite(value), "not finite")
         out.set(key, value)
+    discrete = DiscreteActions.from_spec(action_spec)
+    if discrete is not None:  # the env's encoding and dtype, each row one of its n actions
+        given = demonstrations.get(keys.LABEL)
+        given = _as_encoding(given, discrete, n)
+        label = _fit(repr(keys.LABEL), given, discrete.shape, discrete.dtype, "action spec")
+        discrete.check(label, (n,), f"the demonstrations' {keys.LABEL!r}")
+        out.set(keys.LABEL, label)
+        return _with_sources(out, demonstrations, n)
     label = _fit(repr(keys.LABEL), demonstrations.get(keys.LABEL), action_spec.shape,
                  torch.float32, "action spec")  # fmt: skip
     _check_rows(repr(keys.LABEL), label, torch.isfinite(label), "not finite")
@@ -140,6 +151,27 @@ def check_demonstrations(
         _check_rows(repr(keys.LABEL), label, inside,
                     f"outside the action spec's bounds [{_list(low)}, {_list(high)}]")  # fmt: skip
     out.set(keys.LABEL, label)
+    return _with_sources(out, demonstrations, n)
+
+
+def _as_encoding(label: torch.Tensor, discrete: DiscreteActions, n: int) -> torch.Tensor:
+    """Integer labels in the other discrete encoding (indices for a one-hot spec, as a Minari
+    dataset holds them, or one-hot rows for an index spec) turned into the spec's; anything
+    else as it is (the checks then name what does not fit)."""
+    if label.is_floating_point() or label.dtype == torch.bool:
+        return label
+    if discrete.one_hot and tuple(label.shape) in ((n,), (n, 1)):
+        if bool(((label >= 0) & (label < discrete.n)).all()):
+            return discrete.encode(label.reshape(n))
+    if not discrete.one_hot and tuple(label.shape) == (n, discrete.n):
+        one_hot = ((label == 0) | (label == 1)).all() and (label.sum(-1) == 1).all()
+        if bool(one_hot):
+            return discrete.encode(label.argmax(-1))
+    return label
+
+
+def _with_sources(out: TensorDict, demonstrations: TensorDictBase, n: int) -> TensorDict:
+    """``out`` with ``"label_source"`` and ``"episode"`` (0 where the demonstrations lack them)."""
     for key in (keys.LABEL_SOURCE, keys.EPISODE):
         value = demonstrations.get(key, None)
         value = torch.zeros(n, 1, dtype=torch.long) if value is None else value.long()
