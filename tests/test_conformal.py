@@ -16,14 +16,19 @@ from torchrl_upms import BackendConfig, keys
 from torchrl_upms.envs import LaneFollowingEnv
 from torchrl_upms.envs.lane.signals import STATE_DIM
 from torchrl_upms.envs.make import make_env, make_teacher
+from torchrl_upms.fleet import FleetPolicy, FleetTeacher
+from torchrl_upms.human.input import ScriptedInput
+from torchrl_upms.human.mapping import CommandMapping
+from torchrl_upms.human.teacher import HumanTeacher
 from torchrl_upms.mixing import ConformalRationalMixPolicy, RiskRationalMixPolicy
 from torchrl_upms.mixing.conformal import CONFORMAL_EPS, CONFORMAL_K
 from torchrl_upms.mixing.decision import confidence
 from torchrl_upms.mixing.quantile_tracking import IntermittentQuantileTracker
 from torchrl_upms.modules.explorers import UniformExplorer
 from torchrl_upms.modules.models import make_state_learner
-from torchrl_upms.modules.teachers import teacher_state_primer
+from torchrl_upms.modules.teachers import GatedTeacher, teacher_state_primer
 from torchrl_upms.record.reports import read_metrics_csv, write_metrics_csv
+from torchrl_upms.trainers.algorithms import make_algorithm
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 N = 2000
@@ -277,3 +282,59 @@ class TestThroughTheTrainer:
         assert labels == rows_[-1]["conformal_labels_run"] > 0
         assert float(policy.tracker.q) == pytest.approx(rows_[-1]["conformal_q"])
         assert float(policy.tracker.q) != 1.0
+
+
+def person(held_polls=(), polls=64):
+    """A real HumanTeacher on a scripted device: the takeover held on ``held_polls`` only."""
+    device = ScriptedInput.hold(held_polls, command=(1.0, 0.0), total=polls, when_done="neutral")
+    return HumanTeacher(device, CommandMapping.lane())
+
+
+class TestIntermittentTeacher:
+    """A person labels only where they gave a command: the tracker learns from nothing else."""
+
+    @pytest.mark.parametrize("held", [False, True])
+    def test_only_given_commands_move_q(self, held):
+        torch.manual_seed(0)
+        steps = 8
+        teacher = person(range(steps) if held else (), polls=steps)
+        policy = ConformalRationalMixPolicy(teacher, learner(0.5), tau=0.1)  # U_L = 5: impossible
+        outs = [policy(rows(1)) for _ in range(steps)]
+        acted = torch.cat([o["mix", "source"] == keys.SOURCE_TEACHER for o in outs])
+        weight = torch.cat([o["conformal", "weight"] for o in outs])
+        assert bool(acted.all())  # the rule gave the person every row, held or not
+        assert bool((weight > 0).all()) == held and bool((weight > 0).any()) == held
+        assert (float(policy.tracker.current()) != 1.0) == held
+
+    @pytest.mark.parametrize("name", ["upms-conformal", "upms-risk"])
+    def test_through_the_trainer_a_person_who_never_drives_labels_nothing(self, tmp_path, name):
+        torch.manual_seed(0)
+        env = TransformedEnv(LaneFollowingEnv("udem1", num_envs=1, obs="state", seed=0),
+                             teacher_state_primer())  # fmt: skip
+        trainer = InteractiveTrainer(
+            env, person(), make_state_learner(STATE_DIM), make_algorithm(name, tau=0.01),
+            episodes=2, horizon=16, epochs=1, progress=False, log_dir=tmp_path / "logs",
+        )  # fmt: skip
+        rows_ = trainer.train()
+        trainer.close()
+        last = rows_[-1]
+        assert last["learner_steps"] < 16  # the rule called the person in (tau = 0.01)
+        assert last["interventions"] == 0 and last["conformal_labels_run"] == 0
+        assert last["conformal_q"] == 1.0
+
+    @pytest.mark.parametrize("teachers", [1, 3])
+    def test_on_a_fleet_only_attended_rows_are_labels(self, teachers):
+        """The rule calls an absent teacher in on every robot (U_L = 5 > 1); the fleet attends
+        ``teachers`` of 6: the other robots' rows run the learner and move nothing."""
+        torch.manual_seed(0)
+        script = GatedTeacher(lambda td: torch.ones(*td.batch_size, 2),
+                              lambda td: torch.ones(*td.batch_size, 1, dtype=torch.bool),
+                              sticky=False)  # fmt: skip
+        fleet = FleetTeacher(script, num_robots=6, num_teachers=teachers, priority="random")
+        policy = FleetPolicy(ConformalRationalMixPolicy(fleet, learner(0.5), tau=0.1))
+        td = TensorDict({"observation": torch.zeros(6, 3), **fleet.initial_state(6)}, [6])
+        out = policy(td)
+        attended = out["fleet", "teacher"] >= 0
+        assert int(attended.sum()) == teachers
+        assert bool(((out["conformal", "weight"] > 0) == attended).all())
+        assert int(out["teacher", "queried"].sum()) == teachers

@@ -197,15 +197,19 @@ class LiveSlots:
 
 
 def given_labels(kinds: Sequence, kind_of: torch.Tensor, batch) -> torch.Tensor:
-    """Bool ``[*B]`` over a collected fleet batch: False where the row's teacher is of a kind
-    whose action is a label only where it gave one (a person: ``gave_label``) and it gave
-    none; True elsewhere (a script's every action is a label)."""
+    """Bool ``[*B]`` over a collected fleet batch: False where no teacher attends the row or
+    its robot idles for a reset (the action there is no teacher's), and where the row's teacher
+    is of a kind whose action is a label only where it gave one (a person: ``gave_label``) and
+    it gave none; True elsewhere (a script's every action is a label)."""
     teacher = batch.get(keys.FLEET_TEACHER).reshape(batch.batch_size)
     kind = kind_of.to(teacher.device)[teacher.clamp_min(0)]
-    out = torch.ones(batch.batch_size, dtype=torch.bool, device=teacher.device)
+    idle = batch.get(keys.FLEET_IDLE, None)
+    out = teacher >= 0
+    if idle is not None:
+        out = out & ~idle.reshape(batch.batch_size).to(out.device)
     for i, module in enumerate(kinds):
         if callable(getattr(module, "gave_label", None)):
             mine = (teacher >= 0) & (kind == i)
             given = module.gave_label(batch).reshape(batch.batch_size).to(out.device)
-            out = torch.where(mine, given, out)
+            out = torch.where(mine, out & given, out)
     return out

@@ -29,9 +29,12 @@ no part there; ``lr`` and ``q_init`` default to 0.5 (scores lie in ``[0, 1]``).
 Each labelled step (the teacher acted, or every step under ``query="every"``) updates the
 quantile with weight ``1 / p``, ``p`` the probability the rule asked for that label (UA-RPM's
 ``p_T``, with UA-RS's hand-over to ``E'`` when an explorer is given; 1 where the teacher held
-control or the state was impossible). The coverage reached (plain and weighted, per episode
-and for the run) is in every episode's metrics (``conformal_coverage_*``). Episode 0 (the
-teacher alone, an untrained learner) updates nothing.
+control or the state was impossible). A row whose action is no command the teacher gave (an
+:class:`~torchrl_upms.contracts.IntermittentTeacher`: a person who did not hold the takeover,
+a fleet robot no teacher attends) is no label and moves nothing. The coverage reached (plain
+and weighted, per episode and for the run) is in every episode's metrics
+(``conformal_coverage_*``). Episode 0 (the teacher alone, an untrained learner) updates
+nothing.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from torchrl.data import Binary, Unbounded
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_positive
+from torchrl_upms.contracts import IntermittentTeacher
 from torchrl_upms.mixing._shared import check_graded, graded_absence, is_deterministic
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.quantile_tracking import IntermittentQuantileTracker
@@ -231,6 +235,17 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         with torch.no_grad():
             return self._calibrate(out)
 
+    def given(self, out: TensorDictBase) -> torch.Tensor:
+        """Bool ``[*B, 1]``: where the teacher's action is a label it gave. An
+        :class:`~torchrl_upms.contracts.IntermittentTeacher` (a person, a fleet) answers
+        ``gave_label`` on this step's rows (the rows the trainer keeps,
+        :func:`~torchrl_upms.trainers.aggregation.keep_given_labels`); any other teacher's
+        every action is one."""
+        shape = (*out.batch_size, 1)
+        if not isinstance(self.teacher, IntermittentTeacher):
+            return torch.ones(shape, dtype=torch.bool, device=out.device)
+        return self.teacher.gave_label(out.unsqueeze(-1)).reshape(shape).bool()
+
     def _calibrate(self, out: TensorDictBase) -> TensorDictBase:
         """Writes the conformal keys of this step and moves the working quantile."""
         shape = (*out.batch_size, 1)
@@ -241,7 +256,7 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
             p_label = torch.ones(shape, device=q.device)
         else:
             calibrated, p_label = self._pending
-            labelled = out.get(keys.TEACHER_QUERIED).reshape(shape).bool()
+            labelled = out.get(keys.TEACHER_QUERIED).reshape(shape).bool() & self.given(out)
             if self.query == "every":
                 p_label = torch.ones_like(p_label)
         self._pending = None
