@@ -86,6 +86,7 @@ class StepFlags(Transform):
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """Adds each flag's spec: bool ``[*B, 1]``."""
         shape = (*observation_spec.shape, 1)
         for key in self.flags:
             observation_spec[key] = Categorical(

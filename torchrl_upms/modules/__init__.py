@@ -6,8 +6,19 @@ Examples:
     True
 """
 
+from torchrl_upms.modules.categorical_uncertainty import (
+    CATEGORICAL_MEASURES,
+    categorical_summary,
+    categorical_uncertainty,
+)
+from torchrl_upms.modules.discrete_actions import DiscreteActions, action_distance
 from torchrl_upms.modules.ensemble import EnsembleUncertainty
-from torchrl_upms.modules.explorers import GaussianExplorer, UniformExplorer, make_explorer
+from torchrl_upms.modules.explorers import (
+    GaussianExplorer,
+    SampledExplorer,
+    UniformExplorer,
+    make_explorer,
+)
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
 from torchrl_upms.modules.models import make_camera_learner, make_state_learner
 from torchrl_upms.modules.teachers import (
@@ -18,12 +29,18 @@ from torchrl_upms.modules.teachers import (
 )
 
 __all__ = [
+    "CATEGORICAL_MEASURES",
+    "DiscreteActions",
     "EnsembleUncertainty",
     "GatedTeacher",
     "GaussianExplorer",
     "MCDropoutUncertainty",
+    "SampledExplorer",
     "TeacherBase",
     "UniformExplorer",
+    "action_distance",
+    "categorical_summary",
+    "categorical_uncertainty",
     "make_camera_learner",
     "make_explorer",
     "make_state_learner",
