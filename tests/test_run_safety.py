@@ -12,8 +12,10 @@ import importlib.util
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -332,7 +334,9 @@ class TestLoadLearnerNamesItsFile:
         with pytest.raises(ValueError) as err:
             load_learner(run_dir)
         assert str(weights) in str(err.value) and message in str(err.value)
+        before = frozen(run_dir, tmp_path)
         assert message in refused(capsys, "eval", "--run", str(run_dir))  # the command: exit 2
+        assert_unchanged(before, run_dir)
 
 
 def lerobot_demos(base: Path, tmp_path: Path, change) -> Path:
@@ -431,3 +435,39 @@ class TestSmallCases:
         err = refused(capsys, *command, "--out", str(tmp_path / "out"))
         assert "car-racing needs the box2d extra" in err.splitlines()[-1]
         assert "pip install 'torchrl_upms[box2d]'" in err
+
+
+KILLED_EXPORT = """
+import sys
+from torchrl_upms.cli.main import main
+main(["export", "--run", sys.argv[1], "--out", sys.argv[2], "--format", "lerobot",
+      "--overwrite"])
+"""
+
+
+@pytest.mark.slow  # a second process (the command's imports)
+class TestKilled:
+    def test_a_killed_export_leaves_the_run_and_the_previous_export(self, base, tmp_path):
+        pytest.importorskip("pyarrow")
+        with copy_of(base, tmp_path) as out:
+            target, partial = tmp_path / "lr", tmp_path / ".lr.partial"
+            export(run_of(out, "dagger-seed0"), target)  # a previous export, to be replaced
+            before, previous = frozen(out, tmp_path), tmp_path / "previous"
+            shutil.copytree(target, previous)
+            for _ in range(5):  # until it is killed while it writes (not after it finished)
+                proc = subprocess.Popen([sys.executable, "-c", KILLED_EXPORT, str(run_of(out)),
+                                         str(target)])  # fmt: skip
+                while not partial.exists() and proc.poll() is None:
+                    time.sleep(0.001)
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=60)
+                if proc.returncode == -signal.SIGKILL:
+                    break
+                shutil.rmtree(target)  # it finished first: the previous export again
+                shutil.copytree(previous, target)
+            assert proc.returncode == -signal.SIGKILL  # killed while it wrote
+            assert_unchanged(before, out)  # the run: byte for byte
+            assert_unchanged(previous, target)  # the previous export too
+            main(["export", "--run", str(run_of(out)), "--out", str(target), "--format",
+                  "lerobot", "--overwrite"])  # fmt: skip
+            assert not partial.exists()  # the next export cleans up, past the dead lock
