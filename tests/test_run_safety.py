@@ -471,3 +471,23 @@ class TestKilled:
             main(["export", "--run", str(run_of(out)), "--out", str(target), "--format",
                   "lerobot", "--overwrite"])  # fmt: skip
             assert not partial.exists()  # the next export cleans up, past the dead lock
+
+
+class TestUnderTheLock:
+    def test_a_run_written_since_the_flags_were_checked_is_refused(self, base, tmp_path, capsys):
+        """Two commands into one new run folder both pass the flags' check; the second to take
+        the lock finds the first one's run there and is refused (the recipe's own call)."""
+        from torchrl_upms.cli.recipes import lane
+
+        with copy_of(base, tmp_path) as out:
+            args = lane.parse_args([*LANE, "--out", str(tmp_path / "fresh"), "--algorithm",
+                                    "upms"])  # fmt: skip
+            args.out = str(out)  # checked while empty: meanwhile a run was written there
+            before = frozen(out, tmp_path)
+            with pytest.raises(SystemExit) as exit_:
+                lane.run(args, None)
+            assert exit_.value.code == 2
+            err = capsys.readouterr().err
+            assert f"{run_of(out)} already holds a run: pass --resume" in err
+            assert "Traceback" not in err
+            assert_unchanged(before, out)

@@ -32,7 +32,16 @@ from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 RUNS = "checkpoints"  # OUT/checkpoints/<run>/
 # A run refused before it starts: exit 2, the message naming the file.
-REFUSED = (FolderLockedError, RunMismatchError, RecordDamagedError, CorruptCheckpointError)
+
+
+class RunExistsError(FileExistsError):
+    """The run folder holds a run, and neither ``--resume`` nor ``--replace`` was given."""
+
+
+REFUSED = (
+    FolderLockedError, RunMismatchError, RecordDamagedError, CorruptCheckpointError,
+    RunExistsError,
+)  # fmt: skip
 
 
 def run_folder(out: str | Path, run: str) -> Path:
@@ -171,6 +180,11 @@ def train_run(
         with hold_lock(run_dir, f"The run folder {run_dir}"):
             if getattr(args, "replace", False) and run_dir.is_dir():
                 shutil.rmtree(run_dir)  # the old run whole: nothing of it mixes with this one
+            elif not resume and run_dir.is_dir() and any(run_dir.iterdir()):
+                raise RunExistsError(  # written by another command since the flags' check
+                    f"{run_dir} already holds a run: pass --resume to continue it, or "
+                    "--replace to remove it whole and train it anew"
+                )
             start_run(run_dir, trainer, args, learner=learner, env=env, evaluation=evaluation)
             teaching.attach(trainer)
             return trainer.train(resume=resume)
