@@ -84,7 +84,9 @@ def run_seed(task: str, rules: str, seed: int, out: Path) -> Path:
     if (folder / "metrics.csv").exists():
         return folder / "metrics.csv"
     argv = [*flags, "--algorithm", rules, "--seed", str(seed), "--threads", "1"]
-    importlib.import_module(module).main([*argv, "--out", str(folder)])
+    # --replace: a seed stopped before its metrics.csv is trained anew (as before the run
+    # folders were guarded).
+    importlib.import_module(module).main([*argv, "--out", str(folder), "--replace"])
     return folder / "metrics.csv"
 
 

@@ -73,6 +73,7 @@ def run_one(rule: str, seed: int, args: argparse.Namespace) -> dict | None:
             "--episodes", str(args.episodes), "--horizon", str(args.horizon),
             "--num-envs", str(args.num_envs), "--test-maps", str(args.test_maps),
             "--eval-workers", str(args.eval_workers), "--no-expert-test",
+            "--replace",  # a run stopped before its test maps: trained anew
         ]  # fmt: skip
         started = time.time()
         subprocess.run(command, check=True)
