@@ -76,7 +76,7 @@ def _digest(value: torch.Tensor) -> str:
     if data.dtype == torch.bool:
         data = data.to(torch.uint8)
     flat = data.reshape(-1).view(torch.uint8) if data.numel() else data.reshape(-1)
-    return hashlib.sha256(flat.numpy().tobytes()).hexdigest()
+    return hashlib.sha256(flat.numpy().data).hexdigest()  # the bytes in place, no copy
 
 
 def row_digests(rows: TensorDictBase, start: int, end: int) -> dict[str, str]:
