@@ -44,7 +44,8 @@ import torch
 from torchrl.envs import RewardClipping
 
 from torchrl_upms._utils.allocator import keep_freed_memory
-from torchrl_upms.fleet import FleetTeacher, priority_names, rohe, with_fleet_state
+from torchrl_upms.cli.fleet_flags import parse_params
+from torchrl_upms.fleet import FleetTeacher, make_priority, priority_names, rohe, with_fleet_state
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.algorithms import make_algorithm
 from torchrl_upms.trainers.trainer import InteractiveTrainer
@@ -90,26 +91,40 @@ def build(env_name: str, robots: int, seed: int, ray_workers: int = 0):
 
 
 def parse_priority(label: str) -> tuple[str, dict]:
-    """``NAME`` or ``NAME:key=value,...`` (a registry name with parameters, floats).
+    """``NAME`` or ``NAME:key=value,...``: a registry name and its parameters, each value an
+    int, a float, ``true``/``false`` or else a string (``cur:order=UC``: Fleet-EnsembleDAgger;
+    ``cur:order=C``: the benchmark's BC baseline), checked by building the priority once (an
+    unknown parameter or a bad value fails here, naming the label, before any run). A random
+    priority's ``action_budget`` is spread over the mixed steps unless ``num_steps`` is given.
 
     Examples:
-        >>> parse_priority("cur:uncertainty_thresh=0")
-        ('cur', {'uncertainty_thresh': 0.0})
+        >>> parse_priority("cur:uncertainty_thresh=0.05,order=UC,free_teachers=false")
+        ('cur', {'uncertainty_thresh': 0.05, 'order': 'UC', 'free_teachers': False})
+        >>> parse_priority("cur:order=XY")
+        Traceback (most recent call last):
+        ...
+        ValueError: 'cur:order=XY': order must be a permutation or subset of 'CUR', got 'XY'.
     """
     name, _, spec = label.partition(":")
     if name not in priority_names():
         raise ValueError(f"Unknown fleet priority {name!r}; known: {', '.join(priority_names())}.")
-    params = {}
-    for item in filter(None, spec.split(",")):
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"{label!r}: a parameter is key=value, got {item!r}.")
-        params[key] = float(value)
+    try:
+        params = parse_params(spec)
+        filled = {"num_steps": 1} if "action_budget" in params else {}  # run_one's protocol
+        make_priority(name, **{**filled, **params})
+    except TypeError as error:  # an unknown keyword
+        raise ValueError(f"{label!r}: {error}") from None
+    except ValueError as error:
+        raise ValueError(f"{label!r}: {error}") from None
     return name, params
 
 
-def run_one(args: dict, priority: str, m: int, seed: int, run_dir: Path) -> dict:
-    """One run; its rows under ``run_dir`` and its summary (also returned)."""
+def run_one(  # noqa: PLR0913
+    args: dict, priority: str, m: int, seed: int, run_dir: Path,
+    budget: float | None = None, label: str | None = None,
+) -> dict:  # fmt: skip
+    """One run; its rows under ``run_dir`` and its summary (also returned). ``budget``: a
+    random priority's human-action budget over the mixed episodes (``label`` names the row)."""
     if args["threads"]:
         torch.set_num_threads(args["threads"])
     protocol = {**ENVS[args["env"]], **{k: args[k] for k in ENVS["lane"] if args.get(k)}}
@@ -123,10 +138,14 @@ def run_one(args: dict, priority: str, m: int, seed: int, run_dir: Path) -> dict
         start_local_ray(args["ray"])
     env, script, learner, violation = build(args["env"], robots, seed, args["ray"])
     name, params = parse_priority(priority)
+    if budget is not None:  # the budget-matched random: the reference's budgeted freeing
+        params = {**params, "action_budget": budget}
+    if "action_budget" in params and "num_steps" not in params:  # over the mixed steps
+        params["num_steps"] = (protocol["episodes"] - 1) * protocol["horizon"]
     fleet = FleetTeacher(
         script, num_robots=robots, num_teachers=m, priority=name, priority_params=params,
         min_time=args["min_time"], reset_time=args["reset_time"], violation_key=violation,
-        action_spec=env.action_spec_unbatched, seed=seed,
+        action_spec=env.action_spec_unbatched, seed=seed, teleoperate=args["teleoperate"],
     )  # fmt: skip
     started = time.time()
     trainer = InteractiveTrainer(
@@ -144,7 +163,8 @@ def run_one(args: dict, priority: str, m: int, seed: int, run_dir: Path) -> dict
 
             ray.shutdown()
     write_metrics_csv(rows, run_dir / "metrics.csv")
-    row = summarise(rows, args["env"], priority, m, seed, robots)
+    row = summarise(rows, args["env"], label or priority, m, seed, robots)
+    row["budget"], row["teleoperate"] = budget, args["teleoperate"]
     row["wall_s"] = round(time.time() - started, 1)
     (run_dir / "summary.json").write_text(json.dumps(row))
     return row
@@ -160,6 +180,7 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
 
     mixed = rows[1:]
     reward, actions, frames = total("reward"), total("fleet_human_actions"), total("frames")
+    acted_mixed = total("fleet_acted_steps", mixed)
     if env == "pendulum":  # a cost: ROHE on the reward mapped to [0, 1]
         reward = frames + reward / PENDULUM_COST
         mixed_reward = total("frames", mixed) + total("reward", mixed) / PENDULUM_COST
@@ -169,6 +190,9 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
         "env": env, "priority": priority, "M": m, "N": n, "seed": seed,
         "rohe": rohe(reward, int(actions), m, n),
         "rohe_mixed": rohe(mixed_reward, int(total("fleet_human_actions", mixed)), m, n),
+        "rohe_acted": None if acted_mixed is None else rohe(mixed_reward, int(acted_mixed), m, n),
+        "demo_human_actions": rows[0].get("fleet_human_actions"),
+        "acted_mixed": acted_mixed,
         "reward": total("reward"), "frames": frames, "human_actions": actions,
         "human_actions_mixed": total("fleet_human_actions", mixed),
         "interventions": total("interventions"), "learner_steps": total("learner_steps"),
@@ -181,8 +205,9 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
 
 
 # ------------------------------------------------------------------- reports
-COLUMNS = ("rohe", "rohe_mixed", "reward_per_step", "human_actions_mixed", "violations_mixed",
-           "hard_resets", "idle", "utilisation_mixed")  # fmt: skip
+COLUMNS = ("rohe_acted", "rohe", "rohe_mixed", "reward_per_step", "acted_mixed",
+           "human_actions_mixed", "violations_mixed", "hard_resets", "idle",
+           "utilisation_mixed")  # fmt: skip
 
 
 def mean_rows(rows: list[dict]) -> list[dict]:
@@ -193,8 +218,10 @@ def mean_rows(rows: list[dict]) -> list[dict]:
     for (priority, m), part in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         row = {"priority": priority, "M": m, "seeds": len(part)}
         row["rohe_median"] = statistics.median(float(r["rohe"]) for r in part)
+        acted = [float(r["rohe_acted"]) for r in part if r.get("rohe_acted") is not None]
+        row["rohe_acted_median"] = statistics.median(acted) if acted else None
         for c in COLUMNS:  # None where the env has no such count (Pendulum's violations)
-            values = [float(r[c]) for r in part if r[c] is not None]
+            values = [float(r[c]) for r in part if r.get(c) is not None]
             row[c] = statistics.mean(values) if values else None
             row[c + "_std"] = statistics.stdev(values) if len(values) > 1 else 0.0
         out.append(row)
@@ -208,29 +235,35 @@ def report(out: Path) -> None:
         return
     for r in rows:  # the env's own reward (the lane's clipped at 0) per robot-step
         r["reward_per_step"] = r["reward"] / r["frames"]
+    fields = list(dict.fromkeys(k for r in rows for k in r))
     with (out / "summary.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
     means = mean_rows(rows)
     lines = [
-        "| priority | M | seeds | ROHE (run) | median | ROHE (mixed episodes) | reward / step | "
-        "human actions | violations | hard resets | idle robot-steps | utilisation |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| priority | M | seeds | ROHE (mixed, acted) | median | ROHE (run, attended) | median | "
+        "ROHE (mixed, attended) | reward / step | acted steps (mixed) | attended steps (mixed) | "
+        "violations | hard resets | idle robot-steps | utilisation |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in means:
         cells = ["-" if r[c] is None else f"{r[c]:.4g} ± {r[c + '_std']:.2g}" for c in COLUMNS]
-        cells.insert(1, f"{r['rohe_median']:.4g}")
+        cells.insert(2, f"{r['rohe_median']:.4g}")
+        median = r["rohe_acted_median"]
+        cells.insert(1, "-" if median is None else f"{median:.4g}")
         lines.append(f"| {r['priority']} | {r['M']} | {r['seeds']} | " + " | ".join(cells) + " |")
     for m in sorted({r["M"] for r in means}):
         at_m = {r["priority"]: r for r in means if r["M"] == m}
-        if "random" in at_m and at_m["random"]["rohe"] > 0:
+        for base, ref in sorted(at_m.items()):
+            if not base.startswith("random") or not ref["rohe_acted_median"]:
+                continue
             ratios = ", ".join(
-                f"{p} {r['rohe'] / at_m['random']['rohe']:.2f}x "
-                f"({r['rohe_median'] / at_m['random']['rohe_median']:.2f}x)"
-                for p, r in sorted(at_m.items()) if p != "random"
+                f"{p} {r['rohe_acted'] / ref['rohe_acted']:.2f}x "
+                f"({r['rohe_acted_median'] / ref['rohe_acted_median']:.2f}x)"
+                for p, r in sorted(at_m.items()) if p != base and r["rohe_acted"] is not None
             )  # fmt: skip
-            lines.append(f"\nM = {m}: ROHE over random's, means (medians): {ratios}")
+            lines.append(f"\nM = {m}: ROHE (mixed, acted) over {base}'s, means (medians): {ratios}")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     plot(rows, means, out)
@@ -245,8 +278,11 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
     except ImportError:
         print("matplotlib missing: no plots")
         return
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
     for priority in sorted({r["priority"] for r in means}):
+        spent = [r for r in rows if r["priority"] == priority and r.get("rohe_acted") is not None]
+        axes[2].scatter([r["acted_mixed"] for r in spent], [r["rohe_acted"] for r in spent],
+                        label=priority, s=18)  # fmt: skip
         part = [r for r in means if r["priority"] == priority]
         ms = [r["M"] for r in part]
         axes[0].errorbar(ms, [r["rohe"] for r in part], yerr=[r["rohe_std"] for r in part],
@@ -258,6 +294,8 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
     axes[0].set_xlabel("M (teachers)")
     axes[0].set_ylabel("ROHE (the run)")
     axes[0].set_xscale("log")
+    axes[2].set_xlabel("steps a human acted (mixed episodes)")
+    axes[2].set_ylabel("ROHE (mixed episodes, acted steps)")
     axes[1].set_xlabel("human actions (mixed episodes)")
     axes[1].set_ylabel("safety violations (mixed episodes)")
     for ax in axes:
@@ -266,6 +304,7 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
     env = rows[0]["env"]
     axes[0].set_title(f"{env}: return on human effort, N = {rows[0]['N']}")
     axes[1].set_title(f"{env}: violations against human actions")
+    axes[2].set_title(f"{env}: ROHE against human effort, per run")
     fig.tight_layout()
     fig.savefig(out / "fleet.png", dpi=110)
     plt.close(fig)
@@ -292,16 +331,24 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
     parser.add_argument("--out", default=None, help="default: runs/fleet_ENV")
     parser.add_argument("--report-only", action="store_true")
+    parser.add_argument(
+        "--teleoperate", action="store_true",
+        help="an attended robot's teacher always acts (Fleet-DAgger's semantics)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--match-budget", default=None, metavar="LABEL",
+        help="also run random with, per M and seed, the budget LABEL's run spent (its steps a "
+        "human acted in the mixed episodes); LABEL's runs first",
+    )  # fmt: skip
     args = parser.parse_args()
+    check_args(parser, args)
     keep_freed_memory()
     out = Path(args.out or f"runs/fleet_{args.env.replace('-', '_')}")
     todo = []
     for priority in args.priorities.split(" "):
-        parse_priority(priority)  # bad names fail before any run
-        for m in (int(x) for x in args.teachers.split(",")):
+        for m in teachers(args):
             for seed in range(args.seeds):
-                tag = priority.replace(":", "-").replace("=", "").replace(",", "-")
-                run_dir = out / "runs" / f"{tag}-M{m}-seed{seed}"
+                run_dir = out / "runs" / f"{tag(priority)}-M{m}-seed{seed}"
                 if not args.report_only and not (run_dir / "summary.json").exists():
                     todo.append((vars(args), priority, m, seed, run_dir))
     announce = "{priority} M={M} seed {seed}: ROHE {rohe:.4g}, {human_actions:.0f} human actions, "
@@ -314,7 +361,66 @@ def main() -> None:
     else:
         for job in todo:
             print(announce.format(**run_one(*job)), flush=True)
+    if args.match_budget and not args.report_only:
+        for job in matched_random(args, out):
+            print(announce.format(**run_one(*job)), flush=True)
     report(out)
+
+
+def tag(priority: str) -> str:
+    """A priority label as a folder name."""
+    return priority.replace(":", "-").replace("=", "").replace(",", "-")
+
+
+def teachers(args: argparse.Namespace) -> list[int]:
+    """The Ms of ``--teachers``."""
+    return [int(x) for x in args.teachers.split(",")]
+
+
+def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``parser.error`` (exit 2, before any run or file) for flags that cannot work."""
+    for priority in args.priorities.split(" "):
+        try:
+            parse_priority(priority)
+        except ValueError as error:
+            parser.error(f"--priorities: {error}")
+    try:
+        ms = teachers(args)
+    except ValueError:
+        parser.error(f"--teachers takes comma-separated ints, got {args.teachers!r}")
+    if not ms or min(ms) < 1:
+        parser.error(f"--teachers takes ints >= 1, got {args.teachers!r}")
+    for name in ("seeds", "robots", "episodes", "horizon", "epochs"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            parser.error(f"--{name} must be >= 1, got {value}")
+    if args.match_budget is not None:
+        try:
+            parse_priority(args.match_budget)
+        except ValueError as error:
+            parser.error(f"--match-budget: {error}")
+        episodes = args.episodes or ENVS[args.env]["episodes"]
+        if episodes < 2:
+            parser.error("--match-budget needs mixed episodes: --episodes >= 2")
+
+
+def matched_random(args: argparse.Namespace, out: Path) -> list[tuple]:
+    """The budget-matched random runs: per M and seed, random with the human-action budget
+    ``--match-budget``'s run spent in its mixed episodes (as the paper's random runs are given
+    the budget the other methods spent, ``scripts/random.sh`` of ifl_benchmark)."""
+    jobs = []
+    for m in teachers(args):
+        for seed in range(args.seeds):
+            source = out / "runs" / f"{tag(args.match_budget)}-M{m}-seed{seed}" / "summary.json"
+            if not source.exists():
+                raise SystemExit(f"--match-budget: {source} is missing (run its priority first)")
+            spent = json.loads(source.read_text())
+            budget = spent.get("acted_mixed") or spent["human_actions_mixed"]
+            run_dir = out / "runs" / f"random-budget-{tag(args.match_budget)}-M{m}-seed{seed}"
+            if not (run_dir / "summary.json").exists():
+                label = f"random (budget of {args.match_budget})"
+                jobs.append((vars(args), "random", m, seed, run_dir, float(budget), label))
+    return jobs
 
 
 if __name__ == "__main__":

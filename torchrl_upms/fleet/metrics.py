@@ -12,9 +12,14 @@ included, as the benchmark counts them (``plotting/process_logs.py`` lines 65-69
 BerkeleyAutomation/ifl_benchmark at d35f0f8). The benchmark's plot script (``plotting/plot.py``
 lines 28-31, its README: "cumulative_successes cumulative_human_actions (ROHE)") plots the
 difference ``successes - 0.01 * human actions`` instead: both counts are in every row
-(``fleet_successes``, ``fleet_human_actions``) to recompute it. The reward is the env's
-``("next", "reward")``; the tally's row has ROHE for the episode (``fleet_rohe``) and
-:func:`run_totals` for the run so far (``fleet_run_rohe``).
+(``fleet_successes``, ``fleet_human_actions``) to recompute it. In the reference an
+allocated human always acts (``iflb/parallel_experiment.py`` lines 169-204), so an attended
+step is a human action; here the mixing rule may let the learner drive an attended robot, so
+the steps a human acted (drove the robot, or spent resetting it) are counted apart
+(``fleet_acted_steps``), with their ROHE (``fleet_rohe_acted``); ``fleet_human_actions``
+stays the attended robot-steps. The reward is the env's ``("next", "reward")``; the tally's
+row has ROHE for the episode (``fleet_rohe``) and :func:`run_totals` for the run so far
+(``fleet_run_rohe``).
 
 Examples:
     >>> rohe(total_reward=30.0, human_actions=5, num_teachers=2, num_robots=4)
@@ -56,13 +61,15 @@ class FleetTally:
         >>> row = tally.result()
         >>> row["fleet_human_actions"], row["fleet_idle_robot_steps"], row["fleet_rohe"]
         (3, 1, 1.0)
+        >>> row["fleet_acted_steps"]  # no ("mix", "source") in the batch: every attended step
+        3
         >>> row["fleet_utilisation_teacher0"], row["fleet_utilisation_teacher1"]
         (1.0, 0.5)
     """
 
     def __init__(self, num_teachers: int, num_robots: int) -> None:
         self.num_teachers, self.num_robots = int(num_teachers), int(num_robots)
-        self.steps = self.human_actions = self.idle = self.resets = 0
+        self.steps = self.human_actions = self.acted = self.idle = self.resets = 0
         self.reward = 0.0
         self.successes: int | None = 0
         self.busy = torch.zeros(self.num_teachers, dtype=torch.long)
@@ -75,7 +82,13 @@ class FleetTally:
         on = teacher[teacher >= 0]
         self.human_actions += int(on.numel())
         self.busy += torch.bincount(on.cpu(), minlength=self.num_teachers)[: self.num_teachers]
-        self.idle += int(batch.get(keys.FLEET_IDLE).sum())
+        idle = batch.get(keys.FLEET_IDLE).reshape(-1)
+        source = batch.get(keys.MIX_SOURCE, None)
+        acted = teacher >= 0
+        if source is not None:  # drove (the teacher's action ran) or reset its robot
+            acted = acted & ((source.reshape(-1) == keys.SOURCE_TEACHER) | idle)
+        self.acted += int(acted.sum())
+        self.idle += int(idle.sum())
         self.resets += int(batch.get(keys.FLEET_RESET_DONE).sum())
         reward = batch.get(keys.next_key(keys.REWARD), None)
         if reward is not None:
@@ -97,6 +110,8 @@ class FleetTally:
             "fleet_hard_resets": self.resets,
             "fleet_successes": self.successes,
             "fleet_rohe": rohe(self.reward, self.human_actions, self.num_teachers, self.num_robots),
+            "fleet_acted_steps": self.acted,
+            "fleet_rohe_acted": rohe(self.reward, self.acted, self.num_teachers, self.num_robots),
             "fleet_utilisation": sum(share) / self.num_teachers,
         }
         row.update({f"fleet_utilisation_teacher{j}": s for j, s in enumerate(share)})

@@ -9,6 +9,13 @@ labels (``("teacher", "queried")`` is cleared) nor keeps control; an idle robot 
 no-op (zeros). So labels come only from attended robots, and they are what the label rule
 aggregates into the shared learner's dataset.
 
+With ``teleoperate=True`` an attended robot is teleoperated, as in Fleet-DAgger (an allocated
+human's action always runs: ``iflb/parallel_experiment.py`` lines 169-204 of
+BerkeleyAutomation/ifl_benchmark at d35f0f8): wherever a teacher attends and the robot does not
+idle, the teacher acts and labels, whatever the rule chose; the rule only supplies the signals
+the priority reads. The rule's own models saw its choice (a conformal rule's tracker learns
+only from the rows its rule gave the teacher).
+
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
@@ -33,7 +40,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite
 
 from torchrl_upms import keys
-from torchrl_upms.checks import check_instance
+from torchrl_upms.checks import check_bool, check_instance
 from torchrl_upms.fleet.teacher import FleetTeacher
 from torchrl_upms.mixing.base import MixPolicyBase
 
@@ -55,10 +62,15 @@ class FleetPolicy(TensorDictModuleBase):
         policy: the mixing policy; its teacher must be a :class:`FleetTeacher`, whose
             priority is bound to it here (it names what it needs of the policy, before any
             step).
+        teleoperate: the teacher acts on every attended robot that does not idle (module
+            docstring); False: the rule decides who acts there; None: the fleet's
+            ``teleoperate``.
     """
 
-    def __init__(self, policy: MixPolicyBase) -> None:
+    def __init__(self, policy: MixPolicyBase, *, teleoperate: bool | None = None) -> None:
         check_instance("policy", policy, MixPolicyBase)
+        if teleoperate is not None:
+            check_bool("teleoperate", teleoperate)
         if not isinstance(policy.teacher, FleetTeacher):
             raise TypeError(
                 f"FleetPolicy needs a mixing policy built on a FleetTeacher, got one on "
@@ -67,6 +79,7 @@ class FleetPolicy(TensorDictModuleBase):
         super().__init__()
         self.policy = policy
         self.fleet: FleetTeacher = policy.teacher
+        self.teleoperate = self.fleet.teleoperate if teleoperate is None else teleoperate
         self.fleet.bind(policy)
         self.in_keys = list(policy.in_keys)
         self.out_keys = [*policy.out_keys, *(k for k in FLEET_OUT if k not in policy.out_keys)]
@@ -96,10 +109,34 @@ class FleetPolicy(TensorDictModuleBase):
         absent = (source == keys.SOURCE_TEACHER) & ~helped
         action = tensordict.get(keys.ACTION)
         action = torch.where(absent, tensordict.get(keys.LEARNER_ACTION).to(action.dtype), action)
+        held = keys.next_key(keys.TEACHER_IN_CONTROL)
+        queried, holds = tensordict.get(keys.TEACHER_QUERIED), tensordict.get(held)
+        if self.teleoperate:
+            driven = helped & (source != keys.SOURCE_TEACHER)
+            action = self._teleoperated(tensordict, driven, action)
+            source = torch.where(helped, keys.SOURCE_TEACHER, source)
+            queried, holds = queried | helped, holds | driven
         action = torch.where(idle, torch.zeros_like(action), action)
         tensordict.set(keys.ACTION, action)
         tensordict.set(keys.MIX_SOURCE, torch.where(absent, keys.SOURCE_LEARNER, source))
-        tensordict.set(keys.TEACHER_QUERIED, tensordict.get(keys.TEACHER_QUERIED) & helped)
-        held = keys.next_key(keys.TEACHER_IN_CONTROL)
-        tensordict.set(held, tensordict.get(held) & helped)
+        tensordict.set(keys.TEACHER_QUERIED, queried & helped)
+        tensordict.set(held, holds & helped)
         return tensordict
+
+    def _teleoperated(
+        self, tensordict: TensorDictBase, driven: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
+        """``action`` with the teacher's action on the ``driven`` rows (attended, the rule gave
+        them another source), which it is asked for now; ``("teacher", "action")`` too."""
+        n = tensordict.batch_size.numel()
+        rows = driven.reshape(-1)
+        if not bool(rows.any()):
+            return action
+        asked = self.fleet.action_step(tensordict[rows.reshape(tensordict.batch_size)])
+        values = asked.get(keys.TEACHER_ACTION).reshape(int(rows.sum()), -1)
+        teacher_action = tensordict.get(keys.TEACHER_ACTION).clone()
+        teacher_action.reshape(n, -1)[rows] = values.to(teacher_action.dtype)
+        tensordict.set(keys.TEACHER_ACTION, teacher_action)
+        out = action.clone()
+        out.reshape(n, -1)[rows] = values.to(out.dtype)
+        return out

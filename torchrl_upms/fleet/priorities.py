@@ -1,8 +1,10 @@
 """The built-in fleet priorities, one :func:`~torchrl_upms.fleet.registry.register_priority`
 call each, and :func:`make_priority`.
 
-* ``"random"``: a fresh uniform draw per robot and step;
-* ``"cur"``: Fleet-DAgger's C.U.R. (constraint violation, then uncertainty, then risk);
+* ``"random"``: a fresh uniform draw per robot and step, or the reference's budgeted random
+  (:class:`~torchrl_upms.fleet.fleet_dagger.RandomPriority`);
+* ``"cur"``: Fleet-DAgger's C.U.R. (constraint violation, then uncertainty, then risk;
+  :class:`~torchrl_upms.fleet.fleet_dagger.CURPriority`);
 * ``"thrifty"``: Fleet-ThriftyDAgger (z-scored risk and novelty, weighted);
 * ``"upms"``: the UPMS rule's ``p_T`` (``("mix", "p_teacher")``) with the teacher's own ``U_T``;
 * ``"conformal"``: the conformal rule's calibrated ``U_L`` (``("conformal", "uncertainty")``).
@@ -27,6 +29,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_upms.checks import check_probability, check_real
+from torchrl_upms.fleet.fleet_dagger import NONE, CURPriority, RandomPriority, lexicographic
 from torchrl_upms.fleet.registry import (
     PRIORITIES,
     Priority,
@@ -37,94 +40,7 @@ from torchrl_upms.fleet.registry import (
 )
 from torchrl_upms.mixing.upms import rational_weights
 
-NONE = float("-inf")
-
-
-def lexicographic(columns: list[torch.Tensor], tie: torch.Tensor) -> torch.Tensor:
-    """Float ranks ``[N]`` of the lexicographic order of ``columns`` (the first decides first),
-    ties broken by ``tie``: the highest row gets ``N - 1``.
-
-    Examples:
-        >>> import torch
-        >>> lexicographic([torch.tensor([1.0, 0.0, 1.0]), torch.tensor([0.0, 9.0, 2.0])],
-        ...               torch.zeros(3)).tolist()
-        [1.0, 0.0, 2.0]
-    """
-    order = torch.argsort(tie, stable=True)
-    for column in reversed(columns):
-        order = order[torch.argsort(column[order], stable=True)]
-    rank = torch.empty_like(tie, dtype=torch.float32)
-    rank[order] = torch.arange(len(tie), dtype=torch.float32, device=tie.device)
-    return rank
-
-
-class RandomPriority(Priority):
-    """Uniform random priorities: every robot wants a teacher (the reference with
-    ``free_humans`` off, ``random_allocation.py`` line 11; its budgeted freeing of humans,
-    lines 13-47, is not modelled)."""
-
-    def forward(self, tensordict: TensorDictBase, context: PriorityContext) -> torch.Tensor:
-        return context.tie_break(len(context.u_learner))
-
-
-class CURPriority(Priority):
-    """C.U.R.: robots sorted by Constraint violation, then Uncertainty, then Risk, ties random.
-
-    As ``CUR_allocation.py`` (lines 22-72) and its defaults (``cfg/CUR_allocation.yaml``): C is
-    1 for a robot waiting for its hard reset, for at most ``int(cv_thresh * M)`` of them in
-    robot order (lines 30-38); U is the learner's ``U_L`` as a fraction of the largest action
-    variance, 0 below ``uncertainty_thresh`` (lines 46-48; the reference's ensemble variance
-    over the action's range, ``agents/impl/bc.py`` lines 120-126); R is the safety critic's
-    risk, 0 below ``risk_thresh`` (lines 42-44); a robot whose factors in ``order`` are all 0
-    wants no teacher (``free_humans``, lines 50-54, 69-70). Differs: no warm-up penalty
-    (``warmup_penalty``, 0 by default there); U is whatever the learner reports (MC dropout
-    or an ensemble's variance), R needs a rule with a safety critic (``thrifty-dagger``,
-    ``upms-risk``), else use ``order="CU"``.
-
-    Args:
-        order: a permutation or subset of ``"CUR"``.
-        cv_thresh, uncertainty_thresh, risk_thresh: as the reference's.
-        free_teachers: robots with every factor 0 want no teacher.
-    """
-
-    def __init__(
-        self,
-        order: str = "CUR",
-        cv_thresh: float = 1.0,
-        uncertainty_thresh: float = 0.2,
-        risk_thresh: float = 0.5,
-        free_teachers: bool = True,
-    ) -> None:
-        super().__init__()
-        if not order or len(set(order)) != len(order) or not set(order) <= set("CUR"):
-            raise ValueError(f"order must be a permutation or subset of 'CUR', got {order!r}.")
-        check_real("cv_thresh", cv_thresh, low=0)
-        check_real("uncertainty_thresh", uncertainty_thresh, low=0)
-        check_probability("risk_thresh", risk_thresh)
-        self.order, self.cv_thresh = order, float(cv_thresh)
-        self.uncertainty_thresh, self.risk_thresh = float(uncertainty_thresh), float(risk_thresh)
-        self.free_teachers = bool(free_teachers)
-
-    def bind(self, policy) -> None:
-        if "R" in self.order:
-            what = f"a safety critic (order {self.order!r} has R; without one use order='CU')"
-            check_policy_has(policy, "critic", "cur", what)
-
-    def forward(self, tensordict: TensorDictBase, context: PriorityContext) -> torch.Tensor:
-        blocked = context.blocked
-        cap = int(self.cv_thresh * context.num_teachers)
-        factors = {"C": (blocked & (blocked.long().cumsum(0) <= cap)).float()}
-        u = context.u_learner / context.max_variance
-        factors["U"] = torch.where(u < self.uncertainty_thresh, 0.0, u)
-        if "R" in self.order:
-            risk = context.risk(tensordict)
-            factors["R"] = torch.where(risk < self.risk_thresh, 0.0, risk)
-        columns = [factors[f] for f in self.order]
-        rank = lexicographic(columns, context.tie_break(len(blocked)))
-        if not self.free_teachers:
-            return rank
-        wants = torch.stack(columns).gt(0).any(0)
-        return torch.where(wants, rank, NONE)
+__all__ = ["CURPriority", "RandomPriority", "lexicographic", "make_priority", "priority_names"]
 
 
 class ThriftyPriority(Priority):

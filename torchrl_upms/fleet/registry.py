@@ -42,6 +42,8 @@ class PriorityContext:
         generator: the fleet's seeded generator (tie-breaks, random allocation).
         max_variance: the largest action variance (``((high - low) / 2)^2`` averaged over the
             action's dimensions; 1 without bounds), to express ``U_L`` as a fraction of it.
+        min_time: ``t_T`` (a teacher stays at least this many steps).
+        teacher_only: the protocol's teacher-only episode (every robot wants a teacher then).
     """
 
     u_teacher: torch.Tensor
@@ -51,6 +53,8 @@ class PriorityContext:
     policy: Any
     generator: torch.Generator
     max_variance: float = 1.0
+    min_time: int = 0
+    teacher_only: bool = False
 
     def risk(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The policy's safety critic's risk ``1 - Q(s, a_L)`` of the learner's action, ``[N]``."""

@@ -37,9 +37,11 @@ def score_robots(
         policy=fleet.policy,
         generator=fleet.generator,
         max_variance=fleet.max_variance,
+        min_time=fleet.min_time,
+        teacher_only=bool(getattr(fleet.policy, "teacher_only", False)),
     )
     priority = check_priority_output(fleet.priority_name, fleet.priority(tensordict, context), n)
-    if getattr(fleet.policy, "teacher_only", False):  # the protocol's demonstration episode
+    if context.teacher_only:  # the protocol's demonstration episode
         none = priority == float("-inf")
         priority = torch.where(none, -1e30 * (1.0 + context.tie_break(n)), priority)
     return priority

@@ -39,7 +39,7 @@ from torchrl.data import TensorSpec
 from torchrl.envs import TensorDictPrimer
 
 from torchrl_upms import keys
-from torchrl_upms.checks import check_callable, check_instance, check_int
+from torchrl_upms.checks import check_bool, check_callable, check_instance, check_int
 from torchrl_upms.fleet.allocation import FleetStep, blocked_after, check_fleet, fleet_step
 from torchrl_upms.fleet.live import LiveSlots, given_labels
 from torchrl_upms.fleet.priorities import priority_named
@@ -73,6 +73,9 @@ class FleetTeacher(TeacherBase):
         seed: the fleet's generator (tie-breaks, random priorities).
         live_slots: the teacher ids a person holds, left to their requests (:meth:`request`,
             :meth:`release`, :meth:`reset`; :mod:`~torchrl_upms.fleet.live`).
+        teleoperate: an attended robot is teleoperated (its teacher acts whatever the rule
+            chose, as in Fleet-DAgger; :class:`~torchrl_upms.fleet.policy.FleetPolicy`);
+            False: the mixing rule decides who acts on it.
 
     Examples:
         >>> import torch
@@ -106,15 +109,17 @@ class FleetTeacher(TeacherBase):
         action_spec: TensorSpec | None = None,
         seed: int = 0,
         live_slots: Sequence[int] = (),
+        teleoperate: bool = False,
     ) -> None:
         slots = teacher_slots(teachers, num_teachers)
         check_fleet(num_robots, len(slots), min_time, reset_time)
         check_instance("priority", priority, (str, Priority))
         check_instance("action_spec", action_spec, TensorSpec, optional=True)
         check_int("seed", seed)
+        check_bool("teleoperate", teleoperate)
         live = LiveSlots(live_slots, len(slots), num_robots)
         super().__init__()
-        self.live = live
+        self.live, self.teleoperate = live, teleoperate
         kinds, kind_of = distinct(slots)
         self.kinds: Sequence[TeacherBase] = torch.nn.ModuleList(kinds)  # type: ignore[assignment]
         self.register_buffer("kind_of", kind_of)
