@@ -459,10 +459,12 @@ class TestKilled:
                                          str(target)])  # fmt: skip
                 while not partial.exists() and proc.poll() is None:
                     time.sleep(0.001)
-                os.kill(proc.pid, signal.SIGKILL)
+                if proc.poll() is None:
+                    os.kill(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=60)
                 if proc.returncode == -signal.SIGKILL:
                     break
+                assert proc.returncode == 0, proc.returncode  # not refused: it finished first
                 shutil.rmtree(target)  # it finished first: the previous export again
                 shutil.copytree(previous, target)
             assert proc.returncode == -signal.SIGKILL  # killed while it wrote
