@@ -338,3 +338,106 @@ class TestIntermittentTeacher:
         assert int(attended.sum()) == teachers
         assert bool(((out["conformal", "weight"] > 0) == attended).all())
         assert int(out["teacher", "queried"].sum()) == teachers
+
+
+class TestAudit:
+    """A random share of the learner's own steps is labelled: coverage where the learner drives."""
+
+    @pytest.mark.parametrize("audit", [0.1, 0.25])
+    def test_a_share_of_learner_steps_is_labelled_with_weight_one_over_p(self, audit):
+        torch.manual_seed(0)
+        policy = ConformalRationalMixPolicy(teacher(False, 1.0), learner(0.01), tau=1.0,
+                                            audit=audit, lr=1e-9)  # fmt: skip
+        td = policy(rows(20_000))
+        audited = td["conformal", "audit"]
+        assert bool((td["mix", "source"] == keys.SOURCE_LEARNER).all())  # the learner drives
+        assert float(audited.float().mean()) == pytest.approx(audit, abs=0.01)
+        assert torch.equal(td["teacher", "queried"], audited)  # each one a query
+        torch.testing.assert_close(td["conformal", "weight"][audited], torch.full_like(
+            td["conformal", "weight"][audited], 1 / audit))  # fmt: skip
+        torch.testing.assert_close(td["action"], torch.zeros_like(td["action"]))  # still ran
+        assert bool((td["teacher", "action"][audited.squeeze(-1)] == 1.0).all())
+
+    @pytest.mark.parametrize("teacher_action,coverage", [(1.0, 0.0), (0.0, 1.0)])
+    def test_the_learners_own_coverage_is_reported_beside_the_labels(
+        self, teacher_action, coverage
+    ):
+        torch.manual_seed(0)
+        policy = ConformalRationalMixPolicy(teacher(False, teacher_action), learner(0.01),
+                                            tau=1.0, audit=0.5, max_weight=2.0)  # fmt: skip
+        policy.tracker.observe(policy(rows(400)).unsqueeze(-1))
+        metrics = policy.tracker.fit(None, None)
+        assert metrics["conformal_audit_labels_run"] == metrics["conformal_labels_run"] > 100
+        assert metrics["conformal_audit_coverage_run"] == coverage
+        assert metrics["conformal_interval_calls_episode"] == 0  # sigma / tau = 0.01: never
+
+    def test_the_label_probability_counts_the_rule_and_the_audit(self):
+        torch.manual_seed(0)
+        policy = ConformalRationalMixPolicy(teacher(True), learner(0.03), tau=0.1, audit=0.2,
+                                            lr=1e-9)  # fmt: skip
+        td = policy(rows(4_000))
+        labelled = td["conformal", "weight"] > 0
+        p = td["mix", "p_teacher"][labelled]
+        torch.testing.assert_close(td["conformal", "weight"][labelled], 1 / (p + (1 - p) * 0.2))
+
+    def test_the_interval_calls_are_counted_per_episode(self):
+        torch.manual_seed(0)
+        policy = ConformalRationalMixPolicy(teacher(False), learner(0.5), tau=0.1)  # impossible
+        policy.tracker.observe(policy(rows(32)).unsqueeze(-1))
+        metrics = policy.tracker.fit(None, None)
+        assert metrics["conformal_interval_calls_episode"] == 32
+        assert metrics["conformal_interval_share_episode"] == 1.0
+        assert policy.tracker.fit(None, None)["conformal_interval_calls_episode"] == 0
+
+    @pytest.mark.parametrize(
+        "kwargs,error,match",
+        [({"audit": -0.1}, ValueError, "audit"), ({"audit": 1.0}, ValueError, "audit"),
+         ({"audit": "0.1"}, TypeError, "audit"), ({"audit": 0.05}, ValueError, "max_weight"),
+         ({"audit": 0.1, "query": "every"}, ValueError, "audit"),
+         ({"release_on_gate": "yes"}, TypeError, "release_on_gate"),
+         ({"release_on_gate": True}, ValueError, "gate")],
+    )  # fmt: skip
+    def test_bad_input_is_named(self, kwargs, error, match):
+        with pytest.raises(error, match=match):
+            ConformalRationalMixPolicy(teacher(True), learner(0.1), **kwargs)
+
+    def test_through_the_trainer(self, tmp_path):
+        t = lane_trainer(tmp_path, make_algorithm("upms-conformal", audit=0.1))
+        rows_ = t.train()
+        t.close()
+        last = rows_[-1]
+        audits = sum(r["conformal_audit_labels_episode"] for r in rows_)
+        assert audits == last["conformal_audit_labels_run"] > 0
+        assert 0.0 <= last["conformal_audit_coverage_run"] <= 1.0
+        assert last["conformal_labels_run"] >= audits
+        assert sum(r["interventions"] for r in rows_[1:]) >= audits  # the audits are queries
+        assert "conformal_interval_calls_episode" in last
+
+    @pytest.mark.parametrize(
+        "params,match", [({"audit": 1.5}, "audit"), ({"release_on_gate": 1}, "release_on_gate")]
+    )
+    def test_bad_input_through_the_trainer_writes_no_file(self, tmp_path, params, match):
+        with pytest.raises((ValueError, TypeError), match=match):
+            lane_trainer(tmp_path, make_algorithm("upms-conformal", **params))
+        assert not [p for p in tmp_path.rglob("*") if p.is_file()]  # the logger's empty folders
+
+
+class TestReleaseOnGate:
+    """A sticky teacher attends while in control: without release_on_gate, UA-RPM keeps it
+    past its gate (p_T = 1 / (1 + alpha_L)); with it, its gate decides."""
+
+    @pytest.mark.parametrize("release,expected", [(False, True), (True, False)])
+    def test_the_tail_past_the_gate(self, release, expected):
+        torch.manual_seed(0)
+        gated = GatedTeacher(lambda td: torch.ones(*td.batch_size, 2),
+                             lambda td: torch.zeros(*td.batch_size, 1, dtype=torch.bool),
+                             sticky=True)  # fmt: skip
+        policy = ConformalRationalMixPolicy(gated, learner(0.01), tau=1.0, handback="sticky",
+                                            release_on_gate=release)  # fmt: skip
+        td = rows(2_000)
+        td.set(keys.TEACHER_IN_CONTROL, torch.ones(2_000, 1, dtype=torch.bool))
+        out = policy(td)
+        teacher_share = float((out["mix", "source"] == keys.SOURCE_TEACHER).float().mean())
+        assert (teacher_share > 0.3) == expected
+        if release:
+            assert teacher_share == 0.0

@@ -67,6 +67,7 @@ CONFORMAL_UNCERTAINTY: NestedKey = ("conformal", "uncertainty")  # the calibrate
 CONFORMAL_MISS: NestedKey = ("conformal", "miss")  # bool: labelled, outside the interval
 CONFORMAL_WEIGHT: NestedKey = ("conformal", "weight")  # Omega / p: 0 where not labelled
 CONFORMAL_UPDATE: NestedKey = ("conformal", "update")  # the row's share of q's update
+CONFORMAL_AUDIT: NestedKey = ("conformal", "audit")  # bool: an audit label of a learner's step
 
 # Rows of the aggregated dataset (besides the observation keys).
 LABEL: NestedKey = "label"  # the action to imitate

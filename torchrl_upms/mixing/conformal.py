@@ -34,7 +34,18 @@ control or the state was impossible). A row whose action is no command the teach
 a fleet robot no teacher attends) is no label and moves nothing. The coverage reached (plain
 and weighted, per episode and for the run) is in every episode's metrics
 (``conformal_coverage_*``). Episode 0 (the teacher alone, an untrained learner) updates
-nothing.
+nothing. That coverage is reached by construction on any score sequence (the update
+telescopes), and only on the steps the teacher drove: it is no evidence that the interval is
+calibrated where the learner drives. ``audit=a`` labels a random share ``a`` of the learner's
+own steps (:mod:`~torchrl_upms.mixing.conformal_audit`) and reports the coverage there
+(``conformal_audit_coverage_*``); every episode's metrics also count the rows where the
+interval itself called an absent teacher in (``conformal_interval_calls_episode``).
+
+The sticky handback keeps the teacher while its gate holds; a teacher that attends while it is
+in control (the lane's pure pursuit, ``U_T = 0`` in control) is then still present after its
+gate released, and UA-RPM keeps it with ``p_T = 1 / (1 + alpha_L)`` per step: a tail past the
+gate. ``release_on_gate=True`` ends it (the teacher counts as absent wherever its gate, without
+its hold, is off), so the steps after the gate are the interval's to decide.
 """
 
 from __future__ import annotations
@@ -48,9 +59,10 @@ from tensordict import TensorDictBase
 from torchrl.data import Binary, Unbounded
 
 from torchrl_upms import keys
-from torchrl_upms.checks import check_positive
-from torchrl_upms.contracts import IntermittentTeacher
-from torchrl_upms.mixing._shared import check_graded, graded_absence, is_deterministic
+from torchrl_upms.checks import check_bool, check_positive
+from torchrl_upms.contracts import IntermittentTeacher, TakeoverTeacher
+from torchrl_upms.mixing import conformal_audit as audits
+from torchrl_upms.mixing._shared import check_graded, graded_absence
 from torchrl_upms.mixing.decision import Decision
 from torchrl_upms.mixing.quantile_tracking import IntermittentQuantileTracker
 from torchrl_upms.mixing.query import TeacherQuery
@@ -81,6 +93,10 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
             ``"every"`` (every row is labelled, ``p = 1``). ``"attentive"`` is refused: its
             label probability is the teacher's own attention, which the rule cannot weigh.
         k, eps: default to the unit above (:data:`CONFORMAL_K`, :data:`CONFORMAL_EPS`).
+        audit: the share of the learner's own steps labelled at random (``[0, 1)``, 0: none;
+            ``1 / audit <= max_weight``), :mod:`~torchrl_upms.mixing.conformal_audit`.
+        release_on_gate: a teacher with a ``gate()`` counts as absent wherever its gate is off
+            (no sticky tail past the gate; module docstring).
         **kwargs: passed to :class:`RationalMixPolicy` (``handback``, ``release``,
             ``explorer``...).
 
@@ -112,6 +128,8 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         query: Literal["acting", "every"] = "acting",
         k: float = CONFORMAL_K,
         eps: float = CONFORMAL_EPS,
+        audit: float = 0.0,
+        release_on_gate: bool = False,
         **kwargs,
     ) -> None:
         if query not in QUERY_RULES:
@@ -120,14 +138,21 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
                 "label asked because the teacher attends has a probability the rule cannot weigh."
             )
         check_positive("tau", tau)
+        self.audit = audits.check_audit(audit, query, max_weight)
+        check_bool("release_on_gate", release_on_gate)
+        if release_on_gate and not isinstance(teacher, TakeoverTeacher):
+            raise ValueError(
+                f"release_on_gate reads the teacher's gate(), which {type(teacher).__name__} "
+                "does not have."
+            )
         super().__init__(teacher, learner, query=query, k=k, eps=eps, **kwargs)
         if graded:
             check_graded(type(self).__name__, teacher)
-        self.tau, self.graded = float(tau), bool(graded)
+        self.tau, self.graded, self.release_on_gate = float(tau), bool(graded), release_on_gate
         default_lr, default_q = (2.0, 1.0) if self.discrete is None else (0.5, 0.5)
         lr = default_lr if lr is None else lr
         q_init = default_q if q_init is None else q_init
-        self.tracker = IntermittentQuantileTracker(alpha, lr, q_init, max_weight)
+        self.tracker = IntermittentQuantileTracker(alpha, lr, q_init, max_weight, self.audit > 0)
         new = {
             keys.CONFORMAL_Q: Unbounded(shape=(1,)),
             keys.CONFORMAL_UNCERTAINTY: Unbounded(shape=(1,)),
@@ -135,6 +160,8 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
             keys.CONFORMAL_WEIGHT: Unbounded(shape=(1,)),
             keys.CONFORMAL_UPDATE: Unbounded(shape=(1,)),
         }
+        if self.audit > 0:
+            new[keys.CONFORMAL_AUDIT] = Binary(n=1, shape=(1,), dtype=torch.bool)
         for key, spec in new.items():
             self._spec[key] = spec
         self.out_keys = [*self.out_keys, *new]
@@ -142,7 +169,12 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
 
     # ------------------------------------------------------------------ the two sides
     def weighed_uncertainty(self, tensordict: TensorDictBase, u_t: torch.Tensor) -> torch.Tensor:
-        """With ``graded``, an absent teacher's ``U_T`` falls with its distance to the gate."""
+        """With ``release_on_gate``, ``U_T = inf`` where the gate is off; with ``graded``, an
+        absent teacher's ``U_T`` falls with its distance to the gate."""
+        if self.release_on_gate:
+            teacher: TakeoverTeacher = self.teacher  # type: ignore[assignment]  # checked at init
+            gate = teacher.gate(tensordict).reshape(u_t.shape).to(u_t.device)
+            u_t = torch.where(gate, u_t, torch.inf)
         if not self.graded:
             return u_t
         return graded_absence(self.teacher, tensordict, u_t, GRADED_SCALE)
@@ -208,21 +240,9 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
     def acting_probability(
         self, tensordict: TensorDictBase, decision: Decision, u_t: torch.Tensor, u_l: torch.Tensor
     ) -> torch.Tensor:
-        """The probability the teacher acts on each row under the rule (the label's ``p``)."""
-        if is_deterministic():
-            return (decision.source == keys.SOURCE_TEACHER).float()
-        p_t = decision.p_teacher
-        if self.explorer is None:
-            return p_t
-        alpha_t, alpha_l = decision.alpha_teacher, decision.alpha_learner
-        if self.explore_weight == "chosen":
-            keep_t, keep_l = p_t, 1.0 - p_t
-        else:
-            keep_t, keep_l = alpha_t, alpha_l
-        p = p_t * (keep_t + (1.0 - keep_t) * alpha_t) + (1.0 - p_t) * (1.0 - keep_l) * alpha_t
-        if self.handback == "sticky":
-            p = torch.where(self.held(tensordict, u_t, u_l), 1.0, p)
-        return p
+        """The probability the teacher acts on each row under the rule (the label's ``p``,
+        :func:`~torchrl_upms.mixing.conformal_audit.acting_probability`)."""
+        return audits.acting_probability(self, tensordict, decision, u_t, u_l)
 
     def advance(self, rule_state) -> None:
         self._pending = rule_state  # read by forward once the labels are known
@@ -250,16 +270,25 @@ class ConformalRationalMixPolicy(RationalMixPolicy):
         """Writes the conformal keys of this step and moves the working quantile."""
         shape = (*out.batch_size, 1)
         q = self.tracker.current().float().expand(shape).clone()
+        audited = torch.zeros(shape, dtype=torch.bool, device=q.device)
         if self._pending is None:  # the teacher alone (episode 0): nothing is calibrated
             calibrated = self.calibrated_uncertainty(out).reshape(shape)
             labelled = torch.zeros(shape, dtype=torch.bool, device=q.device)
             p_label = torch.ones(shape, device=q.device)
         else:
             calibrated, p_label = self._pending
-            labelled = out.get(keys.TEACHER_QUERIED).reshape(shape).bool() & self.given(out)
+            given = self.given(out)
+            labelled = out.get(keys.TEACHER_QUERIED).reshape(shape).bool() & given
             if self.query == "every":
                 p_label = torch.ones_like(p_label)
+            if self.audit > 0:
+                audited = audits.draw_audit(out, labelled, given, self.audit)
+                audits.ask_audit(self, out, audited)
+                labelled = labelled | audited
+                p_label = audits.label_probability(p_label.reshape(shape), self.audit)
         self._pending = None
+        if self.audit > 0:
+            out.set(keys.CONFORMAL_AUDIT, audited)
         result = self.tracker.step(self.scores(out), labelled, p_label.reshape(shape))
         out.set(keys.CONFORMAL_Q, q)
         out.set(keys.CONFORMAL_UNCERTAINTY, calibrated.reshape(shape).float())

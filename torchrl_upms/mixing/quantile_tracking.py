@@ -57,19 +57,31 @@ class IntermittentQuantileTracker(EpisodeModel):
             two points of ``alpha``; a small one drags the first episodes' misses along.
         q_init: ``q`` before the first label, ``> 0``.
         max_weight: the largest ``Omega / p`` an update uses, ``>= 1``.
+        audit: the batches carry audit labels (``("conformal", "audit")``, :mod:`~torchrl_upms.
+            mixing.conformal_audit`): their coverage is counted apart too.
 
     The run's coverage is counted on the labelled rows (``("conformal", "weight") > 0``):
     plain (the share of labels inside their interval) and importance-weighted (the quantity the
-    update controls); :meth:`fit` reports both for the episode and for the run so far.
+    update controls); :meth:`fit` reports both for the episode and for the run so far, with
+    ``audit`` the plain coverage of the audit labels (the learner's own steps), and every
+    episode the rows where the interval called an absent teacher in (``("mix",
+    "impossible")`` rows the teacher drove: ``conformal_interval_calls_episode``) and the
+    share of the teacher's steps they are.
     """
 
     q: torch.Tensor
     generation: torch.Tensor
     run_counts: torch.Tensor
     episode_counts: torch.Tensor
+    audit_counts: torch.Tensor
 
     def __init__(
-        self, alpha: float = 0.1, lr: float = 2.0, q_init: float = 1.0, max_weight: float = 10.0
+        self,
+        alpha: float = 0.1,
+        lr: float = 2.0,
+        q_init: float = 1.0,
+        max_weight: float = 10.0,
+        audit: bool = False,
     ) -> None:
         super().__init__(max_rows=None)
         check_real("alpha", alpha, 0.0, 1.0, low_open=True, high_open=True)
@@ -82,8 +94,12 @@ class IntermittentQuantileTracker(EpisodeModel):
         # [labels, misses, sum of weights, sum of weights of misses], the run and the episode.
         self.register_buffer("run_counts", torch.zeros(4, dtype=torch.float64))
         self.register_buffer("episode_counts", torch.zeros(4, dtype=torch.float64))
+        self.audit = bool(audit)
+        if self.audit:  # [labels, misses] of the audit, the run and the episode
+            self.register_buffer("audit_counts", torch.zeros(4, dtype=torch.float64))
         self._local = 0.0  # this copy's updates since the generation it last saw
         self._seen = 0
+        self._calls = [0, 0]  # this episode: the interval's calls, the teacher's steps
 
     def current(self) -> torch.Tensor:
         """The quantile in force: the folded ``q`` and this copy's updates since (a float64
@@ -133,6 +149,16 @@ class IntermittentQuantileTracker(EpisodeModel):
         )
         self.run_counts += counts
         self.episode_counts += counts
+        source, impossible = batch.get(keys.MIX_SOURCE, None), batch.get(keys.MIX_IMPOSSIBLE, None)
+        if source is not None and impossible is not None:
+            teacher = source == keys.SOURCE_TEACHER
+            self._calls[0] += int((teacher & impossible.bool()).sum())
+            self._calls[1] += int(teacher.sum())
+        audited = batch.get(keys.CONFORMAL_AUDIT, None)
+        if self.audit and audited is not None:
+            audited = audited.to(torch.float64)
+            part = torch.stack([audited.sum(), (audited * miss).sum()])
+            self.audit_counts += torch.cat([part, part])
         self.q.add_(update.to(torch.float64).sum()).clamp_(min=0.0)
         self.generation += 1
 
@@ -147,5 +173,15 @@ class IntermittentQuantileTracker(EpisodeModel):
             out[f"conformal_coverage_weighted_{name}"] = (
                 1.0 - weighted_misses / weights if weights else None
             )
+        calls, steps = self._calls
+        out["conformal_interval_calls_episode"] = calls
+        out["conformal_interval_share_episode"] = calls / steps if steps else None
+        self._calls = [0, 0]
+        if self.audit:
+            run_labels, run_misses, labels, misses = self.audit_counts.tolist()
+            for name, n, k in (("episode", labels, misses), ("run", run_labels, run_misses)):
+                out[f"conformal_audit_labels_{name}"] = int(n)
+                out[f"conformal_audit_coverage_{name}"] = 1.0 - k / n if n else None
+            self.audit_counts[2:] = 0.0
         self.episode_counts.zero_()
         return out
