@@ -30,6 +30,12 @@ upms-conformal-rs   tau (x the action half-range) 0.1, 0.2, 0.4, 0.8
 upms-risk           risk_level (1 - Q)            0.2, 0.35, 0.5, 0.8
 ==================  ===========================  ============================================
 
+``--params KEY=VALUE,...`` passes parameters to every rule of the grid that takes all of them
+(the others run as they are), e.g. ``--params audit=0.1`` labels a random tenth of the
+conformal rules' learner-driven steps (:mod:`~torchrl_upms.mixing.conformal_audit`) and adds
+their coverage on the learner's own states (``conformal_audit_coverage``) to every row;
+``--params release_on_gate=true`` ends the sticky tail past the teacher's gate.
+
 ``NAME@G`` runs a rule with the teacher's gate at ``G`` times its distance (a rule's own knob
 and a looser takeover together, e.g. ``upms-conformal@2=0.4,0.8``); its rows are labelled
 ``NAME@gateG``. ``--jobs N`` runs N runs at a time in processes of their own (the runs are
@@ -64,11 +70,14 @@ from pathlib import Path
 import torch
 
 from torchrl_upms._utils.allocator import keep_freed_memory
+from torchrl_upms.cli.fleet_flags import parse_params
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
+from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.registry import REGISTRY, init_params
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 GRID: dict[str, tuple[str, tuple[float, ...]]] = {
@@ -246,9 +255,15 @@ def knob_params(name: str, knob: str, value: float, recipe: Recipe) -> dict:
     return {knob: value}
 
 
+def rule_params(name: str, params: dict) -> dict:
+    """``params`` where the rule ``name`` takes every one of them, else none."""
+    return params if set(params) <= init_params(REGISTRY[name].policy_cls) else {}
+
+
 def run_one(
-    recipe: Recipe, name: str, knob: str, value: float, seed: int, run_dir: Path, gate: float = 1.0
-):
+    recipe: Recipe, name: str, knob: str, value: float, seed: int, run_dir: Path,
+    gate: float = 1.0, params: dict | None = None,
+):  # fmt: skip
     kwargs = dict(recipe.trainer_kwargs)
     lr = kwargs.pop("adam", None)
     torch.manual_seed(seed)
@@ -258,7 +273,8 @@ def run_one(
         teacher = gate_scaled(teacher, value)
     if gate != 1.0:
         teacher = gate_scaled(teacher, gate)
-    algorithm = make_algorithm(name, **knob_params(name, knob, value, recipe))
+    extra = rule_params(name, params or {})
+    algorithm = make_algorithm(name, **knob_params(name, knob, value, recipe), **extra)
     trainer = InteractiveTrainer(
         recipe.make_env(seed),
         teacher,
@@ -298,6 +314,10 @@ def summary_row(rows: list[dict], name: str, knob: str, value: float, seed: int)
         "penalties": total("penalties"),
         **{k: last.get(k) for k in EVAL_KEYS},
         "conformal_coverage": last.get("conformal_coverage_run"),
+        "conformal_labels": last.get("conformal_labels_run"),
+        "conformal_audit_coverage": last.get("conformal_audit_coverage_run"),
+        "conformal_audit_labels": last.get("conformal_audit_labels_run"),
+        "interval_calls": total("conformal_interval_calls_episode"),
     }
 
 
@@ -315,6 +335,10 @@ ROW_KEYS = (
     "penalties",
     *EVAL_KEYS,
     "conformal_coverage",
+    "conformal_labels",
+    "conformal_audit_coverage",
+    "conformal_audit_labels",
+    "interval_calls",
     "wall_s",
 )
 
@@ -417,7 +441,8 @@ def run_point(args: dict, label, knob, value, gate, seed, run_dir, recipe=None) 
         if args["episodes"]:
             recipe.trainer_kwargs["episodes"] = args["episodes"]
     started = time.time()
-    rows = run_one(recipe, base_name(label), knob, value, seed, run_dir, gate)
+    params = parse_params(args.get("params") or "")
+    rows = run_one(recipe, base_name(label), knob, value, seed, run_dir, gate, params)
     write_metrics_csv(rows, run_dir / "metrics.csv")
     row = summary_row(rows, label, knob, value, seed)
     row["wall_s"] = round(time.time() - started, 1)
@@ -448,7 +473,11 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="default: runs/frontier_ENV[_OBS]")
     parser.add_argument("--report-only", action="store_true", help="no new run: tables and plot")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
+    parser.add_argument(
+        "--params", default="", help="KEY=VALUE,... for every rule that takes them all"
+    )
     args = parser.parse_args()
+    check_params(parser, args)
     keep_freed_memory()  # reuse freed activations (no page faults per step)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -476,6 +505,37 @@ def main() -> None:
         for job in todo:
             announce(run_point(*job, recipe=recipe))
     report(out, args.env)
+
+
+def check_params(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``parser.error`` (before any run or file) where ``--params`` cannot work: a malformed
+    item, a rule that takes only some of them, a bad value (each rule's policy built once on
+    the recipe's env)."""
+    try:
+        params = parse_params(args.params)
+    except ValueError as error:
+        parser.error(f"--params: {error}")
+    if not params:
+        return
+    recipe, env = make_recipe(args), None
+    for name in dict.fromkeys(point[0] for point in parse_grid(args.grid)):
+        if not set(params) & init_params(REGISTRY[name].policy_cls):
+            continue
+        if not rule_params(name, params):
+            parser.error(f"--params: {name} takes only some of {sorted(params)}")
+        env = env or recipe.make_env(0)
+        algorithm = make_algorithm(name, **rule_params(name, params))
+        explorer = make_explorer("uniform", env.action_spec) if algorithm.explorer else None
+        try:
+            algorithm.make_policy(
+                recipe.make_teacher(), recipe.make_learner(), explorer,
+                observation_spec=env.observation_spec_unbatched,
+                action_spec=env.full_action_spec_unbatched[env.action_key],
+            )  # fmt: skip
+        except (TypeError, ValueError) as error:
+            parser.error(f"--params: {name}: {error}")
+    if env is not None:
+        env.close()
 
 
 def report(out: Path, env: str) -> None:

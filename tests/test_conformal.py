@@ -4,6 +4,9 @@ weighs, the calibrated U_L, bad input, and runs through the real trainer (in pro
 worker processes)."""
 
 import functools
+import importlib.util
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -441,3 +444,38 @@ class TestReleaseOnGate:
         assert (teacher_share > 0.3) == expected
         if release:
             assert teacher_share == 0.0
+
+
+def load_frontier():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "frontier.py"
+    spec = importlib.util.spec_from_file_location("frontier", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+class TestFrontierParams:
+    """benchmarks/frontier.py --params: given to every rule that takes them, checked first."""
+
+    @pytest.mark.parametrize(
+        "name,expected", [("upms-conformal", {"audit": 0.1}), ("hg-dagger", {})]
+    )
+    def test_only_rules_that_take_them_get_them(self, name, expected):
+        assert load_frontier().rule_params(name, {"audit": 0.1}) == expected
+
+    @pytest.mark.parametrize(
+        "params,match",
+        [("audit=1.5", "audit"), ("audit=0.05", "max_weight"), ("audit", "NAME=VALUE"),
+         ("release_on_gate=1", "release_on_gate"), ("audit=0.1,threshold=3", "only some")],
+    )  # fmt: skip
+    def test_bad_params_exit_2_before_any_file(self, tmp_path, monkeypatch, capsys, params, match):
+        out = tmp_path / "frontier"
+        argv = ["frontier.py", "--env", "lane", "--obs", "state", "--grid", "hg-dagger=1 "
+                "upms-conformal=0.4", "--params", params, "--out", str(out)]  # fmt: skip
+        monkeypatch.setattr(sys, "argv", argv)
+        with pytest.raises(SystemExit) as stop:
+            load_frontier().main()
+        assert stop.value.code == 2 and match in capsys.readouterr().err
+        assert not out.exists()
