@@ -68,7 +68,7 @@ def main() -> None:
         for name, (learner, td, repeats) in parts.items():
             for mode in ("one pass", "25 samples"):
                 learner.train(mode == "25 samples")
-                ms = timed(lambda: learner(td.clone()), repeats)
+                ms = timed(lambda learner=learner, td=td: learner(td.clone()), repeats)
                 times.setdefault((name, mode), []).append(ms)
     print(
         f"{BATCH} rows, {args.rounds} rounds, torch {torch.__version__}, "

@@ -5,6 +5,10 @@ import sys
 
 import pytest
 
+# 24 MB blocks: above glibc's mmap threshold, also after it has adapted upward (it rises to
+# the size of a freed mmapped block, up to 32 MiB: a process that imported torchrl already
+# serves 8 MB blocks from its heap). The tuned process imports the allocator module alone
+# (the package imports lazily), so both measure torch's allocations and nothing else.
 PROBE = """
 import resource, sys, torch
 if sys.argv[1] == "tuned":
@@ -12,11 +16,11 @@ if sys.argv[1] == "tuned":
     assert keep_freed_memory()
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-x = torch.ones(2_000_000)  # 8 MB: above glibc's default mmap threshold
+x = torch.ones(6_000_000)  # 24 MB
 del x
 before = faults()
 for _ in range(20):
-    x = torch.ones(2_000_000)
+    x = torch.ones(6_000_000)
     del x
 print(faults() - before)
 """
@@ -33,7 +37,7 @@ def page_faults(mode: str) -> int:
 class TestKeepFreedMemory:
     def test_freed_blocks_are_reused(self):
         default, tuned = page_faults("default"), page_faults("tuned")
-        # By default each 8 MB block is a fresh mapping, faulted in page by page (about 17,600
-        # faults here); tuned, the heap grows once (about 2,000) and the block is reused.
-        assert default > 10_000
+        # By default each 24 MB block is a fresh mapping, faulted in page by page (about 46,900
+        # faults here); tuned, the heap grows once (about 5,900) and the block is reused.
+        assert default > 30_000
         assert tuned < default / 4

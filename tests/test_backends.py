@@ -20,7 +20,7 @@ from torchrl_upms.envs.make import make_env, make_teacher
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.modules.models import make_camera_learner
 from torchrl_upms.trainers.algorithms import make_algorithm
-from torchrl_upms.trainers.tally import EPISODE_METRICS, EpisodeTally
+from torchrl_upms.trainers.tally import EPISODE_METRICS, RETURN_METRICS, EpisodeTally
 
 HORIZON = 40
 
@@ -65,7 +65,7 @@ class TestProcessBackend:
                 collector.shutdown()
         direct, process = results["direct"], results["process"]
         for d, p in zip(direct, process, strict=True):
-            assert d.keys() == p.keys() == set(EPISODE_METRICS)
+            assert d.keys() == p.keys() == {*EPISODE_METRICS, *RETURN_METRICS}
             assert d["frames"] == p["frames"] == 2 * HORIZON
             assert d["safety_violations"] is p["safety_violations"] is None
             total = p["teacher_steps"] + p["learner_steps"] + p["explorer_steps"]
@@ -260,7 +260,7 @@ class TestRayBackend:
         try:
             first = EpisodeTally.over(collector.episode(0))
             assert first["frames"] == first["interventions"] == 2 * HORIZON
-            assert first.keys() == set(EPISODE_METRICS)
+            assert first.keys() == {*EPISODE_METRICS, *RETURN_METRICS}
             batch = next(collector.episode(1))
             for key in (keys.MIX_SOURCE, keys.MIX_P_TEACHER, keys.TEACHER_QUERIED):
                 assert key in batch.keys(True, True)

@@ -552,3 +552,18 @@ class TestRay:
             assert any(p.name.startswith("session") for p in root.iterdir())
         finally:
             ray.shutdown()
+
+
+# ------------------------------------------------------------------ argparse's parser state
+class TestArgparse:
+    def test_actions_and_defaults_of_a_real_parser(self):
+        import argparse
+
+        from torchrl_upms._utils.compat import parser_actions, parser_defaults
+
+        parser = argparse.ArgumentParser()
+        parser.add_argument("--x", default=argparse.SUPPRESS)
+        parser.set_defaults(y=3)
+        assert [a.dest for a in parser_actions(parser)] == ["help", "x"]
+        parser_defaults(parser)["y"] = 4  # the live mapping
+        assert parser.parse_args([]).y == 4

@@ -42,6 +42,8 @@ import types
 from pathlib import Path
 from typing import Any
 
+from torchrl_upms._utils.compat import parser_actions, parser_defaults
+
 # The modules whose functions and classes a cached parser may hold.
 ALLOWED = frozenset(
     {"argparse", "builtins", "copyreg", "re", "enum", "functools", "collections", "pathlib",
@@ -196,7 +198,7 @@ def load(
 
 def _suppress(parser: argparse.ArgumentParser) -> None:
     """argparse tells ``SUPPRESS`` by identity (``is``): the unpickled copies made the one."""
-    for action in parser._actions:
+    for action in parser_actions(parser):
         for name in ("default", "help", "dest", "metavar", "nargs"):
             if getattr(action, name, None) == argparse.SUPPRESS:
                 setattr(action, name, argparse.SUPPRESS)
@@ -204,9 +206,10 @@ def _suppress(parser: argparse.ArgumentParser) -> None:
         parser.argument_default = argparse.SUPPRESS
     if parser.usage == argparse.SUPPRESS:
         parser.usage = argparse.SUPPRESS
-    for key, value in list(parser._defaults.items()):
+    defaults = parser_defaults(parser)
+    for key, value in list(defaults.items()):
         if value == argparse.SUPPRESS:
-            parser._defaults[key] = argparse.SUPPRESS
+            defaults[key] = argparse.SUPPRESS
 
 
 def parse_early(

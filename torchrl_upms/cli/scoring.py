@@ -30,6 +30,7 @@ from torchrl_upms.collectors.evaluation import Evaluation
 from torchrl_upms.data.recipes import build
 from torchrl_upms.envs.lane.maps import load_map
 from torchrl_upms.envs.lane.signals import LaneEvalMetrics
+from torchrl_upms.record.reports import EPISODE_COLUMNS
 
 ENV_FACTORIES = (
     "torchrl_upms.envs.make.make_env",
@@ -60,7 +61,9 @@ def score(
     seeds: list[int] | None = None,
     **env_overrides: Any,
 ) -> dict[str, float | None]:
-    """The mean of the evaluation's scores over its seeds.
+    """The mean of the evaluation's scores over its seeds; the per-episode scores
+    (``eval_episodes``, ``eval_episode_return``...) where an episode of the env's own ended, as
+    the run's ``metrics.csv`` writes them.
 
     Args:
         learner: writes ``("learner", "action")``.
@@ -81,4 +84,7 @@ def score(
         raise ValueError("score(seeds=[]): give at least one evaluation seed.")
     runs = [Evaluation(env, horizon, int(seed), metrics=metrics)(learner) for seed in seeds]
     env.close()
-    return {name: _mean([r[name] for r in runs]) for name in runs[0]}
+    names = list(runs[0])
+    if not any(r.get("eval_episodes") for r in runs):  # as metrics.csv: no episode ended
+        names = [n for n in names if n not in EPISODE_COLUMNS]
+    return {name: _mean([r[name] for r in runs]) for name in names}

@@ -25,6 +25,7 @@ from tensordict import TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.collectors.episode_returns import EpisodeReturns
+from torchrl_upms.collectors.evaluation import EPISODE_KEYS as RETURN_METRICS
 from torchrl_upms.fleet.metrics import FleetTally
 
 EPISODE_METRICS = (
@@ -110,7 +111,7 @@ class EpisodeTally:
             if not ok:
                 out[name] = None
         returns = self.returns.result()
-        for name in ("episodes", "episode_return", "cut_episodes", "cut_return", "success_rate"):
+        for name in RETURN_METRICS:
             out[name] = returns[name] if self._has_returns else None
         if self.fleet is not None:
             out.update(self.fleet.result())

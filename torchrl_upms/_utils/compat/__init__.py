@@ -3,8 +3,9 @@
 A release of torch, torchrl or gymnasium may rename or drop what is outside its documented API
 without notice. Each such read lives here, in a function of its own, one module per library
 (:mod:`.torch_api`, :mod:`.torchrl_api`, :mod:`.gymnasium_api`, :mod:`.ray_api`,
-:mod:`.metadrive_api`; :func:`.read.read` is the one ``getattr`` that names the version and the
-function to update when a name is gone), and nowhere else in the package
+:mod:`.metadrive_api`, :mod:`.argparse_api`; :func:`.read.read` is the one ``getattr`` that
+names the version and the function to update when a name is gone), and nowhere else in the
+package
 (``tests/test_compat.py`` scans the package's source for one outside this package, and tests
 each function against the real object, so that the upgrade that breaks one fails its test).
 Every function is re-exported here: callers import ``from torchrl_upms._utils.compat``.
@@ -27,6 +28,7 @@ Examples:
 
 from __future__ import annotations
 
+from torchrl_upms._utils.compat.argparse_api import parser_actions, parser_defaults
 from torchrl_upms._utils.compat.gymnasium_api import (
     car_racing_hull,
     car_racing_tiles_visited,
@@ -59,6 +61,8 @@ __all__ = [
     "metadrive_asset_pull_skipped",
     "metadrive_assets_present",
     "metadrive_protocol_env_class",
+    "parser_actions",
+    "parser_defaults",
     "ray_remote_collectors",
     "ray_temp_dir_options",
     "read",

@@ -14,10 +14,12 @@ Examples:
 from __future__ import annotations
 
 import importlib.metadata
+import platform
 import types
 from typing import Any
 
 WRITTEN_FOR = {
+    "python": "3.10-3.13",
     "torch": "2.13",
     "torchrl": "0.14.1",
     "gymnasium": "1.x",
@@ -33,6 +35,8 @@ def installed_version(package: str) -> str:
         >>> installed_version("torch") != "not installed"
         True
     """
+    if package == "python":  # the standard library's own
+        return platform.python_version()
     try:
         return importlib.metadata.version(package)
     except importlib.metadata.PackageNotFoundError:
