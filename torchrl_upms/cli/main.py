@@ -54,7 +54,9 @@ def train(argv: list[str]) -> None:
         "--help).",
     )  # fmt: skip
     parser.add_argument(
-        "recipe", choices=RECIPES, help="lane following, Pendulum, CarRacing or MetaDrive"
+        "recipe",
+        choices=RECIPES,
+        help="lane following, Pendulum, CarRacing, MetaDrive, LunarLander or CartPole",
     )
     parser.add_argument("flags", nargs=argparse.REMAINDER, help="the recipe's flags")
     args = parser.parse_args(argv)
