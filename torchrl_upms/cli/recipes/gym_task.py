@@ -131,6 +131,23 @@ def main(
         run_task(task, args, algorithms, prog)
 
 
+def entry_points(task: GymTask) -> tuple[Callable[..., argparse.ArgumentParser], Callable]:
+    """A task's recipe module's ``make_parser(prog, defaults)`` (the command caches it) and
+    ``main(argv, *, prog, defaults)``."""
+
+    def make_task_parser(prog: str | None = None, defaults: dict | None = None):
+        """The recipe's parser (``defaults``: flag values that replace the recipe's)."""
+        return make_parser(task, prog, defaults)
+
+    def task_main(
+        argv: list[str] | None = None, *, prog: str | None = None, defaults: dict | None = None
+    ) -> None:
+        """The recipe (``argv``: default ``sys.argv[1:]``)."""
+        main(task, argv, prog=prog, defaults=defaults)
+
+    return make_task_parser, task_main
+
+
 def run_task(task: GymTask, args: argparse.Namespace, algorithms: list[str], prog) -> list[dict]:
     """Every algorithm's run of the parsed flags, then the summary and the outputs; the rows."""
     keep_freed_memory()

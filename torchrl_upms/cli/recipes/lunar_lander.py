@@ -36,15 +36,7 @@ TASK = gym_task.GymTask(
 )
 
 
-def make_parser(prog: str | None = None, defaults: dict | None = None):
-    """The recipe's parser (``defaults``: flag values that replace the recipe's)."""
-    return gym_task.make_parser(TASK, prog, defaults)
-
-
-def main(argv: list[str] | None = None, *, prog: str | None = None, defaults=None) -> None:
-    """The recipe (``argv``: default ``sys.argv[1:]``)."""
-    gym_task.main(TASK, argv, prog=prog, defaults=defaults)
-
+make_parser, main = gym_task.entry_points(TASK)
 
 if __name__ == "__main__":  # process workers re-import this file: run only as a script
     main()
