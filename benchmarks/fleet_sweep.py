@@ -296,6 +296,7 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
     axes[0].set_xscale("log")
     axes[2].set_xlabel("steps a human acted (mixed episodes)")
     axes[2].set_ylabel("ROHE (mixed episodes, acted steps)")
+    axes[2].set_yscale("symlog", linthresh=0.1)  # ROHE = (M/N) R where no human acted
     axes[1].set_xlabel("human actions (mixed episodes)")
     axes[1].set_ylabel("safety violations (mixed episodes)")
     for ax in axes:
