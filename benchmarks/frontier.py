@@ -36,6 +36,9 @@ conformal rules' learner-driven steps (:mod:`~torchrl_upms.mixing.conformal_audi
 their coverage on the learner's own states (``conformal_audit_coverage``) to every row;
 ``--params release_on_gate=true`` ends the sticky tail past the teacher's gate.
 
+``--late-teacher`` gives the lane envs' teacher a person's flaws (issue 11's ``HumanFlaws()``:
+0.3 s to react, :class:`~torchrl_upms.human.SimulatedHuman`).
+
 ``NAME@G`` runs a rule with the teacher's gate at ``G`` times its distance (a rule's own knob
 and a looser takeover together, e.g. ``upms-conformal@2=0.4,0.8``); its rows are labelled
 ``NAME@gateG``. ``--jobs N`` runs N runs at a time in processes of their own (the runs are
@@ -74,6 +77,7 @@ from torchrl_upms.cli.fleet_flags import parse_params
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
+from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.algorithms import make_algorithm
@@ -262,7 +266,7 @@ def rule_params(name: str, params: dict) -> dict:
 
 def run_one(
     recipe: Recipe, name: str, knob: str, value: float, seed: int, run_dir: Path,
-    gate: float = 1.0, params: dict | None = None,
+    gate: float = 1.0, params: dict | None = None, late: bool = False,
 ):  # fmt: skip
     kwargs = dict(recipe.trainer_kwargs)
     lr = kwargs.pop("adam", None)
@@ -275,8 +279,15 @@ def run_one(
         teacher = gate_scaled(teacher, gate)
     extra = rule_params(name, params or {})
     algorithm = make_algorithm(name, **knob_params(name, knob, value, recipe), **extra)
+    env = recipe.make_env(seed)
+    if late:  # the scripted teacher with a person's flaws (HumanFlaws(): 0.3 s to react)
+        teacher = SimulatedHuman.from_flaws(
+            teacher, HumanFlaws(), frame_rate=env_frame_rate(env), action_spec=env.action_spec,
+            seed=seed,
+        )  # fmt: skip
+        env.append_transform(teacher.make_tensordict_primer())
     trainer = InteractiveTrainer(
-        recipe.make_env(seed),
+        env,
         teacher,
         learner,
         algorithm,
@@ -442,7 +453,8 @@ def run_point(args: dict, label, knob, value, gate, seed, run_dir, recipe=None) 
             recipe.trainer_kwargs["episodes"] = args["episodes"]
     started = time.time()
     params = parse_params(args.get("params") or "")
-    rows = run_one(recipe, base_name(label), knob, value, seed, run_dir, gate, params)
+    late = bool(args.get("late_teacher"))
+    rows = run_one(recipe, base_name(label), knob, value, seed, run_dir, gate, params, late)
     write_metrics_csv(rows, run_dir / "metrics.csv")
     row = summary_row(rows, label, knob, value, seed)
     row["wall_s"] = round(time.time() - started, 1)
@@ -476,8 +488,14 @@ def main() -> None:
     parser.add_argument(
         "--params", default="", help="KEY=VALUE,... for every rule that takes them all"
     )
+    parser.add_argument(
+        "--late-teacher", action="store_true",
+        help="the teacher with a person's flaws (HumanFlaws(): 0.3 s reaction), lane envs",
+    )  # fmt: skip
     args = parser.parse_args()
     check_params(parser, args)
+    if args.late_teacher and args.env not in ("lane", "duckietown"):
+        parser.error("--late-teacher: the lane envs only (their teacher is a gated script)")
     keep_freed_memory()  # reuse freed activations (no page faults per step)
     if args.threads:
         torch.set_num_threads(args.threads)

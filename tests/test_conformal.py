@@ -479,3 +479,12 @@ class TestFrontierParams:
             load_frontier().main()
         assert stop.value.code == 2 and match in capsys.readouterr().err
         assert not out.exists()
+
+    def test_a_late_teacher_only_on_the_lane_envs(self, tmp_path, monkeypatch, capsys):
+        out = tmp_path / "frontier"
+        argv = ["frontier.py", "--env", "pendulum", "--late-teacher", "--out", str(out)]
+        monkeypatch.setattr(sys, "argv", argv)
+        with pytest.raises(SystemExit) as stop:
+            load_frontier().main()
+        assert stop.value.code == 2 and "--late-teacher" in capsys.readouterr().err
+        assert not out.exists()
