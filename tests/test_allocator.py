@@ -1,32 +1,33 @@
-"""keep_freed_memory: freed activations are reused, not page-faulted in again."""
+"""keep_freed_memory: freed activations stay in the process for reuse, not handed back."""
 
 import subprocess
 import sys
 
 import pytest
 
-# 24 MB blocks: above glibc's mmap threshold, also after it has adapted upward (it rises to
-# the size of a freed mmapped block, up to 32 MiB: a process that imported torchrl already
-# serves 8 MB blocks from its heap). The tuned process imports the allocator module alone
-# (the package imports lazily), so both measure torch's allocations and nothing else.
+# A 24 MB tensor, touched, then freed, five times: how much of the process's resident memory
+# each free hands back to the kernel (the most of the five, in MB). By default glibc serves
+# the block with a fresh mmap and unmaps it on free; tuned, it comes from the heap and stays.
+# The tuned process imports the allocator module alone (the package imports lazily).
 PROBE = """
-import resource, sys, torch
+import sys, torch
 if sys.argv[1] == "tuned":
     from torchrl_upms._utils.allocator import keep_freed_memory
     assert keep_freed_memory()
-def faults():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-x = torch.ones(6_000_000)  # 24 MB
-del x
-before = faults()
-for _ in range(20):
+def resident():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+released = []
+for _ in range(5):
     x = torch.ones(6_000_000)
+    held = resident()
     del x
-print(faults() - before)
+    released.append(held - resident())
+print(max(released) // 2**20)
 """
 
 
-def page_faults(mode: str) -> int:
+def released_mb(mode: str) -> int:
     out = subprocess.run(
         [sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True
     )
@@ -35,9 +36,9 @@ def page_faults(mode: str) -> int:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 class TestKeepFreedMemory:
-    def test_freed_blocks_are_reused(self):
-        default, tuned = page_faults("default"), page_faults("tuned")
-        # By default each 24 MB block is a fresh mapping, faulted in page by page (about 46,900
-        # faults here); tuned, the heap grows once (about 5,900) and the block is reused.
-        assert default > 30_000
-        assert tuned < default / 4
+    def test_freed_blocks_stay_in_the_process(self):
+        # Measured here: 22 MB handed back on every free by default, 0 tuned. (A page-fault
+        # count of the same loop depends on what the process imported before: glibc's mmap
+        # threshold adapts upward after a large free, so it is not this test's measure.)
+        assert released_mb("default") >= 16
+        assert released_mb("tuned") <= 1
