@@ -44,6 +44,11 @@ VARIANTS = {  # name: (registered rule, its parameters)
     "upms-cal-q0.97": ("upms-cal", {"quantile": 0.97}),
     "upms-cal-q0.99": ("upms-cal", {"quantile": 0.99}),
     "upms-cal-graded-q0.95": ("upms-cal-graded", {"quantile": 0.95}),
+    "upms-cal-q0.96": ("upms-cal", {"quantile": 0.96}),
+    # the conformal rule's tolerance in the lander's action units ([-1, 1]; the default 1.6 is
+    # the lane's)
+    "upms-conformal-tau0.25": ("upms-conformal", {"tau": 0.25}),
+    "upms-conformal-tau0.5": ("upms-conformal", {"tau": 0.5}),
 }
 DEFAULT_RULES = (
     "supervised,dagger,hg-dagger,dropout-dagger,ensemble-dagger,safe-dagger,upms,upms-ne,"
