@@ -53,7 +53,10 @@ class ThriftyPriority(Priority):
     then C, then a random draw (line 44). Novelty is the learner's ``U_L``. Differs: the risk is
     the rule's safety critic's (ThriftyDAgger's ``1 - Q``, staying safe; the reference's
     scripts use a goal critic, ``scripts/thriftydagger.sh``); without a critic give
-    ``alpha_weight=0`` (novelty alone). The running sums are buffers (checkpointed).
+    ``alpha_weight=0`` (novelty alone). The defaults are the yaml's (``cfg/TD_allocation.yaml``
+    lines 2, 6); the paper's run (``scripts/thriftydagger.sh`` line 3, AllegroHand only) passes
+    ``alpha_weight`` 0.25 and a threshold of 3.25 with a goal critic and no safety critic. The
+    running sums are buffers (checkpointed).
 
     Args:
         alpha_weight: the risk's weight, in ``[0, 1]``.
