@@ -12,7 +12,7 @@ from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.envs import make_env, make_teacher
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
 from torchrl_upms.modules.models import make_state_learner
-from torchrl_upms.trainers.algorithms import parse_algorithms
+from torchrl_upms.trainers.algorithms import make_algorithm, parse_algorithms
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 NAN, INF = float("nan"), float("inf")
@@ -456,6 +456,20 @@ class TestTrainerChecksBeforeAnyFolder:
     def test_bad_argument_makes_no_folder(self, tmp_path, argument, value, error):
         with pytest.raises(error, match=argument):
             self.trainer(tmp_path, **{argument: value})
+        assert list(tmp_path.iterdir()) == []
+
+    @pytest.mark.parametrize(
+        "algorithm, params, named",
+        [
+            ("upms-conformal", {"tau": -1.0}, "tau"),
+            ("upms-conformal", {"audit": 2.0}, "audit"),
+            ("dagger", {"p": 1.5}, "p"),
+        ],
+    )
+    def test_a_bad_rule_parameter_makes_no_folder(self, tmp_path, algorithm, params, named):
+        """The rule is built before the logger: a refused parameter leaves nothing behind."""
+        with pytest.raises(ValueError, match=named):
+            self.trainer(tmp_path, algorithm=make_algorithm(algorithm, **params))
         assert list(tmp_path.iterdir()) == []
 
     def test_a_good_trainer_makes_its_folders(self, tmp_path):

@@ -120,17 +120,19 @@ class RunParts:
             self.evaluation = Evaluation.from_config(eval_env, config, eval_metrics)
         self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
         self.loss = ImitationLoss(learner)
-        name = f"{self.algorithm.name}-seed{config.seed}"
-        self.logger = logger or make_logger(config.logger, config.log_dir, name)
-        spec = self.env.action_spec
+        spec = self.env.full_action_spec_unbatched[self.env.action_key]  # one row's action
         self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
         self.policy = self.algorithm.make_policy(
             teacher,
             learner,
             self.explorer,
             observation_spec=self.env.observation_spec_unbatched,
-            action_spec=self.env.full_action_spec_unbatched[self.env.action_key],
+            action_spec=spec,
         )
+        # The logger (its folder) once the rule and its parameters are built: a refused
+        # parameter leaves nothing behind.
+        name = f"{self.algorithm.name}-seed{config.seed}"
+        self.logger = logger or make_logger(config.logger, config.log_dir, name)
         # A fleet of teachers (M for the env's N robots): its rules hold after the rule's.
         self.fleet = teacher if isinstance(teacher, FleetTeacher) else None
         if self.fleet is not None:
