@@ -5,14 +5,16 @@ with MetaDrive's expert as the EGPO-gated teacher, then the learner alone on the
 maps) in a process of its own, into ``OUT/<rule>-seed<seed>/``; a run whose
 ``test_maps.json`` exists is not run again, so a stopped sweep resumes where it stopped. The
 expert alone on the same test maps (the ceiling) is driven once, into ``OUT/expert.json``.
-Prints the table (mean and std over seeds: takeover steps and rate, training safety cost,
-test success rate, test episodic cost, route completion, env steps, wall time), writes
-``OUT/table.md`` and ``OUT/frontier.png`` (training cost against takeover steps, one point a
-run, the test success beside it), and ``OUT/endings.md``: how the learner's test episodes
-end (arrived, out of road, or at the horizon after hitting an object, after hitting a
-vehicle, or with no crash), and how many of its arrivals are on the maps where the expert
-itself arrives, for the runs that stored their maps one by one. Needs the ``metadrive``
-extra.
+Prints the table (mean and std over seeds: takeover steps; expert labels, the teacher's
+queries, i.e. the ``interventions`` of the run's ``metrics.csv`` summed over its episodes, more
+than its takeover steps where a rule also labels states its learner drives; takeover rate,
+training safety cost, test success rate, test episodic cost, route completion, env steps,
+wall time), writes ``OUT/table.md`` and ``OUT/frontier.png`` (training cost against takeover
+steps, and against expert labels in a second panel, one point a run, the test success beside
+it), and ``OUT/endings.md``: how the learner's test episodes end (arrived, out of road, or at
+the horizon after hitting an object, after hitting a vehicle, or with no crash), and how many
+of its arrivals are on the maps where the expert itself arrives, for the runs that stored
+their maps one by one. Needs the ``metadrive`` extra.
 
     python benchmarks/metadrive_table.py --rules hg-dagger,upms,upms-ne --seeds 0 1 2
     python benchmarks/metadrive_table.py --rules dagger --seeds 0 --episodes 2 --horizon 100 \\
@@ -23,6 +25,7 @@ extra.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import subprocess
 import sys
@@ -33,6 +36,7 @@ import numpy as np
 
 COLUMNS = (  # (name in the table, key in a run's totals, format)
     ("takeover steps", "takeover_steps", "{:.0f}"),
+    ("expert labels", "expert_labels", "{:.0f}"),
     ("takeover rate", "takeover_rate", "{:.3f}"),
     ("training cost", "training_cost", "{:.1f}"),
     ("test success", "test_success_rate", "{:.3f}"),
@@ -79,6 +83,21 @@ def run_one(rule: str, seed: int, args: argparse.Namespace) -> dict | None:
         subprocess.run(command, check=True)
         print(f"{rule} seed {seed}: {time.time() - started:.0f} s", flush=True)
     return json.loads(result.read_text())
+
+
+def expert_labels(metrics: Path) -> int:
+    """A run's expert labels: the ``interventions`` of its ``metrics.csv``, summed over the
+    training episodes (the test row, if any, leaves the column empty).
+
+    Args:
+        metrics: the run's ``metrics.csv``.
+
+    Returns:
+        The number of states the teacher labelled in training.
+    """
+    with metrics.open(newline="") as handle:
+        return sum(int(float(row["interventions"])) for row in csv.DictReader(handle)
+                   if row.get("interventions"))  # fmt: skip
 
 
 def expert_ceiling(args: argparse.Namespace) -> dict:
@@ -157,19 +176,24 @@ def plot(runs: dict[str, list[dict]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9.0, 5.0))
+    fig, axes = plt.subplots(1, 2, figsize=(14.0, 5.0), sharey=True)
     colors = plt.get_cmap("tab20").colors  # 20 rules, 20 colours; the markers cycle too
-    for index, (rule, results) in enumerate(runs.items()):
-        x = [r["takeover_steps"] for r in results]
-        y = [r["training_cost"] for r in results]
-        ax.scatter(x, y, label=rule, color=colors[index % len(colors)], marker="osD^v"[index % 5])
-        for r in results:
-            ax.annotate(f"{r.get('test_success_rate', float('nan')):.2f}",
-                        (r["takeover_steps"], r["training_cost"]), fontsize=7)  # fmt: skip
-    ax.set_xlabel("takeover steps (teacher executed)")
-    ax.set_ylabel("training safety cost")
-    ax.set_title("SafeMetaDriveEnv: one point a run (label: test success)")
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside, not over
+    panels = (("takeover_steps", "takeover steps (teacher executed)"),
+              ("expert_labels", "expert labels (teacher queried)"))  # fmt: skip
+    for ax, (key, xlabel) in zip(axes, panels, strict=True):
+        for index, (rule, results) in enumerate(runs.items()):
+            shown = [r for r in results if key in r]
+            x = [r[key] for r in shown]
+            y = [r["training_cost"] for r in shown]
+            ax.scatter(x, y, label=rule, color=colors[index % len(colors)],
+                       marker="osD^v"[index % 5])  # fmt: skip
+            for r in shown:
+                ax.annotate(f"{r.get('test_success_rate', float('nan')):.2f}",
+                            (r[key], r["training_cost"]), fontsize=7)  # fmt: skip
+        ax.set_xlabel(xlabel)
+    axes[0].set_ylabel("training safety cost")
+    fig.suptitle("SafeMetaDriveEnv: one point a run (label: test success)")
+    axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside, not over
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -202,7 +226,11 @@ def main() -> None:
         for rule in rules:
             result = run_one(rule, seed, args)
             if result is not None:
-                runs.setdefault(rule, []).append(result["runs"][rule])
+                totals = dict(result["runs"][rule])
+                metrics = Path(args.out) / f"{rule}-seed{seed}" / "metrics.csv"
+                if metrics.exists():
+                    totals["expert_labels"] = expert_labels(metrics)
+                runs.setdefault(rule, []).append(totals)
                 if "maps" in result:
                     maps.setdefault(rule, []).append(result["maps"][rule])
     text = table(runs, expert["summary"])
