@@ -118,6 +118,8 @@ class TestRecipe:
             (["--test-maps", "x"], "--test-maps"),
             (["--num-envs", "0"], "--num-envs"),
             (["--algorithm", "nope"], "nope"),
+            (["--static-traffic-object", "no"], "--static-traffic-object"),
+            (["--out-of-road", "lane"], "--out-of-road"),
         ],
     )
     def test_bad_flags_exit_2(self, flags, named, tmp_path, capsys):
@@ -143,6 +145,49 @@ class TestRecipe:
         assert stop.value.code == 2 and "--env" in capsys.readouterr().err
 
 
+class TestSimulatorSemantics:
+    """``static_traffic_object`` and the out-of-road test reach the built ``SafeMetaDriveEnv``."""
+
+    @pytest.mark.parametrize("static", [True, False])
+    def test_static_traffic_object_reaches_metadrive(self, static):
+        env = md.make_metadrive_gym_env("train", static_traffic_object=static)
+        try:
+            env.reset(options={"scenario": 100})
+            assert env.simulator.config["static_traffic_object"] is static
+            assert env.simulator.engine.global_config["static_traffic_object"] is static
+        finally:
+            env.close()
+
+    def test_recipe_flags_reach_the_env_factory(self):
+        flags = ["--static-traffic-object", "false", "--out-of-road", "route"]
+        semantics = recipe.simulator_semantics(recipe.make_parser().parse_args(flags))
+        env = md.make_metadrive_gym_env("test", **semantics)
+        try:
+            env.reset(options={"scenario": 1000})
+            assert env.simulator.config["static_traffic_object"] is False
+            assert type(env.simulator).__name__ == "RouteOnlySafeMetaDriveEnv"
+        finally:
+            env.close()
+
+    def test_route_only_leaves_the_road_later(self):
+        """Full left lock on map 100: the protocol's test (off the lane or the sidewalk too)
+        ends the episode before EGPO's (off the route only)."""
+        steps = {}
+        for rule in OUT_OF_ROAD:
+            env = md.make_metadrive_gym_env("train", out_of_road=rule)
+            try:
+                env.reset(options={"scenario": 100})
+                for steps[rule] in range(1, 301):
+                    _, _, terminated, truncated, info = env.step(np.array([1.0, 1.0], "float32"))
+                    if terminated or truncated:
+                        break
+                assert info["out_of_road"] and info["cost"] == 1.0
+            finally:
+                env.close()
+        assert steps["protocol"] < steps["route"] < 300
+
+
+OUT_OF_ROAD = ("protocol", "route")
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 

@@ -1,5 +1,7 @@
 """The MetaDrive table of the stored runs (``benchmarks/metadrive_table.py --table-only``):
-expert labels beside takeover steps. Reads the stored runs only, so it needs no MetaDrive."""
+expert labels beside takeover steps; and the simulator's semantics as named arguments and
+recipe flags, checked before MetaDrive is built. Needs no MetaDrive (the simulator side is in
+``test_metadrive_protocol.py``)."""
 
 import csv
 import shutil
@@ -49,3 +51,64 @@ class TestExpertLabelsColumn:
         assert rows["hg-dagger"]["expert labels"] == rows["hg-dagger"]["takeover steps"]
         assert rows["upms-ne"]["expert labels"] == "18840 +- 692"
         assert rows["upms-ne"]["takeover steps"] == "11270 +- 314"
+
+
+class TestSimulatorSemanticsArguments:
+    """The named semantics are checked before MetaDrive is touched (no MetaDrive needed)."""
+
+    @pytest.mark.parametrize("static", [True, False])
+    def test_static_traffic_object_in_the_config(self, static):
+        from torchrl_upms.envs.metadrive import metadrive_config
+
+        assert (
+            metadrive_config("test", static_traffic_object=static)["static_traffic_object"]
+            is static
+        )
+
+    def test_default_is_metadrive_043s(self):
+        from torchrl_upms.envs.metadrive import STATIC_TRAFFIC_OBJECT, metadrive_config
+
+        assert STATIC_TRAFFIC_OBJECT is True and metadrive_config()["static_traffic_object"] is True
+
+    @pytest.mark.parametrize(
+        ("kwargs", "error", "match"),
+        [
+            ({"static_traffic_object": "no"}, TypeError, "static_traffic_object must be a bool"),
+            ({"static_traffic_object": 0}, TypeError, "static_traffic_object must be a bool"),
+            ({"out_of_road": "lane"}, ValueError, "out_of_road='lane' is not one of"),
+        ],
+    )
+    def test_bad_arguments(self, kwargs, error, match):
+        from torchrl_upms.envs.metadrive import make_metadrive_env
+
+        with pytest.raises(error, match=match):
+            make_metadrive_env("train", **kwargs)
+
+    @pytest.mark.parametrize(
+        ("flags", "named"),
+        [
+            (["--static-traffic-object", "no"], "--static-traffic-object"),
+            (["--static-traffic-object", "False"], "--static-traffic-object"),
+            (["--out-of-road", "lane"], "--out-of-road"),
+        ],
+    )
+    def test_bad_flags_exit_2_and_write_nothing(self, flags, named, tmp_path, capsys):
+        from torchrl_upms.cli.recipes import metadrive as recipe
+
+        with pytest.raises(SystemExit) as stop:
+            recipe.main([*flags, "--out", str(tmp_path / "out")])
+        assert stop.value.code == 2 and named in capsys.readouterr().err
+        assert not (tmp_path / "out").exists()
+
+    @pytest.mark.parametrize(
+        ("flags", "expected"),
+        [
+            ([], {"static_traffic_object": True, "out_of_road": "protocol"}),
+            (["--static-traffic-object", "false", "--out-of-road", "route"],
+             {"static_traffic_object": False, "out_of_road": "route"}),
+        ],
+    )  # fmt: skip
+    def test_flags_name_the_semantics(self, flags, expected):
+        from torchrl_upms.cli.recipes import metadrive as recipe
+
+        assert recipe.simulator_semantics(recipe.make_parser().parse_args(flags)) == expected

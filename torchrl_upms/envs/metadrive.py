@@ -49,13 +49,20 @@ from typing import Any
 
 from torchrl.envs import GymWrapper, ParallelEnv, TransformedEnv
 
-from torchrl_upms.checks import check_choice, check_int, check_real
-from torchrl_upms.envs.metadrive_gym import OBS_DIM, MetaDriveSignals  # noqa: F401 (re-exported)
+from torchrl_upms.checks import check_bool, check_choice, check_int, check_real
+from torchrl_upms.envs.metadrive_gym import (  # noqa: F401 (OBS_DIM re-exported)
+    OBS_DIM,
+    OUT_OF_ROAD_RULES,
+    MetaDriveSignals,
+)
 from torchrl_upms.modules.teachers import with_teacher_state
 
 # split: (first scenario seed, number of maps, horizon); see the module docstring.
 SPLITS = {"train": (100, 50, 1500), "test": (1000, 50, 1500)}
 TRAFFIC_DENSITY = 0.06
+# MetaDrive's static_traffic_object: 0.4.3's default (immovable traffic objects, a cost every
+# contact step), which the stored runs used; MetaDrive 0.2.x's objects were pushable (False)
+STATIC_TRAFFIC_OBJECT = True
 # The PPO expert's own sensors (metadrive/examples/ppo_expert/torch_expert.py).
 EXPERT_SENSORS = {
     "lidar": dict(num_lasers=240, distance=50, num_others=4, gaussian_noise=0.0, dropout_prob=0.0),
@@ -73,6 +80,7 @@ def metadrive_config(
     start_seed: int | None = None,
     horizon: int | None = None,
     traffic_density: float = TRAFFIC_DENSITY,
+    static_traffic_object: bool = STATIC_TRAFFIC_OBJECT,
     **config: Any,
 ) -> dict:
     """The ``SafeMetaDriveEnv`` config of a split (see the module docstring), checked.
@@ -81,7 +89,25 @@ def metadrive_config(
     not overlap the other split's (the test maps are unseen). ``config`` adds or overrides
     MetaDrive options (a ``vehicle_config`` is merged over :data:`EXPERT_SENSORS`).
 
+    Args:
+        split: ``"train"`` or ``"test"`` (:data:`SPLITS`).
+        num_maps: the number of maps (default: the split's).
+        start_seed: the first map's scenario seed (default: the split's).
+        horizon: steps at most per episode (default: the split's).
+        traffic_density: MetaDrive's ``traffic_density``.
+        static_traffic_object: MetaDrive's ``static_traffic_object``, written into the config
+            so the simulator's semantics are a named choice: ``True`` (MetaDrive 0.4.3's
+            default, :data:`STATIC_TRAFFIC_OBJECT`, the stored runs') makes cones and
+            warning triangles immovable, so a car against one accrues a cost every contact
+            step; ``False`` makes them pushable, as in the MetaDrive 0.2.x that HACO (0.2.4)
+            and EGPO (0.2.3) pin.
+        **config: other MetaDrive options, added or overriding.
+
+    Returns:
+        The config ``SafeMetaDriveEnv`` is built with.
+
     Raises:
+        TypeError: ``static_traffic_object`` not a bool.
         ValueError: an unknown split, ``num_maps < 1``, a negative ``start_seed``, maps that
             overlap the other split's, ``horizon < 1``, or a render (``use_render`` or
             ``image_observation``) without MetaDrive's assets installed.
@@ -90,6 +116,9 @@ def metadrive_config(
         >>> cfg = metadrive_config("test")
         >>> cfg["start_seed"], cfg["num_scenarios"], cfg["horizon"], cfg["traffic_density"]
         (1000, 50, 1500, 0.06)
+        >>> cfg["static_traffic_object"], metadrive_config(static_traffic_object=False)[
+        ...     "static_traffic_object"]
+        (True, False)
         >>> metadrive_config("train", start_seed=1020)
         Traceback (most recent call last):
         ...
@@ -101,6 +130,7 @@ def metadrive_config(
     num_maps = count if num_maps is None else check_int("num_maps", num_maps, low=1)
     horizon = steps if horizon is None else check_int("horizon", horizon, low=1)
     check_real("traffic_density", traffic_density, low=0.0, high=1.0)
+    check_bool("static_traffic_object", static_traffic_object)
     for other, (o_first, o_count, _) in SPLITS.items():
         if other != split and start_seed < o_first + o_count and o_first < start_seed + num_maps:
             raise ValueError(
@@ -128,6 +158,7 @@ def metadrive_config(
             start_seed=start_seed,
             horizon=horizon,
             traffic_density=float(traffic_density),
+            static_traffic_object=static_traffic_object,
             out_of_route_done=True,
             log_level=logging.WARNING,
             vehicle_config=vehicle,
@@ -137,18 +168,26 @@ def metadrive_config(
 
 
 def make_metadrive_gym_env(
-    split: str = "train", *, render_mode: str | None = None, **kwargs: Any
+    split: str = "train",
+    *,
+    render_mode: str | None = None,
+    out_of_road: str = "protocol",
+    **kwargs: Any,
 ) -> MetaDriveSignals:
     """One ``SafeMetaDriveEnv`` of ``split`` (gymnasium, this process) with the signals,
     built at its first reset.
 
-    ``kwargs`` go to :func:`metadrive_config`. The assets download is skipped unless the
-    config renders in 3D; ``render_mode="rgb_array"`` is MetaDrive's top-down view, which
-    needs no assets (:class:`~torchrl_upms.envs.metadrive_gym.MetaDriveSignals`).
+    ``kwargs`` go to :func:`metadrive_config` (``static_traffic_object`` among them). The
+    assets download is skipped unless the config renders in 3D; ``render_mode="rgb_array"``
+    is MetaDrive's top-down view, which needs no assets; ``out_of_road`` is the out-of-road
+    test, ``"protocol"`` (HACO's and PVP's, the default) or ``"route"`` (EGPO's: off the route
+    only) (:class:`~torchrl_upms.envs.metadrive_gym.MetaDriveSignals`).
     """
     config = metadrive_config(split, **kwargs)
     renders = any(config.get(name) for name in RENDER_OPTIONS)
-    return MetaDriveSignals(config, skip_asset_pull=not renders, render_mode=render_mode)
+    return MetaDriveSignals(
+        config, skip_asset_pull=not renders, render_mode=render_mode, out_of_road=out_of_road
+    )
 
 
 def _torchrl_env(split: str, kwargs: dict) -> GymWrapper:
@@ -166,8 +205,9 @@ def make_metadrive_env(
     ``num_envs == 1``: one env in this process (batch ``[]``); more: TorchRL's ``ParallelEnv``
     of ``num_envs`` worker processes (batch ``[num_envs]``), one simulator each. ``seed``
     seeds the scenario draws (worker ``i`` gets ``seed + i``); ``kwargs`` go to
-    :func:`metadrive_config` (checked here, before any process starts), but
-    ``render_mode="rgb_array"`` (the top-down view, e.g. a person's live view) to the
+    :func:`metadrive_config` (checked here, before any process starts; e.g.
+    ``static_traffic_object``), but ``render_mode="rgb_array"`` (the top-down view, e.g. a
+    person's live view) and ``out_of_road`` (``"protocol"`` or EGPO's ``"route"``) to the
     gymnasium env. A module-level
     factory: process and Ray collectors can make it (arguments through ``functools.partial``).
 
@@ -186,7 +226,9 @@ def make_metadrive_env(
     """
     check_int("num_envs", num_envs, low=1)
     check_int("seed", seed, low=0, optional=True)
-    metadrive_config(split, **{k: v for k, v in kwargs.items() if k != "render_mode"})  # checks
+    gym_only = ("render_mode", "out_of_road")  # the gymnasium env's, not MetaDrive's
+    metadrive_config(split, **{k: v for k, v in kwargs.items() if k not in gym_only})  # checks
+    check_choice("out_of_road", kwargs.get("out_of_road", "protocol"), OUT_OF_ROAD_RULES)
     make = functools.partial(_torchrl_env, split, dict(kwargs))
     env = make() if num_envs == 1 else ParallelEnv(num_envs, make)
     if seed is not None:

@@ -21,8 +21,9 @@ Examples:
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 import torch
@@ -55,6 +56,7 @@ def drive_maps(
     split: str = "test",
     action_key: NestedKey = keys.LEARNER_ACTION,
     horizon: int | None = None,
+    env_config: Mapping[str, Any] | None = None,
 ) -> list[dict]:
     """``actor`` alone on each map of ``maps`` (scenario seeds of ``split``), in this process.
 
@@ -65,13 +67,16 @@ def drive_maps(
         action_key: the action ``actor`` writes (the teacher's own score:
             ``("teacher", "action")`` with a teacher made with ``always=True``).
         horizon: steps at most per episode (default: the split's, 1500).
+        env_config: more arguments of the env
+            (:func:`~torchrl_upms.envs.metadrive.make_metadrive_gym_env`), e.g.
+            ``{"static_traffic_object": False}``; default none (the protocol's).
 
     Returns:
         One row a map: ``map``, ``steps``, ``success`` (arrived), ``cost`` (native, summed),
         ``route_completion`` (at the end), and the episode's ``out_of_road``,
         ``crash_vehicle`` and ``crash_object`` steps.
     """
-    env = make_metadrive_gym_env(split, horizon=horizon)
+    env = make_metadrive_gym_env(split, horizon=horizon, **dict(env_config or {}))
     was_training = actor.training
     actor.eval()
     rows = []
@@ -101,9 +106,11 @@ def drive_maps(
     return rows
 
 
-def _drive_in_worker(actor, maps, split, action_key, horizon) -> list[dict]:
+def _drive_in_worker(actor, maps, split, action_key, horizon, env_config) -> list[dict]:
     torch.set_num_threads(1)
-    return drive_maps(actor, maps, split=split, action_key=action_key, horizon=horizon)
+    return drive_maps(
+        actor, maps, split=split, action_key=action_key, horizon=horizon, env_config=env_config
+    )
 
 
 def evaluate_on_maps(
@@ -114,19 +121,21 @@ def evaluate_on_maps(
     workers: int = 2,
     action_key: NestedKey = keys.LEARNER_ACTION,
     horizon: int | None = None,
+    env_config: Mapping[str, Any] | None = None,
 ) -> list[dict]:
     """:func:`drive_maps` over ``split``'s first ``num_maps`` maps, in ``workers`` processes.
 
     The maps go round-robin to the workers (spawned: no MetaDrive engine of this process is
     inherited); ``actor`` is pickled to each. The rows come back in map order, the same
-    whatever ``workers`` is (each episode is deterministic).
+    whatever ``workers`` is (each episode is deterministic). ``env_config``: as in
+    :func:`drive_maps`.
     """
     maps = split_maps(split, num_maps)
     workers = min(check_int("workers", workers, low=1), len(maps))
     shares = [maps[i::workers] for i in range(workers)]
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [
-            pool.submit(_drive_in_worker, actor, share, split, action_key, horizon)
+            pool.submit(_drive_in_worker, actor, share, split, action_key, horizon, env_config)
             for share in shares
         ]
         rows = [row for future in futures for row in future.result()]

@@ -22,6 +22,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from torchrl_upms.checks import check_choice
+
+# the out-of-road test: "protocol" (HACO's and PVP's: off the lane, the sidewalk or the route),
+# "route" (EGPO's: off the route only); see MetaDriveSignals
+OUT_OF_ROAD_RULES = ("protocol", "route")
 OBS_DIM = 275  # 19 ego state + 16 of the 4 nearest vehicles + 240 lidar
 # info key of MetaDrive's step: the library's key under "safety" (see torchrl_upms.keys)
 SIGNALS = {
@@ -69,15 +74,24 @@ class MetaDriveSignals(gym.Env):
             observation ``[275]``).
         skip_asset_pull: build the engine without downloading assets (see the module
             docstring); for configs that render nothing.
+        out_of_road: the out-of-road test (``"protocol"``: HACO's and PVP's, off the lane,
+            the sidewalk or the route; ``"route"``: EGPO's, off the route only), see
+            :func:`~torchrl_upms._utils.compat.metadrive_protocol_env_class`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": FRAME_RATE}
 
     def __init__(
-        self, config: dict, *, skip_asset_pull: bool = True, render_mode: str | None = None
+        self,
+        config: dict,
+        *,
+        skip_asset_pull: bool = True,
+        render_mode: str | None = None,
+        out_of_road: str = "protocol",
     ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r} is not one of (None, 'rgb_array').")
+        self.out_of_road = check_choice("out_of_road", out_of_road, OUT_OF_ROAD_RULES)
         self.render_mode = render_mode
         self.config = dict(config)
         self.skip_asset_pull = bool(skip_asset_pull)
@@ -97,7 +111,8 @@ class MetaDriveSignals(gym.Env):
     def _build(self) -> gym.Env:
         from torchrl_upms._utils.compat import metadrive_protocol_env_class
 
-        simulator = metadrive_protocol_env_class()(self.config)
+        route_only = self.out_of_road == "route"
+        simulator = metadrive_protocol_env_class(route_only)(self.config)
         declared = {"observation": self.observation_space["observation"]}
         declared["action"] = self.action_space
         built = {"observation": simulator.observation_space, "action": simulator.action_space}

@@ -66,9 +66,13 @@ def _no_asset_pull() -> None:
 
 
 @functools.cache
-def metadrive_protocol_env_class() -> type:
+def metadrive_protocol_env_class(route_only: bool = False) -> type:
     """``SafeMetaDriveEnv`` whose out-of-road test is the protocol's (HACO, PVP): off the lane,
     on the sidewalk, or (with ``out_of_route_done``) off the route.
+
+    ``route_only=True``: EGPO's test instead, out of road only off the route
+    (``egpo_utils/expert_guided_env.py`` lines 147-148, ``_is_out_of_road`` returns
+    ``vehicle.out_of_route``).
 
     Overrides the env's private hook ``MetaDriveEnv._is_out_of_road`` (metadrive 0.4.3), which
     decides both the out-of-road cost and the episode's end; MetaDrive's own, with
@@ -90,4 +94,9 @@ def metadrive_protocol_env_class() -> type:
         out = (not vehicle.on_lane) or vehicle.crash_sidewalk
         return bool(out or (self.config["out_of_route_done"] and vehicle.out_of_route))
 
-    return type("ProtocolSafeMetaDriveEnv", (SafeMetaDriveEnv,), {hook: is_out_of_road})
+    def is_off_route(self, vehicle) -> bool:
+        return bool(vehicle.out_of_route)
+
+    name = "RouteOnlySafeMetaDriveEnv" if route_only else "ProtocolSafeMetaDriveEnv"
+    test = is_off_route if route_only else is_out_of_road
+    return type(name, (SafeMetaDriveEnv,), {hook: test})

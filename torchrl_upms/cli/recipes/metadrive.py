@@ -15,6 +15,7 @@ observations need no assets).
     torchrl-upms train metadrive                                 # UPMS, 30k env steps
     torchrl-upms train metadrive --algorithm hg-dagger,upms-ne --seed 1
     torchrl-upms train metadrive --episodes 2 --horizon 100 --test-maps 5   # a short look
+    torchrl-upms train metadrive --static-traffic-object false   # pushable objects (0.2.x)
     torchrl-upms teach --env metadrive                           # drive it yourself
 """
 
@@ -44,7 +45,12 @@ from torchrl_upms.cli.teaching import Teaching, add_recipe_flags, check_teacher_
 from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.data.learner_io import LEARNER_FACTORIES
 from torchrl_upms.data.recipes import build, recipe
-from torchrl_upms.envs.metadrive import SPLITS, make_metadrive_env
+from torchrl_upms.envs.metadrive import (
+    OUT_OF_ROAD_RULES,
+    SPLITS,
+    STATIC_TRAFFIC_OBJECT,
+    make_metadrive_env,
+)
 from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.envs.metadrive_expert import FREE_LEVEL, OBS_DIM, make_metadrive_teacher
 from torchrl_upms.human.mapping import CommandMapping
@@ -60,10 +66,23 @@ def test_score(
     """The protocol's test of ``actor`` alone (``test_*``: success rate, episodic cost, ...);
     the maps' own rows go to ``per_map[name]``."""
     rows = evaluate_on_maps(
-        actor, num_maps=args.test_maps, workers=args.eval_workers, action_key=action_key
+        actor,
+        num_maps=args.test_maps,
+        workers=args.eval_workers,
+        action_key=action_key,
+        env_config=simulator_semantics(args),
     )
     per_map[name] = rows
     return {f"test_{name}": value for name, value in summarize(rows).items()}
+
+
+def simulator_semantics(args: argparse.Namespace) -> dict:
+    """The simulator's semantics the flags name, as arguments of the env factory
+    (:func:`~torchrl_upms.envs.metadrive.make_metadrive_env`), for training and the test maps
+    alike."""
+    return dict(
+        static_traffic_object=args.static_traffic_object == "true", out_of_road=args.out_of_road
+    )
 
 
 FREE_LEVEL_FLAG = Number(float, low=0, high=1, high_open=True)  # EGPO's level, in [0, 1)
@@ -101,6 +120,21 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
         "--no-expert-test",
         action="store_true",
         help="do not drive the test maps with the expert (its score is the ceiling)",
+    )
+    parser.add_argument(
+        "--static-traffic-object",
+        choices=("true", "false"),
+        default="true" if STATIC_TRAFFIC_OBJECT else "false",
+        help="MetaDrive's static_traffic_object: true (MetaDrive 0.4.3's default, the stored "
+        "table's): cones and triangles do not move and every contact step costs 1; false: "
+        "pushable, as in the MetaDrive 0.2.x that HACO and EGPO pin",
+    )
+    parser.add_argument(
+        "--out-of-road",
+        choices=OUT_OF_ROAD_RULES,
+        default="protocol",
+        help="the out-of-road test: protocol (HACO's and PVP's: off the lane, the sidewalk or "
+        "the route) or route (EGPO's: off the route only)",
     )
     parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
     parser.add_argument(
@@ -140,12 +174,16 @@ def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> No
 
     # ------------------------------------------------------------------------ envs
     # A factory from an importable module: ParallelEnv's workers build their own simulators.
+    semantics = simulator_semantics(args)  # --static-traffic-object, --out-of-road
     env_spec = recipe(
-        "torchrl_upms.envs.metadrive.make_metadrive_env", split="train", num_envs=args.num_envs
+        "torchrl_upms.envs.metadrive.make_metadrive_env",
+        split="train",
+        num_envs=args.num_envs,
+        **semantics,
     )
     env_factory = functools.partial(make_metadrive_env, **env_spec["kwargs"])
     evaluation = {  # how a saved learner is scored (torchrl-upms eval): one test rollout
-        "env": recipe("torchrl_upms.envs.metadrive.make_metadrive_env", split="test"),
+        "env": recipe("torchrl_upms.envs.metadrive.make_metadrive_env", split="test", **semantics),
         "horizon": SPLITS["test"][2],
         "seeds": [SPLITS["test"][0]],
         "metrics": None,
@@ -183,6 +221,7 @@ def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> No
                 "train",
                 num_envs=1 if human else args.num_envs,
                 render_mode="rgb_array" if human else None,
+                **semantics,
             )
             env.set_seed(args.seed)
             env, teacher = teaching.setup(
