@@ -1,10 +1,11 @@
 """MetaDrive's ``SafeMetaDriveEnv`` as a TorchRL env, set up as the field's safe-driving protocol.
 
-The protocol of HACO, PVP and EGPO (the ``metadrive`` extra, ``metadrive-simulator==0.4.3``),
-checked against their code (repository, file, lines):
+The protocol of HACO and PVP (the ``metadrive`` extra, ``metadrive-simulator==0.4.3``),
+checked against their code (repository, file, lines); EGPO's is its own (below) and is not
+run here:
 
 * train (:data:`SPLITS` ``"train"``): 50 maps from scenario seed 100, traffic density 0.06,
-  out-of-route ends the episode. HACO ``haco/utils/human_in_the_loop_env.py`` lines 50, 51, 53 and
+  out-of-route ends the episode. HACO ``haco/utils/human_in_the_loop_env.py`` lines 51, 52, 54 and
   62 (``environment_num`` 50, ``start_seed`` 100, ``traffic_density`` 0.06,
   ``out_of_route_done``); PVP ``pvp/experiments/metadrive/human_in_the_loop_env.py`` lines
   15-18 (the same four). Out of road is HACO's and PVP's test (off the lane, on the sidewalk or
@@ -20,8 +21,22 @@ checked against their code (repository, file, lines):
 * the sensors are those of MetaDrive's PPO expert (:data:`EXPERT_SENSORS`: 240 lidar lasers
   of 50 m with the 4 nearest vehicles, no noise, no side or lane-line lasers), so the
   observation is the expert's 275-d input (before its correction, see
-  :mod:`~torchrl_upms.envs.metadrive_expert`). EGPO and PVP's simulated human read the same
-  expert (EGPO ``egpo_utils/expert_guided_env.py`` lines 91-97, 165-168).
+  :mod:`~torchrl_upms.envs.metadrive_expert`). This expert is MetaDrive's; EGPO and PVP's
+  simulated human use other networks: EGPO a PPO-Lag expert of its own
+  (``egpo_utils/expert.npz``, loaded at ``egpo_utils/expert_guided_env.py`` lines 69 and 85),
+  PVP an SB3 PPO checkpoint (``metadrive_pvp_20m_steps``,
+  ``pvp/experiments/metadrive/egpo/fakehuman_env.py`` lines 18-55 and 79, at commit
+  ``abd5a39``). Only EGPO's gate is shared (see :mod:`~torchrl_upms.envs.metadrive_expert`).
+* the simulator's semantics are named arguments: ``static_traffic_object``
+  (:data:`STATIC_TRAFFIC_OBJECT`, MetaDrive 0.4.3's default ``True``: objects do not move and
+  every contact step costs 1; HACO pins MetaDrive 0.2.4 and EGPO 0.2.3, whose objects were
+  pushable) and ``out_of_road`` (``"protocol"``, above, or EGPO's ``"route"``).
+
+EGPO's protocol, not run here: 100 train maps from seed 100
+(``egpo_utils/expert_guided_env.py`` lines 41-42), horizon 1000 (line 56), MetaDrive 0.2.3's
+default traffic density (its ``traffic_density=0.1``, line 48, is commented out; 0.05 by the
+review of 2026-12-24), out of road only off the route (lines 147-148), and test maps from seed
+500, 50 of them, horizon 1000 (``egpo_utils/common.py`` lines 188-194).
 
 Keys, on every reset and step (``[*B, 1]``; see :mod:`torchrl_upms.keys`): ``"observation"``
 ``[*B, 275]`` float in ``[0, 1]``; ``("safety", "cost")`` (MetaDrive's native cost),

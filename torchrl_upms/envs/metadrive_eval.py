@@ -1,7 +1,8 @@
 """The protocol's test: a policy alone on MetaDrive's unseen maps, one episode a map.
 
-HACO, PVP and EGPO test on the 50 maps from scenario seed 1000 (the ``"test"`` split of
-:mod:`~torchrl_upms.envs.metadrive`), horizon 1500, and report the success rate (the car
+HACO and PVP test on the 50 maps from scenario seed 1000 (the ``"test"`` split of
+:mod:`~torchrl_upms.envs.metadrive`), horizon 1500 (EGPO on its own: 50 maps from seed 500,
+horizon 1000, not run here), and report the success rate (the car
 arrives: MetaDrive's ``arrive_dest``) and the episodic cost (the native cost summed over the
 episode). Here every map is driven once, in order, until the episode ends (arrived, off the
 route, or the horizon), by the policy alone, deterministic, in eval mode; the maps are split

@@ -8,16 +8,22 @@ same sensors, so its observation is the expert's input up to the expert's own co
 (entries 10 and 15 become ``1 - x``), which :class:`MetaDriveExpert` applies: the teacher reads
 the observation, a batch at a time, and casts nothing.
 
-The gate (:class:`MetaDriveExpertTeacher`) is EGPO's takeover rule, also PVP's simulated
-human: the expert takes over where the likelihood of the learner's action under the expert's
-Gaussian (the product of the two per-action densities) is below ``1 - free_level``, with
+The gate (:class:`MetaDriveExpertTeacher`) is EGPO's takeover rule, which PVP's simulated
+human also uses, each with an expert of its own (EGPO: the PPO-Lag net
+``egpo_utils/expert.npz``; PVP: an SB3 PPO checkpoint; neither is MetaDrive's expert used
+here, so ``free_level`` gates a different Gaussian): the expert takes over where the
+likelihood of the learner's action under the expert's Gaussian (the product of the two
+per-action densities) is below ``1 - free_level``, with
 ``free_level`` 0.95. EGPO ``egpo_utils/expert_guided_env.py`` line 177 (the rule; lines
 242-243 of ``egpo_utils/common.py``: the per-action normal densities) and
 ``training_script/train_egpo.py`` line 21 (``free_level=0.95``); PVP
 ``pvp/experiments/metadrive/egpo/fakehuman_env.py`` (at commit ``abd5a39``) lines 93 and
 112-125 (the same, as the exp of the joint log-density). EGPO and PVP sample the expert's
 action by default (EGPO line 65, PVP line 97); the label here is the expert's mean
-(MetaDrive's ``deterministic=True``), clipped to the action space.
+(MetaDrive's ``deterministic=True``), clipped to the action space. EGPO executes the
+expert's action only from the second consecutive gated step (``expert_guided_env.py`` lines
+161 and 181-189: the takeover of a step is the gate's verdict only if the previous step was
+gated too); here the expert's action is executed from the first gated step.
 """
 
 from __future__ import annotations

@@ -5,8 +5,10 @@ own PPO expert, read from the observation, taking over by EGPO's rule (the learn
 less likely than ``1 - free_level`` under the expert's Gaussian); a safety violation is a step
 of native cost (a crash or out of road). After each run the learner alone drives each of the
 50 unseen test maps (from seed 1000, horizon 1500) once: the test success rate (arrived) and
-episodic cost of HACO, PVP and EGPO's tables. The default budget is 10 episodes x 750 steps x
-4 envs = 30k env steps (HACO's hour). Prints per algorithm the takeover steps and rate, the
+episodic cost of HACO's and PVP's tables (EGPO's are on its own split). The default budget is
+10 episodes x 750 steps x 4 envs = 30k env steps (HACO's hour). The simulator's semantics are
+flags: ``--static-traffic-object`` (default true, MetaDrive 0.4.3's) and ``--out-of-road``
+(default protocol, HACO's and PVP's test). Prints per algorithm the takeover steps and rate, the
 training safety cost, and the test numbers beside the expert's own; writes OUT/metrics.csv,
 OUT/test_maps.json (the numbers and every test episode) and each run's folder
 OUT/checkpoints/<algorithm>-seed<seed>/. Needs the ``metadrive`` extra; runs offline (state
