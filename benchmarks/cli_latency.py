@@ -47,17 +47,23 @@ def once(checkout: Path, args: tuple[str, ...], cache: Path, cwd: Path) -> tuple
     started = time.perf_counter()
     done = subprocess.run(
         [sys.executable, "-m", "torchrl_upms.cli.main", *args],
-        cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300,
-    )  # fmt: skip
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        timeout=300,
+    )
     return time.perf_counter() - started, done.returncode
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--checkout", action="append", type=Path,
+        "--checkout",
+        action="append",
+        type=Path,
         help="a checkout to run (repeat it to compare; default: this one)",
-    )  # fmt: skip
+    )
     parser.add_argument("--repeats", type=int, default=5, help="runs per case and checkout")
     args = parser.parse_args()
     checkouts = [p.resolve() for p in args.checkout or [Path(__file__).resolve().parents[1]]]

@@ -120,9 +120,14 @@ def parse_priority(label: str) -> tuple[str, dict]:
 
 
 def run_one(  # noqa: PLR0913
-    args: dict, priority: str, m: int, seed: int, run_dir: Path,
-    budget: float | None = None, label: str | None = None,
-) -> dict:  # fmt: skip
+    args: dict,
+    priority: str,
+    m: int,
+    seed: int,
+    run_dir: Path,
+    budget: float | None = None,
+    label: str | None = None,
+) -> dict:
     """One run; its rows under ``run_dir`` and its summary (also returned). ``budget``: a
     random priority's human-action budget over the mixed episodes (``label`` names the row)."""
     if args["threads"]:
@@ -205,9 +210,18 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
 
 
 # ------------------------------------------------------------------- reports
-COLUMNS = ("rohe_acted", "rohe", "rohe_mixed", "reward_per_step", "acted_mixed",
-           "human_actions_mixed", "violations_mixed", "hard_resets", "idle",
-           "utilisation_mixed")  # fmt: skip
+COLUMNS = (
+    "rohe_acted",
+    "rohe",
+    "rohe_mixed",
+    "reward_per_step",
+    "acted_mixed",
+    "human_actions_mixed",
+    "violations_mixed",
+    "hard_resets",
+    "idle",
+    "utilisation_mixed",
+)
 
 
 def mean_rows(rows: list[dict]) -> list[dict]:
@@ -281,8 +295,12 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
     for priority in sorted({r["priority"] for r in means}):
         spent = [r for r in rows if r["priority"] == priority and r.get("rohe_acted") is not None]
-        axes[2].scatter([r["acted_mixed"] for r in spent], [r["rohe_acted"] for r in spent],
-                        label=priority, s=18)  # fmt: skip
+        axes[2].scatter(
+            [r["acted_mixed"] for r in spent],
+            [r["rohe_acted"] for r in spent],
+            label=priority,
+            s=18,
+        )
         part = [r for r in means if r["priority"] == priority]
         ms = [r["M"] for r in part]
         axes[0].errorbar(ms, [r["rohe"] for r in part], yerr=[r["rohe_std"] for r in part],
@@ -333,14 +351,17 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="default: runs/fleet_ENV")
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument(
-        "--teleoperate", action="store_true",
+        "--teleoperate",
+        action="store_true",
         help="an attended robot's teacher always acts (Fleet-DAgger's semantics)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--match-budget", default=None, metavar="LABEL",
+        "--match-budget",
+        default=None,
+        metavar="LABEL",
         help="also run random with, per M and seed, the budget LABEL's run spent (its steps a "
         "human acted in the mixed episodes); LABEL's runs first",
-    )  # fmt: skip
+    )
     args = parser.parse_args()
     check_args(parser, args)
     keep_freed_memory()

@@ -265,9 +265,16 @@ def rule_params(name: str, params: dict) -> dict:
 
 
 def run_one(
-    recipe: Recipe, name: str, knob: str, value: float, seed: int, run_dir: Path,
-    gate: float = 1.0, params: dict | None = None, late: bool = False,
-):  # fmt: skip
+    recipe: Recipe,
+    name: str,
+    knob: str,
+    value: float,
+    seed: int,
+    run_dir: Path,
+    gate: float = 1.0,
+    params: dict | None = None,
+    late: bool = False,
+):
     kwargs = dict(recipe.trainer_kwargs)
     lr = kwargs.pop("adam", None)
     torch.manual_seed(seed)
@@ -282,9 +289,12 @@ def run_one(
     env = recipe.make_env(seed)
     if late:  # the scripted teacher with a person's flaws (HumanFlaws(): 0.3 s to react)
         teacher = SimulatedHuman.from_flaws(
-            teacher, HumanFlaws(), frame_rate=env_frame_rate(env), action_spec=env.action_spec,
+            teacher,
+            HumanFlaws(),
+            frame_rate=env_frame_rate(env),
+            action_spec=env.action_spec,
             seed=seed,
-        )  # fmt: skip
+        )
         env.append_transform(teacher.make_tensordict_primer())
     trainer = InteractiveTrainer(
         env,
@@ -489,9 +499,10 @@ def main() -> None:
         "--params", default="", help="KEY=VALUE,... for every rule that takes them all"
     )
     parser.add_argument(
-        "--late-teacher", action="store_true",
+        "--late-teacher",
+        action="store_true",
         help="the teacher with a person's flaws (HumanFlaws(): 0.3 s reaction), lane envs",
-    )  # fmt: skip
+    )
     args = parser.parse_args()
     check_params(parser, args)
     if args.late_teacher and args.env not in ("lane", "duckietown"):
@@ -546,10 +557,12 @@ def check_params(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
         explorer = make_explorer("uniform", env.action_spec) if algorithm.explorer else None
         try:
             algorithm.make_policy(
-                recipe.make_teacher(), recipe.make_learner(), explorer,
+                recipe.make_teacher(),
+                recipe.make_learner(),
+                explorer,
                 observation_spec=env.observation_spec_unbatched,
                 action_spec=env.full_action_spec_unbatched[env.action_key],
-            )  # fmt: skip
+            )
         except (TypeError, ValueError) as error:
             parser.error(f"--params: {name}: {error}")
     if env is not None:

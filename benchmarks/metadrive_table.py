@@ -96,8 +96,11 @@ def expert_labels(metrics: Path) -> int:
         The number of states the teacher labelled in training.
     """
     with metrics.open(newline="") as handle:
-        return sum(int(float(row["interventions"])) for row in csv.DictReader(handle)
-                   if row.get("interventions"))  # fmt: skip
+        return sum(
+            int(float(row["interventions"]))
+            for row in csv.DictReader(handle)
+            if row.get("interventions")
+        )
 
 
 def expert_ceiling(args: argparse.Namespace) -> dict:
@@ -178,18 +181,24 @@ def plot(runs: dict[str, list[dict]], path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(14.0, 5.0), sharey=True)
     colors = plt.get_cmap("tab20").colors  # 20 rules, 20 colours; the markers cycle too
-    panels = (("takeover_steps", "takeover steps (teacher executed)"),
-              ("expert_labels", "expert labels (teacher queried)"))  # fmt: skip
+    panels = (
+        ("takeover_steps", "takeover steps (teacher executed)"),
+        ("expert_labels", "expert labels (teacher queried)"),
+    )
     for ax, (key, xlabel) in zip(axes, panels, strict=True):
         for index, (rule, results) in enumerate(runs.items()):
             shown = [r for r in results if key in r]
             x = [r[key] for r in shown]
             y = [r["training_cost"] for r in shown]
-            ax.scatter(x, y, label=rule, color=colors[index % len(colors)],
-                       marker="osD^v"[index % 5])  # fmt: skip
+            ax.scatter(
+                x, y, label=rule, color=colors[index % len(colors)], marker="osD^v"[index % 5]
+            )
             for r in shown:
-                ax.annotate(f"{r.get('test_success_rate', float('nan')):.2f}",
-                            (r[key], r["training_cost"]), fontsize=7)  # fmt: skip
+                ax.annotate(
+                    f"{r.get('test_success_rate', float('nan')):.2f}",
+                    (r[key], r["training_cost"]),
+                    fontsize=7,
+                )
         ax.set_xlabel(xlabel)
     axes[0].set_ylabel("training safety cost")
     fig.suptitle("SafeMetaDriveEnv: one point a run (label: test success)")

@@ -312,12 +312,20 @@ class TestIntermittentTeacher:
     @pytest.mark.parametrize("name", ["upms-conformal", "upms-risk"])
     def test_through_the_trainer_a_person_who_never_drives_labels_nothing(self, tmp_path, name):
         torch.manual_seed(0)
-        env = TransformedEnv(LaneFollowingEnv("udem1", num_envs=1, obs="state", seed=0),
-                             teacher_state_primer())  # fmt: skip
+        env = TransformedEnv(
+            LaneFollowingEnv("udem1", num_envs=1, obs="state", seed=0), teacher_state_primer()
+        )
         trainer = InteractiveTrainer(
-            env, person(), make_state_learner(STATE_DIM), make_algorithm(name, tau=0.01),
-            episodes=2, horizon=16, epochs=1, progress=False, log_dir=tmp_path / "logs",
-        )  # fmt: skip
+            env,
+            person(),
+            make_state_learner(STATE_DIM),
+            make_algorithm(name, tau=0.01),
+            episodes=2,
+            horizon=16,
+            epochs=1,
+            progress=False,
+            log_dir=tmp_path / "logs",
+        )
         rows_ = trainer.train()
         trainer.close()
         last = rows_[-1]
@@ -330,9 +338,11 @@ class TestIntermittentTeacher:
         """The rule calls an absent teacher in on every robot (U_L = 5 > 1); the fleet attends
         ``teachers`` of 6: the other robots' rows run the learner and move nothing."""
         torch.manual_seed(0)
-        script = GatedTeacher(lambda td: torch.ones(*td.batch_size, 2),
-                              lambda td: torch.ones(*td.batch_size, 1, dtype=torch.bool),
-                              sticky=False)  # fmt: skip
+        script = GatedTeacher(
+            lambda td: torch.ones(*td.batch_size, 2),
+            lambda td: torch.ones(*td.batch_size, 1, dtype=torch.bool),
+            sticky=False,
+        )
         fleet = FleetTeacher(script, num_robots=6, num_teachers=teachers, priority="random")
         policy = FleetPolicy(ConformalRationalMixPolicy(fleet, learner(0.5), tau=0.1))
         td = TensorDict({"observation": torch.zeros(6, 3), **fleet.initial_state(6)}, [6])
@@ -349,15 +359,18 @@ class TestAudit:
     @pytest.mark.parametrize("audit", [0.1, 0.25])
     def test_a_share_of_learner_steps_is_labelled_with_weight_one_over_p(self, audit):
         torch.manual_seed(0)
-        policy = ConformalRationalMixPolicy(teacher(False, 1.0), learner(0.01), tau=1.0,
-                                            audit=audit, lr=1e-9)  # fmt: skip
+        policy = ConformalRationalMixPolicy(
+            teacher(False, 1.0), learner(0.01), tau=1.0, audit=audit, lr=1e-9
+        )
         td = policy(rows(20_000))
         audited = td["conformal", "audit"]
         assert bool((td["mix", "source"] == keys.SOURCE_LEARNER).all())  # the learner drives
         assert float(audited.float().mean()) == pytest.approx(audit, abs=0.01)
         assert torch.equal(td["teacher", "queried"], audited)  # each one a query
-        torch.testing.assert_close(td["conformal", "weight"][audited], torch.full_like(
-            td["conformal", "weight"][audited], 1 / audit))  # fmt: skip
+        torch.testing.assert_close(
+            td["conformal", "weight"][audited],
+            torch.full_like(td["conformal", "weight"][audited], 1 / audit),
+        )
         torch.testing.assert_close(td["action"], torch.zeros_like(td["action"]))  # still ran
         assert bool((td["teacher", "action"][audited.squeeze(-1)] == 1.0).all())
 
@@ -366,8 +379,9 @@ class TestAudit:
         self, teacher_action, coverage
     ):
         torch.manual_seed(0)
-        policy = ConformalRationalMixPolicy(teacher(False, teacher_action), learner(0.01),
-                                            tau=1.0, audit=0.5, max_weight=2.0)  # fmt: skip
+        policy = ConformalRationalMixPolicy(
+            teacher(False, teacher_action), learner(0.01), tau=1.0, audit=0.5, max_weight=2.0
+        )
         policy.tracker.observe(policy(rows(400)).unsqueeze(-1))
         metrics = policy.tracker.fit(None, None)
         assert metrics["conformal_audit_labels_run"] == metrics["conformal_labels_run"] > 100
@@ -376,8 +390,9 @@ class TestAudit:
 
     def test_the_label_probability_counts_the_rule_and_the_audit(self):
         torch.manual_seed(0)
-        policy = ConformalRationalMixPolicy(teacher(True), learner(0.03), tau=0.1, audit=0.2,
-                                            lr=1e-9)  # fmt: skip
+        policy = ConformalRationalMixPolicy(
+            teacher(True), learner(0.03), tau=0.1, audit=0.2, lr=1e-9
+        )
         td = policy(rows(4_000))
         labelled = td["conformal", "weight"] > 0
         p = td["mix", "p_teacher"][labelled]
@@ -394,12 +409,16 @@ class TestAudit:
 
     @pytest.mark.parametrize(
         "kwargs,error,match",
-        [({"audit": -0.1}, ValueError, "audit"), ({"audit": 1.0}, ValueError, "audit"),
-         ({"audit": "0.1"}, TypeError, "audit"), ({"audit": 0.05}, ValueError, "max_weight"),
-         ({"audit": 0.1, "query": "every"}, ValueError, "audit"),
-         ({"release_on_gate": "yes"}, TypeError, "release_on_gate"),
-         ({"release_on_gate": True}, ValueError, "gate")],
-    )  # fmt: skip
+        [
+            ({"audit": -0.1}, ValueError, "audit"),
+            ({"audit": 1.0}, ValueError, "audit"),
+            ({"audit": "0.1"}, TypeError, "audit"),
+            ({"audit": 0.05}, ValueError, "max_weight"),
+            ({"audit": 0.1, "query": "every"}, ValueError, "audit"),
+            ({"release_on_gate": "yes"}, TypeError, "release_on_gate"),
+            ({"release_on_gate": True}, ValueError, "gate"),
+        ],
+    )
     def test_bad_input_is_named(self, kwargs, error, match):
         with pytest.raises(error, match=match):
             ConformalRationalMixPolicy(teacher(True), learner(0.1), **kwargs)
@@ -432,11 +451,14 @@ class TestReleaseOnGate:
     @pytest.mark.parametrize("release,expected", [(False, True), (True, False)])
     def test_the_tail_past_the_gate(self, release, expected):
         torch.manual_seed(0)
-        gated = GatedTeacher(lambda td: torch.ones(*td.batch_size, 2),
-                             lambda td: torch.zeros(*td.batch_size, 1, dtype=torch.bool),
-                             sticky=True)  # fmt: skip
-        policy = ConformalRationalMixPolicy(gated, learner(0.01), tau=1.0, handback="sticky",
-                                            release_on_gate=release)  # fmt: skip
+        gated = GatedTeacher(
+            lambda td: torch.ones(*td.batch_size, 2),
+            lambda td: torch.zeros(*td.batch_size, 1, dtype=torch.bool),
+            sticky=True,
+        )
+        policy = ConformalRationalMixPolicy(
+            gated, learner(0.01), tau=1.0, handback="sticky", release_on_gate=release
+        )
         td = rows(2_000)
         td.set(keys.TEACHER_IN_CONTROL, torch.ones(2_000, 1, dtype=torch.bool))
         out = policy(td)
@@ -467,13 +489,29 @@ class TestFrontierParams:
 
     @pytest.mark.parametrize(
         "params,match",
-        [("audit=1.5", "audit"), ("audit=0.05", "max_weight"), ("audit", "NAME=VALUE"),
-         ("release_on_gate=1", "release_on_gate"), ("audit=0.1,threshold=3", "only some")],
-    )  # fmt: skip
+        [
+            ("audit=1.5", "audit"),
+            ("audit=0.05", "max_weight"),
+            ("audit", "NAME=VALUE"),
+            ("release_on_gate=1", "release_on_gate"),
+            ("audit=0.1,threshold=3", "only some"),
+        ],
+    )
     def test_bad_params_exit_2_before_any_file(self, tmp_path, monkeypatch, capsys, params, match):
         out = tmp_path / "frontier"
-        argv = ["frontier.py", "--env", "lane", "--obs", "state", "--grid", "hg-dagger=1 "
-                "upms-conformal=0.4", "--params", params, "--out", str(out)]  # fmt: skip
+        argv = [
+            "frontier.py",
+            "--env",
+            "lane",
+            "--obs",
+            "state",
+            "--grid",
+            "hg-dagger=1 upms-conformal=0.4",
+            "--params",
+            params,
+            "--out",
+            str(out),
+        ]
         monkeypatch.setattr(sys, "argv", argv)
         with pytest.raises(SystemExit) as stop:
             load_frontier().main()

@@ -21,7 +21,7 @@ PARSERS = [
     *[(f"{PROG} train {name}", module, None) for name, module in RECIPES.items()],
     (f"{PROG} teach", RECIPES["lane"], {"teacher": "human"}),
     *[(f"{PROG} {c}", f"torchrl_upms.cli.{c}_cmd", None) for c in ("eval", "inspect", "export")],
-]  # fmt: skip
+]
 RUN = """
 import sys
 from torchrl_upms.cli.main import main
@@ -78,18 +78,29 @@ class TestCachedParsers:
 class TestNoTorchBeforeWork:
     @pytest.mark.parametrize(
         "argv,code",
-        [(["--version"], 0), (["--help"], 0), (["fly"], 2),
-         (["train", "lane", "--horizon", "abc"], 2), (["train", "lane", "--help"], 0),
-         (["train", "pendulum", "--episodes", "0"], 2), (["teach", "--horizon", "abc"], 2),
-         (["eval", "--help"], 0), (["inspect", "--run", ".", "--plot", "a.txt"], 2),
-         (["export", "--run", ".", "--out", "x", "--format", "csv"], 2)],
-    )  # fmt: skip
+        [
+            (["--version"], 0),
+            (["--help"], 0),
+            (["fly"], 2),
+            (["train", "lane", "--horizon", "abc"], 2),
+            (["train", "lane", "--help"], 0),
+            (["train", "pendulum", "--episodes", "0"], 2),
+            (["teach", "--horizon", "abc"], 2),
+            (["eval", "--help"], 0),
+            (["inspect", "--run", ".", "--plot", "a.txt"], 2),
+            (["export", "--run", ".", "--out", "x", "--format", "csv"], 2),
+        ],
+    )
     def test_answered_without_importing_torch(self, cached, tmp_path, argv, code):
         env = {**os.environ, CACHE_ENV: str(cached), "PYTHONPATH": str(ROOT)}
         done = subprocess.run(
-            [sys.executable, "-c", RUN, *argv], cwd=tmp_path, env=env, capture_output=True,
-            text=True, timeout=120,
-        )  # fmt: skip
+            [sys.executable, "-c", RUN, *argv],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert done.stdout.splitlines()[-1] == f"exit {code}; torch imported: False", (
             done.stdout[-2000:] + done.stderr[-2000:]
         )

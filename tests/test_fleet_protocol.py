@@ -33,15 +33,21 @@ def never_gated():
     """A script whose gate never fires (U_T = inf): the rule never gives it a row itself."""
     return GatedTeacher(
         lambda td: torch.full((*td.batch_size, 2), 0.5),
-        lambda td: torch.zeros(*td.batch_size, 1, dtype=torch.bool), sticky=False,
-    )  # fmt: skip
+        lambda td: torch.zeros(*td.batch_size, 1, dtype=torch.bool),
+        sticky=False,
+    )
 
 
 def fleet_rows(fleet, n, dim=3):
-    return TensorDict({
-        "observation": torch.zeros(n, dim), ("learner", "uncertainty"): torch.zeros(n, 1),
-        ("learner", "action"): torch.zeros(n, 2), **fleet.initial_state(n),
-    }, [n])  # fmt: skip
+    return TensorDict(
+        {
+            "observation": torch.zeros(n, dim),
+            ("learner", "uncertainty"): torch.zeros(n, 1),
+            ("learner", "action"): torch.zeros(n, 2),
+            **fleet.initial_state(n),
+        },
+        [n],
+    )
 
 
 def run_fleet(fleet, n, steps):
@@ -58,11 +64,14 @@ def run_fleet(fleet, n, steps):
 
 def context(n, m, u_l=None, blocked=None, teacher_only=False, seed=0):
     return PriorityContext(
-        u_teacher=torch.zeros(n), u_learner=torch.zeros(n) if u_l is None else u_l,
+        u_teacher=torch.zeros(n),
+        u_learner=torch.zeros(n) if u_l is None else u_l,
         blocked=torch.zeros(n, dtype=torch.bool) if blocked is None else blocked,
-        num_teachers=m, policy=None, generator=torch.Generator().manual_seed(seed),
+        num_teachers=m,
+        policy=None,
+        generator=torch.Generator().manual_seed(seed),
         teacher_only=teacher_only,
-    )  # fmt: skip
+    )
 
 
 class TestBudgetedRandom:
@@ -72,8 +81,15 @@ class TestBudgetedRandom:
         [0, M], so the edges are exact only without noise)."""
         steps = 400
         params = {"action_budget": mean_busy * steps, "num_steps": steps, "std_dev": std_dev}
-        fleet = FleetTeacher(never_gated(), num_robots=20, num_teachers=4, priority="random",
-                             priority_params=params, min_time=1, seed=0)  # fmt: skip
+        fleet = FleetTeacher(
+            never_gated(),
+            num_robots=20,
+            num_teachers=4,
+            priority="random",
+            priority_params=params,
+            min_time=1,
+            seed=0,
+        )
         busy = run_fleet(fleet, 20, steps)
         assert sum(busy) / steps == pytest.approx(mean_busy, abs=0.1)
         assert max(busy) <= 4
@@ -84,9 +100,14 @@ class TestBudgetedRandom:
 
     @pytest.mark.parametrize("min_time", [3, 5])
     def test_a_teacher_stays_its_min_time_on_a_zero_budget(self, min_time):
-        fleet = FleetTeacher(never_gated(), num_robots=6, num_teachers=2, priority="random",
-                             priority_params={"action_budget": 0, "num_steps": 10},
-                             min_time=min_time)  # fmt: skip
+        fleet = FleetTeacher(
+            never_gated(),
+            num_robots=6,
+            num_teachers=2,
+            priority="random",
+            priority_params={"action_budget": 0, "num_steps": 10},
+            min_time=min_time,
+        )
         td = fleet_rows(fleet, 6)
         td.set(keys.FLEET_TEACHER, torch.tensor([[0], [-1], [-1], [-1], [-1], [-1]]))
         td.set(keys.FLEET_ATTENDED, torch.tensor([[1], [0], [0], [0], [0], [0]]))
@@ -108,11 +129,15 @@ class TestBudgetedRandom:
 
     @pytest.mark.parametrize(
         "kwargs,match",
-        [({"action_budget": 10}, "num_steps"), ({"num_steps": 10}, "action_budget"),
-         ({"action_budget": -1, "num_steps": 10}, "action_budget"),
-         ({"action_budget": 1, "num_steps": 0}, "num_steps"),
-         ({"std_dev": -0.1}, "std_dev"), ({"constraints": "yes"}, "constraints")],
-    )  # fmt: skip
+        [
+            ({"action_budget": 10}, "num_steps"),
+            ({"num_steps": 10}, "action_budget"),
+            ({"action_budget": -1, "num_steps": 10}, "action_budget"),
+            ({"action_budget": 1, "num_steps": 0}, "num_steps"),
+            ({"std_dev": -0.1}, "std_dev"),
+            ({"constraints": "yes"}, "constraints"),
+        ],
+    )
     def test_bad_input_is_named(self, kwargs, match):
         with pytest.raises((ValueError, TypeError), match=match):
             make_priority("random", **kwargs)
@@ -155,11 +180,16 @@ class TestCURAsThePaperRanIt:
 
     @pytest.mark.parametrize(
         "kwargs,match",
-        [({"warmup_penalty": -1}, "warmup_penalty"), ({"warmup_penalty": 1.5}, "warmup_penalty"),
-         ({"uncertainty_quantile": 1.0}, "uncertainty_quantile"),
-         ({"uncertainty_quantile": 0.0}, "uncertainty_quantile"), ({"window": 0}, "window"),
-         ({"free_teachers": "false"}, "free_teachers"), ({"order": 5}, "order")],
-    )  # fmt: skip
+        [
+            ({"warmup_penalty": -1}, "warmup_penalty"),
+            ({"warmup_penalty": 1.5}, "warmup_penalty"),
+            ({"uncertainty_quantile": 1.0}, "uncertainty_quantile"),
+            ({"uncertainty_quantile": 0.0}, "uncertainty_quantile"),
+            ({"window": 0}, "window"),
+            ({"free_teachers": "false"}, "free_teachers"),
+            ({"order": 5}, "order"),
+        ],
+    )
     def test_bad_input_is_named(self, kwargs, match):
         with pytest.raises((ValueError, TypeError), match=match):
             make_priority("cur", **kwargs)
@@ -168,8 +198,9 @@ class TestCURAsThePaperRanIt:
 class TestTeleoperatedFleet:
     def make(self, teleoperate):
         torch.manual_seed(0)
-        fleet = FleetTeacher(never_gated(), num_robots=6, num_teachers=2, priority="random",
-                             teleoperate=teleoperate)  # fmt: skip
+        fleet = FleetTeacher(
+            never_gated(), num_robots=6, num_teachers=2, priority="random", teleoperate=teleoperate
+        )
         return fleet, FleetPolicy(RationalMixPolicy(fleet, make_state_learner(3)))
 
     @pytest.mark.parametrize("teleoperate", [False, True])
@@ -195,18 +226,26 @@ class TestTeleoperatedFleet:
 class TestActedSteps:
     @pytest.mark.parametrize(
         "source,idle,acted",
-        [([0, 0, 1, 1], [False] * 4, 2), ([1, 1, 1, 1], [False] * 4, 0),
-         ([1, 1, 1, 1], [True, False, False, False], 1)],
-    )  # fmt: skip
+        [
+            ([0, 0, 1, 1], [False] * 4, 2),
+            ([1, 1, 1, 1], [False] * 4, 0),
+            ([1, 1, 1, 1], [True, False, False, False], 1),
+        ],
+    )
     def test_only_steps_a_human_drove_or_reset_count(self, source, idle, acted):
         tally = FleetTally(num_teachers=2, num_robots=2)
-        tally.add(TensorDict({
-            ("fleet", "teacher"): torch.tensor([[[0], [0]], [[1], [-1]]]),
-            ("fleet", "idle"): torch.tensor(idle).reshape(2, 2, 1),
-            ("fleet", "reset_done"): torch.zeros(2, 2, 1, dtype=torch.bool),
-            ("mix", "source"): torch.tensor(source).reshape(2, 2, 1),
-            ("next", "reward"): torch.ones(2, 2, 1),
-        }, [2, 2]))  # fmt: skip
+        tally.add(
+            TensorDict(
+                {
+                    ("fleet", "teacher"): torch.tensor([[[0], [0]], [[1], [-1]]]),
+                    ("fleet", "idle"): torch.tensor(idle).reshape(2, 2, 1),
+                    ("fleet", "reset_done"): torch.zeros(2, 2, 1, dtype=torch.bool),
+                    ("mix", "source"): torch.tensor(source).reshape(2, 2, 1),
+                    ("next", "reward"): torch.ones(2, 2, 1),
+                },
+                [2, 2],
+            )
+        )
         row = tally.result()
         expected = min(acted, 3)  # the unattended row (-1) never counts
         assert row["fleet_human_actions"] == 3 and row["fleet_acted_steps"] == expected
@@ -216,29 +255,44 @@ class TestActedSteps:
 class TestSweepParameters:
     @pytest.mark.parametrize(
         "label,expected",
-        [("cur:order=UC", ("cur", {"order": "UC"})), ("cur:order=C", ("cur", {"order": "C"})),
-         ("cur:uncertainty_thresh=0.05,warmup_penalty=51",
-          ("cur", {"uncertainty_thresh": 0.05, "warmup_penalty": 51})),
-         ("cur:free_teachers=false", ("cur", {"free_teachers": False})),
-         ("random:action_budget=300", ("random", {"action_budget": 300})), ("upms", ("upms", {}))],
-    )  # fmt: skip
+        [
+            ("cur:order=UC", ("cur", {"order": "UC"})),
+            ("cur:order=C", ("cur", {"order": "C"})),
+            (
+                "cur:uncertainty_thresh=0.05,warmup_penalty=51",
+                ("cur", {"uncertainty_thresh": 0.05, "warmup_penalty": 51}),
+            ),
+            ("cur:free_teachers=false", ("cur", {"free_teachers": False})),
+            ("random:action_budget=300", ("random", {"action_budget": 300})),
+            ("upms", ("upms", {})),
+        ],
+    )
     def test_strings_ints_and_bools_are_kept(self, label, expected):
         assert load_sweep().parse_priority(label) == expected
 
     @pytest.mark.parametrize(
         "label,match",
-        [("cur:order=XY", "order"), ("cur:colour=1", "colour"), ("fifo", "fifo"),
-         ("cur:order", "NAME=VALUE"), ("random:std_dev=-1", "std_dev")],
-    )  # fmt: skip
+        [
+            ("cur:order=XY", "order"),
+            ("cur:colour=1", "colour"),
+            ("fifo", "fifo"),
+            ("cur:order", "NAME=VALUE"),
+            ("random:std_dev=-1", "std_dev"),
+        ],
+    )
     def test_bad_labels_are_named(self, label, match):
         with pytest.raises(ValueError, match=match):
             load_sweep().parse_priority(label)
 
     @pytest.mark.parametrize(
         "flags,match",
-        [(["--priorities", "cur:order=XY"], "--priorities"), (["--teachers", "0"], "--teachers"),
-         (["--match-budget", "cur:colour=1"], "--match-budget"), (["--seeds", "0"], "--seeds")],
-    )  # fmt: skip
+        [
+            (["--priorities", "cur:order=XY"], "--priorities"),
+            (["--teachers", "0"], "--teachers"),
+            (["--match-budget", "cur:colour=1"], "--match-budget"),
+            (["--seeds", "0"], "--seeds"),
+        ],
+    )
     def test_bad_flags_exit_2_and_write_nothing(self, tmp_path, monkeypatch, capsys, flags, match):
         out = tmp_path / "sweep"
         monkeypatch.setattr(sys, "argv", ["fleet_sweep.py", "--out", str(out), *flags])
@@ -251,11 +305,23 @@ class TestSweepParameters:
         """Fleet-EnsembleDAgger (order UC) and BC (order C) run; the matched random gets, per
         seed, the steps a human acted in the matched priority's mixed episodes."""
         sweep = load_sweep()
-        args = {"env": "lane", "threads": 1, "robots": 4, "episodes": 2, "horizon": 8,
-                "epochs": 1, "ray": 0, "min_time": 2, "reset_time": 2,
-                "algorithm": "upms-risk", "teleoperate": True}  # fmt: skip
-        rows = {p: sweep.run_one(args, p, 2, 0, tmp_path / p.replace(":", "-"))
-                for p in ("cur:order=UC", "cur:order=C", "upms")}  # fmt: skip
+        args = {
+            "env": "lane",
+            "threads": 1,
+            "robots": 4,
+            "episodes": 2,
+            "horizon": 8,
+            "epochs": 1,
+            "ray": 0,
+            "min_time": 2,
+            "reset_time": 2,
+            "algorithm": "upms-risk",
+            "teleoperate": True,
+        }
+        rows = {
+            p: sweep.run_one(args, p, 2, 0, tmp_path / p.replace(":", "-"))
+            for p in ("cur:order=UC", "cur:order=C", "upms")
+        }
         for row in rows.values():
             assert row["acted_mixed"] == row["human_actions_mixed"]  # teleoperated
             assert row["demo_human_actions"] == 2 * 8  # episode 0, out of the mixed ROHE

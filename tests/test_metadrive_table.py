@@ -37,8 +37,17 @@ class TestExpertLabelsColumn:
     def test_labels_beside_takeover_steps(self, tmp_path, rule, labels, takeover):
         shutil.copy(STORED / "expert.json", tmp_path / "expert.json")
         shutil.copytree(STORED / f"{rule}-seed0", tmp_path / f"{rule}-seed0")
-        command = [sys.executable, str(BENCHMARKS / "metadrive_table.py"), "--rules", rule,
-                   "--seeds", "0", "--table-only", "--out", str(tmp_path)]  # fmt: skip
+        command = [
+            sys.executable,
+            str(BENCHMARKS / "metadrive_table.py"),
+            "--rules",
+            rule,
+            "--seeds",
+            "0",
+            "--table-only",
+            "--out",
+            str(tmp_path),
+        ]
         done = subprocess.run(command, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
         row = table_rows(tmp_path)[rule]
@@ -104,10 +113,12 @@ class TestSimulatorSemanticsArguments:
         ("flags", "expected"),
         [
             ([], {"static_traffic_object": True, "out_of_road": "protocol"}),
-            (["--static-traffic-object", "false", "--out-of-road", "route"],
-             {"static_traffic_object": False, "out_of_road": "route"}),
+            (
+                ["--static-traffic-object", "false", "--out-of-road", "route"],
+                {"static_traffic_object": False, "out_of_road": "route"},
+            ),
         ],
-    )  # fmt: skip
+    )
     def test_flags_name_the_semantics(self, flags, expected):
         from torchrl_upms.cli.recipes import metadrive as recipe
 

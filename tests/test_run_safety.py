@@ -136,8 +136,9 @@ class TestTrainKeepsRuns:
 
     def test_resume_and_replace_together_are_refused(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
-                          "--replace")  # fmt: skip
+            err = refused(
+                capsys, "train", "lane", *LANE, "--out", str(out), "--resume", "--replace"
+            )
             assert "--resume continues a run and --replace removes it" in err
 
     def test_replace_removes_the_old_run_whole(self, base, tmp_path, capsys):
@@ -149,21 +150,41 @@ class TestTrainKeepsRuns:
             assert json.loads((run_of(out) / "config.json").read_text())["run_id"] != old_id
             for other in ("dagger-seed0", "upms-seed1", "dagger-seed1"):  # not replaced
                 assert_unchanged(run_of(before, other), run_of(out, other))
-            err = refused(capsys, "export", "--run", str(run_of(out)), "--out",
-                          str(tmp_path / "x"), "--format", "lerobot")  # fmt: skip
+            err = refused(
+                capsys,
+                "export",
+                "--run",
+                str(run_of(out)),
+                "--out",
+                str(tmp_path / "x"),
+                "--format",
+                "lerobot",
+            )
             assert "No episode record" in err  # not the old run's record as this run's
 
     @pytest.mark.parametrize(
         "flags,message",
-        [(["--horizon", "16"], "--horizon 16 differs from the run's 8"),
-         (["--map", "loop_empty"], "--map 'loop_empty' differs from the run's 'udem1'"),
-         (["--obs", "camera"], "--obs 'camera' differs from the run's 'state'")],
-    )  # fmt: skip
+        [
+            (["--horizon", "16"], "--horizon 16 differs from the run's 8"),
+            (["--map", "loop_empty"], "--map 'loop_empty' differs from the run's 'udem1'"),
+            (["--obs", "camera"], "--obs 'camera' differs from the run's 'state'"),
+        ],
+    )
     def test_resume_with_another_protocol_is_refused(self, base, tmp_path, capsys, flags, message):
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
-                          "--episodes", "3", *flags)  # fmt: skip
+            err = refused(
+                capsys,
+                "train",
+                "lane",
+                *LANE,
+                "--out",
+                str(out),
+                "--resume",
+                "--episodes",
+                "3",
+                *flags,
+            )
             assert message in err and str(run_of(out) / "config.json") in err
             assert_unchanged(before, out)
 
@@ -171,8 +192,17 @@ class TestTrainKeepsRuns:
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
             with held_by_another_process(run_of(out)) as pid:
-                err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--replace",
-                              "--algorithm", "upms")  # fmt: skip
+                err = refused(
+                    capsys,
+                    "train",
+                    "lane",
+                    *LANE,
+                    "--out",
+                    str(out),
+                    "--replace",
+                    "--algorithm",
+                    "upms",
+                )
                 lock = lock_file(os.path.abspath(run_of(out)))
                 assert f"is being written by process {pid} (lock {lock})" in err
             assert_unchanged(before, out)  # --replace removed nothing: refused first
@@ -183,17 +213,30 @@ class TestRefusedResume:
 
     @pytest.mark.parametrize(
         "swap,message",
-        [("checkpoint", "is of 'dagger', not 'upms'"),
-         ("record", "record/meta.json belongs to the run")],
-    )  # fmt: skip
+        [
+            ("checkpoint", "is of 'dagger', not 'upms'"),
+            ("record", "record/meta.json belongs to the run"),
+        ],
+    )
     def test_another_run_s_file(self, base, tmp_path, capsys, swap, message):
         with copy_of(base, tmp_path) as out:
             donor = "dagger-seed0" if swap == "checkpoint" else "upms-seed1"
             shutil.rmtree(run_of(out) / swap)
             shutil.copytree(run_of(out, donor) / swap, run_of(out) / swap)
             before = frozen(out, tmp_path)
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
-                          "--episodes", "3", "--algorithm", "upms")  # fmt: skip
+            err = refused(
+                capsys,
+                "train",
+                "lane",
+                *LANE,
+                "--out",
+                str(out),
+                "--resume",
+                "--episodes",
+                "3",
+                "--algorithm",
+                "upms",
+            )
             assert message in err
             assert_unchanged(before, out)
 
@@ -203,8 +246,19 @@ class TestRefusedResume:
             assert any(source.read_bytes())  # episode 1: the learner drove
             source.write_bytes(bytes(source.stat().st_size))  # zeroed, the same size
             before = frozen(out, tmp_path)
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--resume",
-                          "--episodes", "3", "--algorithm", "upms")  # fmt: skip
+            err = refused(
+                capsys,
+                "train",
+                "lane",
+                *LANE,
+                "--out",
+                str(out),
+                "--resume",
+                "--episodes",
+                "3",
+                "--algorithm",
+                "upms",
+            )
             assert f"The record file {source} changed" in err
             assert_unchanged(before, out)
 
@@ -237,8 +291,10 @@ class TestRecordBound:
         assert spans == [(0, 8, 0), (8, 16, 1)]  # one per episode's commit
         append = meta["appends"][1]
         assert {"action.memmap", "mix/source.memmap", "observation.memmap"} <= set(append["sha256"])
-        ids = {json.loads((run_of(base, n) / "config.json").read_text())["run_id"]
-               for n in ("upms-seed0", "upms-seed1", "dagger-seed0", "dagger-seed1")}  # fmt: skip
+        ids = {
+            json.loads((run_of(base, n) / "config.json").read_text())["run_id"]
+            for n in ("upms-seed0", "upms-seed1", "dagger-seed0", "dagger-seed1")
+        }
         assert len(ids) == 4
 
     @pytest.mark.parametrize("how", ["rows-cut", "source-zeroed", "swapped"])
@@ -272,11 +328,24 @@ class TestExportKeepsRuns:
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
             run_dir = run_of(out)
-            where = {"run": run_dir, "record": run_dir / "record", "out": out,
-                     "inside-run": run_dir / "lerobot"}[target]  # fmt: skip
+            where = {
+                "run": run_dir,
+                "record": run_dir / "record",
+                "out": out,
+                "inside-run": run_dir / "lerobot",
+            }[target]
             src = run_dir if source == "run" else run_dir / "record"
-            err = refused(capsys, "export", "--run", str(src), "--out", str(where),
-                          "--format", "lerobot", "--overwrite")  # fmt: skip
+            err = refused(
+                capsys,
+                "export",
+                "--run",
+                str(src),
+                "--out",
+                str(where),
+                "--format",
+                "lerobot",
+                "--overwrite",
+            )
             assert f"--out {where}" in err
             assert_unchanged(before, out)
 
@@ -299,8 +368,16 @@ class TestExportKeepsRuns:
         with held_by_another_process(target) as pid:
             with pytest.raises(Exception, match=f"being written by process {pid}"):
                 export(run_of(base), target)
-            err = refused(capsys, "export", "--run", str(run_of(base)), "--out", str(target),
-                          "--format", "lerobot")  # fmt: skip
+            err = refused(
+                capsys,
+                "export",
+                "--run",
+                str(run_of(base)),
+                "--out",
+                str(target),
+                "--format",
+                "lerobot",
+            )
             assert f"The export target {target} is being written by process {pid}" in err
         assert not target.exists()
 
@@ -310,11 +387,13 @@ class TestLoadLearnerNamesItsFile:
 
     @pytest.mark.parametrize(
         "how,message",
-        [("empty", "learner.pt is empty: no weights for {recipe}"),
-         ("truncated", "learner.pt cannot be read (truncated or damaged)"),
-         ("other-shape", "learner.pt does not fit {recipe}: Error(s) in loading state_dict"),
-         ("not-a-state-dict", "learner.pt holds a Tensor, not a state_dict for {recipe}")],
-    )  # fmt: skip
+        [
+            ("empty", "learner.pt is empty: no weights for {recipe}"),
+            ("truncated", "learner.pt cannot be read (truncated or damaged)"),
+            ("other-shape", "learner.pt does not fit {recipe}: Error(s) in loading state_dict"),
+            ("not-a-state-dict", "learner.pt holds a Tensor, not a state_dict for {recipe}"),
+        ],
+    )
     def test_a_bad_learner_file(self, base, tmp_path, capsys, how, message):
         from torchrl_upms.data.learner_io import load_learner
         from torchrl_upms.modules.models import make_state_learner
@@ -363,18 +442,30 @@ def with_value(table, column: str, row: int, value: float):
 class TestDemonstrationsCheckedWhole:
     @pytest.mark.parametrize(
         "column,value,message",
-        [("observation.state", float("nan"), "'observation' is not finite at row 5"),
-         ("observation.state", float("inf"), "'observation' is not finite at row 5"),
-         ("action", float("nan"), "'label' is not finite at row 5"),
-         ("action", 50.0, "'label' is outside the action spec's bounds")],
-    )  # fmt: skip
+        [
+            ("observation.state", float("nan"), "'observation' is not finite at row 5"),
+            ("observation.state", float("inf"), "'observation' is not finite at row 5"),
+            ("action", float("nan"), "'label' is not finite at row 5"),
+            ("action", 50.0, "'label' is outside the action spec's bounds"),
+        ],
+    )
     def test_a_bad_value_is_refused_naming_its_row(
         self, base, tmp_path, capsys, column, value, message
     ):
         demos = lerobot_demos(base, tmp_path, lambda t: with_value(t, column, 5, value))
         out = tmp_path / "new"
-        err = refused(capsys, "train", "lane", *LANE, "--out", str(out), "--demos", str(demos),
-                      "--demos-label", "executed")  # fmt: skip
+        err = refused(
+            capsys,
+            "train",
+            "lane",
+            *LANE,
+            "--out",
+            str(out),
+            "--demos",
+            str(demos),
+            "--demos-label",
+            "executed",
+        )
         assert f"--demos {demos}: The demonstrations' {message}" in err
         if "bounds" in message:
             assert "at row 5 (of 16 rows): [50.0" in err
@@ -382,33 +473,64 @@ class TestDemonstrationsCheckedWhole:
 
     def test_an_empty_dataset_is_refused(self, base, tmp_path, capsys):
         demos = lerobot_demos(base, tmp_path, lambda t: t.slice(0, 0))
-        err = refused(capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"),
-                      "--demos", str(demos))  # fmt: skip
+        err = refused(
+            capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"), "--demos", str(demos)
+        )
         assert f"The LeRobot dataset at {demos} holds no frame (an empty dataset)" in err
 
     def test_another_run_s_record_is_refused(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
             message = damage(run_of(out), "swapped", run_of(out, "upms-seed1"))
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"),
-                          "--demos", str(run_of(out)))  # fmt: skip
+            err = refused(
+                capsys,
+                "train",
+                "lane",
+                *LANE,
+                "--out",
+                str(tmp_path / "new"),
+                "--demos",
+                str(run_of(out)),
+            )
             assert message in err
 
 
 class TestSmallCases:
     @pytest.mark.parametrize(
         "flags,message",
-        [(["--screenshot", "view.png"], "--screenshot applies to --teacher human only, not script"),
-         (["--takeover", "toggle"], "--takeover applies to --teacher human only, not script"),
-         (["--no-view"], "--no-view applies to --teacher human only, not script"),
-         (["--teacher", "simulated-human", "--input", "gamepad"],
-          "--input applies to --teacher human only, not simulated-human"),
-         (["--reaction-delay", "0.2"],
-          "--reaction-delay applies to --teacher simulated-human only, not script"),
-         (["--teacher", "human", "--input", "replay", "--replay", ".", "--screenshot", "a.png"],
-          "--screenshot saves the live view: not with --no-view or --input replay"),
-         (["--fleet-robots", "2", "--fleet-priority-params", "order=CU,order=UC"],
-          "order is given twice in 'order=CU,order=UC'")],
-    )  # fmt: skip
+        [
+            (
+                ["--screenshot", "view.png"],
+                "--screenshot applies to --teacher human only, not script",
+            ),
+            (["--takeover", "toggle"], "--takeover applies to --teacher human only, not script"),
+            (["--no-view"], "--no-view applies to --teacher human only, not script"),
+            (
+                ["--teacher", "simulated-human", "--input", "gamepad"],
+                "--input applies to --teacher human only, not simulated-human",
+            ),
+            (
+                ["--reaction-delay", "0.2"],
+                "--reaction-delay applies to --teacher simulated-human only, not script",
+            ),
+            (
+                [
+                    "--teacher",
+                    "human",
+                    "--input",
+                    "replay",
+                    "--replay",
+                    ".",
+                    "--screenshot",
+                    "a.png",
+                ],
+                "--screenshot saves the live view: not with --no-view or --input replay",
+            ),
+            (
+                ["--fleet-robots", "2", "--fleet-priority-params", "order=CU,order=UC"],
+                "order is given twice in 'order=CU,order=UC'",
+            ),
+        ],
+    )
     def test_a_flag_that_does_not_apply_is_refused(self, tmp_path, capsys, flags, message):
         out = tmp_path / "out"
         assert message in refused(capsys, "train", "lane", *LANE, "--out", str(out), *flags)
@@ -416,8 +538,9 @@ class TestSmallCases:
 
     def test_export_to_an_empty_out_is_refused(self, base, tmp_path, monkeypatch, capsys):
         monkeypatch.chdir(tmp_path)
-        err = refused(capsys, "export", "--run", str(run_of(base)), "--out", "",
-                      "--format", "lerobot")  # fmt: skip
+        err = refused(
+            capsys, "export", "--run", str(run_of(base)), "--out", "", "--format", "lerobot"
+        )
         assert "--out must name a directory, got ''" in err
         assert not any(tmp_path.iterdir())
 
@@ -455,8 +578,9 @@ class TestKilled:
             before, previous = frozen(out, tmp_path), tmp_path / "previous"
             shutil.copytree(target, previous)
             for _ in range(5):  # until it is killed while it writes (not after it finished)
-                proc = subprocess.Popen([sys.executable, "-c", KILLED_EXPORT, str(run_of(out)),
-                                         str(target)])  # fmt: skip
+                proc = subprocess.Popen(
+                    [sys.executable, "-c", KILLED_EXPORT, str(run_of(out)), str(target)]
+                )
                 while not partial.exists() and proc.poll() is None:
                     time.sleep(0.001)
                 if proc.poll() is None:
@@ -470,8 +594,18 @@ class TestKilled:
             assert proc.returncode == -signal.SIGKILL  # killed while it wrote
             assert_unchanged(before, out)  # the run: byte for byte
             assert_unchanged(previous, target)  # the previous export too
-            main(["export", "--run", str(run_of(out)), "--out", str(target), "--format",
-                  "lerobot", "--overwrite"])  # fmt: skip
+            main(
+                [
+                    "export",
+                    "--run",
+                    str(run_of(out)),
+                    "--out",
+                    str(target),
+                    "--format",
+                    "lerobot",
+                    "--overwrite",
+                ]
+            )
             assert not partial.exists()  # the next export cleans up, past the dead lock
 
 
@@ -482,8 +616,7 @@ class TestUnderTheLock:
         from torchrl_upms.cli.recipes import lane
 
         with copy_of(base, tmp_path) as out:
-            args = lane.parse_args([*LANE, "--out", str(tmp_path / "fresh"), "--algorithm",
-                                    "upms"])  # fmt: skip
+            args = lane.parse_args([*LANE, "--out", str(tmp_path / "fresh"), "--algorithm", "upms"])
             args.out = str(out)  # checked while empty: meanwhile a run was written there
             before = frozen(out, tmp_path)
             with pytest.raises(SystemExit) as exit_:

@@ -46,10 +46,24 @@ from torchrl_upms._utils.compat import parser_actions, parser_defaults
 
 # The modules whose functions and classes a cached parser may hold.
 ALLOWED = frozenset(
-    {"argparse", "builtins", "copyreg", "re", "enum", "functools", "collections", "pathlib",
-     "dataclasses", "math", "torchrl_upms.cli.flag_types", "torchrl_upms.cli.flags",
-     "torchrl_upms.cli.parser_cache", "torchrl_upms.config", "torchrl_upms.checks"}
-)  # fmt: skip
+    {
+        "argparse",
+        "builtins",
+        "copyreg",
+        "re",
+        "enum",
+        "functools",
+        "collections",
+        "pathlib",
+        "dataclasses",
+        "math",
+        "torchrl_upms.cli.flag_types",
+        "torchrl_upms.cli.flags",
+        "torchrl_upms.cli.parser_cache",
+        "torchrl_upms.config",
+        "torchrl_upms.checks",
+    }
+)
 PACKAGE = Path(__file__).resolve().parents[1]
 CACHE_ENV = "TORCHRL_UPMS_CACHE"  # the cache's folder ("": none), e.g. for tests
 

@@ -42,18 +42,33 @@ from torchrl_upms.trainers.run_files import CONFIG_FILE
 # The flags a resumed run may change: how it is shown, where and how fast it runs, how long
 # it goes on; and those that pick the runs (each run folder is one algorithm and seed).
 NOT_PROTOCOL = frozenset(
-    {"resume", "replace", "out", "episodes", "threads", "verbose", "progress", "video",
-     "algorithm", "algorithms", "seed", "seeds", "screenshot", "no_view"}
-)  # fmt: skip
+    {
+        "resume",
+        "replace",
+        "out",
+        "episodes",
+        "threads",
+        "verbose",
+        "progress",
+        "video",
+        "algorithm",
+        "algorithms",
+        "seed",
+        "seeds",
+        "screenshot",
+        "no_view",
+    }
+)
 
 
 def add_run_flags(parser: argparse.ArgumentParser) -> None:
     """``--replace``: a run folder that already holds the run is removed whole first."""
     parser.add_argument(
-        "--replace", action="store_true",
+        "--replace",
+        action="store_true",
         help="remove a run folder that already holds the run (its record, checkpoint and "
         "learner too) and train it anew",
-    )  # fmt: skip
+    )
 
 
 def _json(value: Any) -> Any:

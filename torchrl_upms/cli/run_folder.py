@@ -39,9 +39,12 @@ class RunExistsError(FileExistsError):
 
 
 REFUSED = (
-    FolderLockedError, RunMismatchError, RecordDamagedError, CorruptCheckpointError,
+    FolderLockedError,
+    RunMismatchError,
+    RecordDamagedError,
+    CorruptCheckpointError,
     RunExistsError,
-)  # fmt: skip
+)
 
 
 def run_folder(out: str | Path, run: str) -> Path:

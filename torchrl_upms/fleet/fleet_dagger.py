@@ -177,9 +177,13 @@ class CURPriority(Priority):
         check_int("warmup_penalty", warmup_penalty, low=0)
         if uncertainty_quantile is not None:
             check_real(
-                "uncertainty_quantile", uncertainty_quantile, 0.0, 1.0, low_open=True,
+                "uncertainty_quantile",
+                uncertainty_quantile,
+                0.0,
+                1.0,
+                low_open=True,
                 high_open=True,
-            )  # fmt: skip
+            )
         check_int("window", window, low=1)
         self.order, self.cv_thresh = order, float(cv_thresh)
         self.uncertainty_thresh, self.risk_thresh = float(uncertainty_thresh), float(risk_thresh)

@@ -148,8 +148,12 @@ def check_demonstrations(
     low, high = _bounds(action_spec)
     if low is not None and high is not None:
         inside = (label >= low.to(label.dtype)) & (label <= high.to(label.dtype))
-        _check_rows(repr(keys.LABEL), label, inside,
-                    f"outside the action spec's bounds [{_list(low)}, {_list(high)}]")  # fmt: skip
+        _check_rows(
+            repr(keys.LABEL),
+            label,
+            inside,
+            f"outside the action spec's bounds [{_list(low)}, {_list(high)}]",
+        )
     out.set(keys.LABEL, label)
     return _with_sources(out, demonstrations, n)
 
