@@ -30,7 +30,7 @@ from torchrl_upms.collectors.evaluation import Evaluation
 from torchrl_upms.data.recipes import build
 from torchrl_upms.envs.lane.maps import load_map
 from torchrl_upms.envs.lane.signals import LaneEvalMetrics
-from torchrl_upms.record.reports import EPISODE_COLUMNS
+from torchrl_upms.record.reports import EPISODE_COLUMNS, ended_episodes
 
 ENV_FACTORIES = (
     "torchrl_upms.envs.make.make_env",
@@ -85,6 +85,6 @@ def score(
     runs = [Evaluation(env, horizon, int(seed), metrics=metrics)(learner) for seed in seeds]
     env.close()
     names = list(runs[0])
-    if not any(r.get("eval_episodes") for r in runs):  # as metrics.csv: no episode ended
+    if not ended_episodes(runs):  # as metrics.csv writes them
         names = [n for n in names if n not in EPISODE_COLUMNS]
     return {name: _mean([r[name] for r in runs]) for name in names}

@@ -299,6 +299,7 @@ class MixPolicyBase(TensorDictModuleBase):
             tensordict,
             like=learner_action,
             spec=self.action_spec if self.validate else None,
+            discrete=self.discrete,
         )
         if self.teacher_only:
             decision = Decision.teacher_everywhere(u_t)

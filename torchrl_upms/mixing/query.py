@@ -59,6 +59,8 @@ class TeacherQuery:
         spec: the env's action spec: the teacher's actions are checked against it (their size,
             and for a discrete spec their encoding), a ``ValueError`` naming
             ``("teacher", "action")`` and the spec otherwise; None: no check.
+        discrete: ``spec``'s encoding when the caller holds it already (a mixing policy
+            derives it once, not every step); derived from ``spec`` otherwise.
 
     Examples:
         >>> import torch
@@ -78,10 +80,11 @@ class TeacherQuery:
         tensordict: TensorDictBase,
         like: torch.Tensor,
         spec: TensorSpec | None = None,
+        discrete: DiscreteActions | None = None,
     ) -> None:
         self.teacher = teacher
         self.spec = spec
-        self.discrete = DiscreteActions.from_spec(spec)
+        self.discrete = discrete if discrete is not None else DiscreteActions.from_spec(spec)
         self.tensordict = tensordict
         self.lazy = isinstance(teacher, LazyTeacher)
         self.actions = torch.zeros_like(like)

@@ -8,6 +8,7 @@ Examples:
 
 from torchrl_upms.modules.categorical_uncertainty import (
     CATEGORICAL_MEASURES,
+    categorical_statistics,
     categorical_summary,
     categorical_uncertainty,
 )
@@ -39,6 +40,7 @@ __all__ = [
     "TeacherBase",
     "UniformExplorer",
     "action_distance",
+    "categorical_statistics",
     "categorical_summary",
     "categorical_uncertainty",
     "make_camera_learner",

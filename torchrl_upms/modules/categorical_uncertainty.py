@@ -49,27 +49,38 @@ def _entropy(probs: torch.Tensor, log_probs: torch.Tensor) -> torch.Tensor:
     return -(probs * log_probs).sum(-1)
 
 
-def categorical_summary(
+def categorical_statistics(
     logits: torch.Tensor, measure: str = DEFAULT_MEASURE
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The samples' mean class probabilities ``[*B, n]`` and their ``measure`` ``[*B, 1]``
-    (one of :data:`CATEGORICAL_MEASURES`, see the module docstring) from the samples'
-    ``logits`` ``[S, *B, n]``."""
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The samples' mean class probabilities ``[*B, n]``, the variance of each probability over
+    the samples ``[*B, n]`` (population; zeros for one sample) and their ``measure``
+    ``[*B, 1]`` (one of :data:`CATEGORICAL_MEASURES`, see the module docstring), from the
+    samples' ``logits`` ``[S, *B, n]``; one softmax for all three."""
     if measure not in CATEGORICAL_MEASURES:
         raise ValueError(f"measure={measure!r} is not one of {CATEGORICAL_MEASURES}.")
     log_probs = torch.log_softmax(logits, -1)
     probs = log_probs.exp()
     mean = probs.mean(0)
+    s = log_probs.shape[0]
+    variance = probs.var(0, correction=0) if s > 1 else torch.zeros_like(mean)
     if measure == "variation_ratio":
         votes = log_probs.argmax(-1)  # [S, *B]
-        n, s = log_probs.shape[-1], log_probs.shape[0]
-        counts = torch.nn.functional.one_hot(votes, n).sum(0)  # [*B, n]
-        return mean, (1.0 - counts.amax(-1).float() / s).unsqueeze(-1)
+        counts = torch.nn.functional.one_hot(votes, log_probs.shape[-1]).sum(0)  # [*B, n]
+        return mean, variance, (1.0 - counts.amax(-1).float() / s).unsqueeze(-1)
     total = _entropy(mean, torch.log(mean.clamp_min(torch.finfo(mean.dtype).tiny)))
     if measure == "entropy":
-        return mean, total.clamp_min(0.0).unsqueeze(-1)
+        return mean, variance, total.clamp_min(0.0).unsqueeze(-1)
     expected = _entropy(probs, log_probs).mean(0)
-    return mean, (total - expected).clamp_min(0.0).unsqueeze(-1)
+    return mean, variance, (total - expected).clamp_min(0.0).unsqueeze(-1)
+
+
+def categorical_summary(
+    logits: torch.Tensor, measure: str = DEFAULT_MEASURE
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The samples' mean class probabilities ``[*B, n]`` and their ``measure`` ``[*B, 1]``
+    (:func:`categorical_statistics` without the variance)."""
+    mean, _, uncertainty = categorical_statistics(logits, measure)
+    return mean, uncertainty
 
 
 def categorical_uncertainty(logits: torch.Tensor, measure: str = DEFAULT_MEASURE) -> torch.Tensor:

@@ -45,7 +45,7 @@ from torchrl_upms.checks import check_choice, check_instance
 from torchrl_upms.modules.categorical_uncertainty import (
     CATEGORICAL_MEASURES,
     DEFAULT_MEASURE,
-    categorical_summary,
+    categorical_statistics,
 )
 from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_text
 
@@ -148,10 +148,9 @@ class UncertaintyBase(TensorDictModuleBase):
                 f"{type(self).__name__}'s logits for {self.action_key!r} hold NaN (action spec "
                 f"{spec_text(discrete.spec)}): the network diverged or its input is NaN."
             )
-        probs, uncertainty = categorical_summary(logits, self.measure)
+        probs, variance, uncertainty = categorical_statistics(logits, self.measure)
         tensordict.set(self.action_key, discrete.encode(probs.argmax(-1)))
         tensordict.set(self.probs_key, probs)
-        spread = torch.softmax(logits, -1).var(0, correction=0) if logits.shape[0] > 1 else None
-        tensordict.set(self.variance_key, torch.zeros_like(probs) if spread is None else spread)
+        tensordict.set(self.variance_key, variance)
         tensordict.set(self.uncertainty_key, uncertainty)
         return tensordict

@@ -174,7 +174,9 @@ EPISODE_COLUMNS = (
 )
 
 
-def _ended_episodes(rows: list[dict]) -> bool:
+def ended_episodes(rows: list[dict]) -> bool:
+    """Whether any row's env ended an episode of its own (training or evaluation): the rows
+    then carry :data:`EPISODE_COLUMNS`."""
     return any((r.get("episodes") or 0) + (r.get("eval_episodes") or 0) > 0 for r in rows)
 
 
@@ -199,7 +201,7 @@ def write_metrics_csv(rows: Iterable[dict], path: str | Path) -> Path:
     extra = [
         k for k in dict.fromkeys(k for r in rows for k in r) if str(k).startswith(EXTRA_PREFIXES)
     ]
-    episodes = list(EPISODE_COLUMNS) if _ended_episodes(rows) else []
+    episodes = list(EPISODE_COLUMNS) if ended_episodes(rows) else []
     path = Path(path)
     with open(path, "w", newline="") as f:
         fields = [*CSV_COLUMNS, *episodes, *extra]
