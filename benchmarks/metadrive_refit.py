@@ -3,14 +3,17 @@
 Reads one run of ``torchrl-upms train metadrive`` (its checkpoint folder
 ``OUT/checkpoints/<rule>-seed<seed>/``: the aggregated dataset and ``config.json``'s learner
 recipe), trains a fresh learner of the same recipe on every aggregated row for each
-``--epochs`` value (Adam at ``--lr``, minibatches of ``--batch-size``, the library's
-``train_epochs``), and drives the protocol's unseen test maps with it alone. Beside each refit
-it prints the run's own learner's test numbers (``OUT/test_maps.json``): the run trained 5
-epochs per episode on the growing dataset, so a refit that scores much higher says the
-learner, not the data, limits the test success. Needs the ``metadrive`` extra.
+``--epochs`` value (Adam at ``--lr``, or SGD as HACO fits its HG-DAgger: ``--optimizer sgd``;
+minibatches of ``--batch-size``, the library's ``train_epochs``), and drives the protocol's
+unseen test maps with it alone. Beside each refit it prints the run's own learner's test
+numbers (``OUT/test_maps.json``): the table's runs trained 5 epochs per episode on the growing
+dataset, so a refit that scores much higher says the learner, not the data, limits the test
+success. Needs the ``metadrive`` extra.
 
     python benchmarks/metadrive_refit.py runs/metadrive/checkpoints/upms-ne-seed0 --epochs 50
     python benchmarks/metadrive_refit.py RUN --epochs 5 20 50 --test-maps 10 --out refit.json
+    python benchmarks/metadrive_refit.py RUN --optimizer sgd --lr 5e-4 --batch-size 256 \\
+        --epochs 1000                                   # HACO's HG-DAgger fit
 """
 
 from __future__ import annotations
@@ -62,12 +65,23 @@ def as_trained(run_dir: Path, name: str) -> dict | None:
     return {k: totals.get(f"test_{k}") for k in SHOWN}
 
 
+def make_optimizer(learner: torch.nn.Module, args: argparse.Namespace) -> torch.optim.Optimizer:
+    """Adam at ``--lr``, or SGD at ``--lr`` with ``--weight-decay`` per member as HACO fits its
+    HG-DAgger ensemble (one SGD per net, ``haco/algo/HG_Dagger/utils.py`` lines 66-92 at
+    16aa2b3). The library's loss averages the K members' losses, so a member's gradient is 1/K
+    of its own loss's: SGD runs at K x ``--lr`` with ``--weight-decay`` / K, the same step."""
+    if args.optimizer == "adam":
+        return torch.optim.Adam(learner.parameters(), lr=args.lr)
+    k = getattr(learner, "num_members", 1)
+    return torch.optim.SGD(learner.parameters(), lr=args.lr * k, weight_decay=args.weight_decay / k)
+
+
 def refit(run_dir: Path, spec: dict, epochs: int, args: argparse.Namespace) -> dict:
     """A fresh learner of recipe ``spec`` trained ``epochs`` passes, then tested."""
     dataset = load_dataset(run_dir)  # each refit from the saved shuffling state: order-free
     torch.manual_seed(args.seed)
     learner = build(spec, LEARNER_FACTORIES)
-    optimizer = torch.optim.Adam(learner.parameters(), lr=args.lr)
+    optimizer = make_optimizer(learner, args)
     started = time.time()
     loss = train_epochs(
         dataset, ImitationLoss(learner), optimizer, epochs=epochs, batch_size=args.batch_size
@@ -75,7 +89,8 @@ def refit(run_dir: Path, spec: dict, epochs: int, args: argparse.Namespace) -> d
     fit_s = time.time() - started
     rows = evaluate_on_maps(learner.eval(), num_maps=args.test_maps, workers=args.eval_workers)
     score = summarize(rows)
-    return dict(epochs=epochs, rows=len(dataset), loss=loss, fit_s=fit_s, **score)
+    fit = dict(optimizer=args.optimizer, lr=args.lr, batch_size=args.batch_size)
+    return dict(epochs=epochs, rows=len(dataset), loss=loss, fit_s=fit_s, **fit, **score)
 
 
 def main() -> None:
@@ -87,7 +102,13 @@ def main() -> None:
     parser.add_argument(
         "--epochs", type=POSITIVE_INT, nargs="+", default=[50], help="passes per refit"
     )
-    parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
+    parser.add_argument(
+        "--optimizer", choices=("adam", "sgd"), default="adam", help="adam, or sgd (HACO's)"
+    )
+    parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="the learning rate")
+    parser.add_argument(
+        "--weight-decay", type=Number(float, low=0), default=1e-5, help="SGD's L2 (HACO's 1e-5)"
+    )
     parser.add_argument("--batch-size", type=POSITIVE_INT, default=64, help="minibatch size")
     parser.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="the learner's seed")
     test_maps = Number(int, low=1, high=SPLITS["test"][1])

@@ -20,6 +20,9 @@ their maps one by one. Needs the ``metadrive`` extra.
     python benchmarks/metadrive_table.py --rules dagger --seeds 0 --episodes 2 --horizon 100 \\
         --test-maps 5 --out runs/metadrive_short
     python benchmarks/metadrive_table.py --rules hg-dagger,upms --table-only   # the stored runs
+    python benchmarks/metadrive_table.py --rules hg-dagger@haco,upms-ne --seeds 0 1 2
+    python benchmarks/metadrive_table.py --rules hg-dagger@haco,upms-ne \\
+        --static-traffic-object false --out benchmarks/metadrive_pushable
 """
 
 from __future__ import annotations
@@ -33,6 +36,23 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+# A rule run under its reference's protocol: RULE@VARIANT runs RULE with these recipe flags,
+# into OUT/RULE@VARIANT-seedS/. "haco": HG-DAgger as HACO's train_hg_dagger.py runs it
+# (haco/run_baselines/train_hg_dagger.py lines 19-27, 54-64, 94-100 and 118-126 at 16aa2b3),
+# inside the protocol's 30k env steps: a warm start of 6 teacher-only episodes (18k steps; HACO
+# warm-starts on 30k of its 50k), then 4 rounds of one episode (3k steps; HACO's 5k), a new
+# 5-net ensemble of 256 x 256 ReLU MLPs fitted from scratch after the warm start and after
+# every round, on every aggregated row, minibatches of 256. Where it differs: Adam at 1e-3 for
+# 50 epochs, not SGD at 5e-4 for 1000 (1000 epochs cost about 90 min a run on this machine;
+# benchmarks/metadrive_refit.py compares the two fits on a stored run's data).
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "": (),
+    "haco": (
+        "--learner", "ensemble", "--teacher-episodes", "6", "--fit-every", "1",
+        "--refit", "scratch", "--epochs", "50", "--batch-size", "256",
+    ),
+}  # fmt: skip
 
 COLUMNS = (  # (name in the table, key in a run's totals, format)
     ("takeover steps", "takeover_steps", "{:.0f}"),
@@ -68,16 +88,20 @@ def run_one(rule: str, seed: int, args: argparse.Namespace) -> dict | None:
     in runs made since 2026-12-17), or None: not stored, and ``--table-only``."""
     out = Path(args.out) / f"{rule}-seed{seed}"
     result = out / "test_maps.json"
+    algorithm, _, variant = rule.partition("@")
     if not result.exists() and args.table_only:
         return None
     if not result.exists():
         command = [
             sys.executable, "-m", "torchrl_upms.cli.main", "train", "metadrive",
-            "--algorithm", rule, "--seed", str(seed), "--out", str(out),
+            "--algorithm", algorithm, "--seed", str(seed), "--out", str(out),
             "--episodes", str(args.episodes), "--horizon", str(args.horizon),
             "--num-envs", str(args.num_envs), "--test-maps", str(args.test_maps),
             "--eval-workers", str(args.eval_workers), "--no-expert-test",
+            "--static-traffic-object", args.static_traffic_object,
+            "--out-of-road", args.out_of_road,
             "--replace",  # a run stopped before its test maps: trained anew
+            *VARIANTS[variant],
         ]  # fmt: skip
         started = time.time()
         subprocess.run(command, check=True)
@@ -116,6 +140,10 @@ def expert_ceiling(args: argparse.Namespace) -> dict:
             num_maps=args.test_maps,
             workers=args.eval_workers,
             action_key=("teacher", "action"),
+            env_config=dict(
+                static_traffic_object=args.static_traffic_object == "true",
+                out_of_road=args.out_of_road,
+            ),
         )
         score = {f"test_{k}": v for k, v in summarize(rows).items()}
         path.write_text(json.dumps({"summary": score, "maps": rows}, indent=1) + "\n")
@@ -222,9 +250,22 @@ def main() -> None:
     parser.add_argument("--eval-workers", type=int, default=2, help="test-map processes")
     parser.add_argument("--out", default="benchmarks/metadrive", help="the output folder")
     parser.add_argument(
+        "--static-traffic-object",
+        choices=("true", "false"),
+        default="true",
+        help="the recipe's flag: false for pushable objects (MetaDrive 0.2.x, HACO's and EGPO's)",
+    )
+    parser.add_argument(
+        "--out-of-road", choices=("protocol", "route"), default="protocol", help="the recipe's flag"
+    )
+    parser.add_argument(
         "--table-only", action="store_true", help="the table of the stored runs; run nothing"
     )
     args = parser.parse_args()
+    for rule in args.rules.split(","):
+        variant = rule.partition("@")[2]
+        if "@" in rule and variant not in VARIANTS:
+            parser.error(f"--rules: {rule!r} names no variant; known: {sorted(VARIANTS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rules = [r for r in args.rules.split(",") if r]
@@ -235,7 +276,7 @@ def main() -> None:
         for rule in rules:
             result = run_one(rule, seed, args)
             if result is not None:
-                totals = dict(result["runs"][rule])
+                totals = dict(result["runs"][rule.partition("@")[0]])
                 metrics = Path(args.out) / f"{rule}-seed{seed}" / "metrics.csv"
                 if metrics.exists():
                     totals["expert_labels"] = expert_labels(metrics)

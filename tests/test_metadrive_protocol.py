@@ -16,6 +16,7 @@ pytestmark = [pytest.mark.metadrive, pytest.mark.timeout(600)]
 from torchrl_upms import keys  # noqa: E402
 from torchrl_upms.cli import main as cli  # noqa: E402
 from torchrl_upms.cli.recipes import metadrive as recipe  # noqa: E402
+from torchrl_upms.data.learner_io import load_learner  # noqa: E402
 from torchrl_upms.envs import metadrive as md  # noqa: E402
 from torchrl_upms.envs import metadrive_eval as md_eval  # noqa: E402
 from torchrl_upms.envs.metadrive_expert import make_metadrive_teacher  # noqa: E402
@@ -120,6 +121,11 @@ class TestRecipe:
             (["--algorithm", "nope"], "nope"),
             (["--static-traffic-object", "no"], "--static-traffic-object"),
             (["--out-of-road", "lane"], "--out-of-road"),
+            (["--learner", "lstm"], "--learner"),
+            (["--members", "1"], "--members"),
+            (["--refit", "again"], "--refit"),
+            (["--teacher-episodes", "0"], "--teacher-episodes"),
+            (["--fit-every", "0"], "--fit-every"),
         ],
     )
     def test_bad_flags_exit_2(self, flags, named, tmp_path, capsys):
@@ -128,6 +134,26 @@ class TestRecipe:
         assert stop.value.code == 2
         assert named in capsys.readouterr().err
         assert not (tmp_path / "out").exists()
+
+    def test_hg_dagger_as_its_reference_runs_it(self, tmp_path):
+        """The warm start, the rounds and a fresh ensemble each round (benchmarks/
+        metadrive_table.py's ``hg-dagger@haco``), short."""
+        flags = ["--episodes", "3", "--horizon", "8", "--num-envs", "2", "--test-maps", "1"]
+        flags += ["--learner", "ensemble", "--members", "3", "--teacher-episodes", "2"]
+        flags += ["--refit", "scratch", "--epochs", "1", "--no-expert-test"]
+        recipe.main([*flags, "--algorithm", "hg-dagger", "--out", str(tmp_path)])
+        with open(tmp_path / "metrics.csv") as f:
+            rows = [r for r in csv.DictReader(f) if r["episode"] != ""]
+        assert [int(r["teacher_steps"]) for r in rows[:2]] == [16, 16]  # the warm start
+        assert [r["loss"] != "" for r in rows] == [False, True, True]  # fitted from episode 1
+        run = tmp_path / "checkpoints" / "hg-dagger-seed0"
+        config = json.loads((run / "config.json").read_text())
+        assert config["learner"]["factory"].endswith("make_ensemble_learner")
+        assert (
+            config["trainer"]["refit"] == "scratch" and config["trainer"]["teacher_episodes"] == 2
+        )
+        learner = load_learner(run)
+        assert learner.num_members == 3
 
     def test_teach_with_a_simulated_human(self, tmp_path, capsys):
         cli.main(

@@ -7,6 +7,7 @@ from torchrl.envs import TransformedEnv
 from torchrl_upms import keys, teacher_state_primer
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.config import TrainerConfig
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs import LaneEvalMetrics, load_map
 from torchrl_upms.envs.lane.env import STATE_DIM, LaneFollowingEnv
@@ -33,6 +34,8 @@ def trainer(
     num_envs=1,
     obs="state",
     checkpoint=False,
+    epochs=2,
+    adam=False,
     **kwargs,
 ):
     torch.manual_seed(0)
@@ -45,9 +48,10 @@ def trainer(
         PurePursuitTeacher(env.base_env.map),
         learner,
         algorithm,
+        optimizer=torch.optim.Adam(learner.parameters(), lr=1e-3) if adam else None,
         episodes=episodes,
         horizon=horizon,
-        epochs=2,
+        epochs=epochs,
         log_dir=tmp_path / "logs",
         progress=False,
         checkpoint_dir=tmp_path / "ckpt" if checkpoint else None,
@@ -249,3 +253,54 @@ class TestBatchedEnvs:
         result = evaluate(learner, envs, horizon=8)
         assert result["eval_out_of_bounds"] is not None and "eval_laps" not in result
         envs.close()
+
+
+class TestWarmStartAndRounds:
+    """``teacher_episodes``, ``fit_every`` and ``refit`` (HG-DAgger as its reference runs it);
+    the defaults are the paper's protocol (the golden run's counts)."""
+
+    @pytest.mark.parametrize(
+        "episodes, warm, every, due",
+        [
+            (4, 1, 1, [0, 1, 2, 3]),
+            (10, 6, 1, [5, 6, 7, 8, 9]),
+            (10, 3, 2, [2, 4, 6, 8, 9]),
+            (5, 5, 2, [4]),
+            (3, 5, 1, [2]),  # a warm start longer than the run: trained after the last episode
+        ],
+    )
+    def test_fit_schedule(self, episodes, warm, every, due):
+        config = TrainerConfig(episodes=episodes, teacher_episodes=warm, fit_every=every)
+        assert [e for e in range(episodes) if config.fit_due(e)] == due
+
+    @pytest.mark.parametrize(
+        "field, value",
+        [("teacher_episodes", 0), ("fit_every", 0), ("refit", "again"), ("fit_every", 1.5)],
+    )
+    def test_bad_values_are_named(self, field, value):
+        with pytest.raises((ValueError, TypeError), match=f"TrainerConfig.{field}"):
+            TrainerConfig(**{field: value})
+
+    def test_warm_start_and_rounds_in_a_run(self, tmp_path):
+        rows = trainer(
+            tmp_path, "hg-dagger", episodes=5, horizon=16, num_envs=2, teacher_episodes=2,
+            fit_every=2,
+        ).train()  # fmt: skip
+        steps = 2 * 16
+        assert [r["teacher_steps"] for r in rows[:2]] == [steps, steps]  # the warm start
+        assert [r["rows_added"] for r in rows[:2]] == [steps, steps]  # all of it labelled
+        assert [r["loss"] is not None for r in rows] == [False, True, False, True, True]
+
+    @pytest.mark.parametrize("refit, changed", [("warm", False), ("scratch", True)])
+    def test_refit_from_scratch_draws_new_weights(self, tmp_path, refit, changed):
+        run = trainer(tmp_path, "hg-dagger", episodes=2, horizon=8, refit=refit, epochs=0)
+        before = [p.detach().clone() for p in run.learner.parameters()]
+        run.train()
+        after = list(run.learner.parameters())
+        assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True)) is changed
+
+    @pytest.mark.parametrize("refit, steps", [("warm", 4), ("scratch", 2)])
+    def test_refit_from_scratch_clears_the_optimizer(self, tmp_path, refit, steps):
+        run = trainer(tmp_path, "hg-dagger", episodes=2, horizon=8, refit=refit, adam=True)
+        run.train()  # <= 16 rows, batch 32, 2 epochs: 2 Adam steps a fit
+        assert {int(s["step"]) for s in run.optimizer.state.values()} == {steps}

@@ -9,7 +9,12 @@ from torch import nn
 
 from torchrl_upms import EnsembleUncertainty, MCDropoutUncertainty, keys
 from torchrl_upms.modules.mc_dropout import deterministic_prefix
-from torchrl_upms.modules.models import make_camera_learner
+from torchrl_upms.modules.models import (
+    make_camera_learner,
+    make_ensemble_learner,
+    make_state_learner,
+)
+from torchrl_upms.modules.reinitialise import reinitialise
 
 
 def mlp(p: float, n_in: int = 4, n_out: int = 2) -> nn.Module:
@@ -238,3 +243,45 @@ class TestEnsemble:
     def test_needs_two_members(self):
         with pytest.raises(ValueError, match="at least 2"):
             EnsembleUncertainty([mlp(0.0)])
+
+
+class TestReinitialise:
+    """A refit from scratch (``TrainerConfig.refit="scratch"``): every weight drawn anew."""
+
+    @pytest.mark.parametrize(
+        "make",
+        [
+            lambda: make_state_learner(5, hidden=(8, 8)),
+            lambda: make_ensemble_learner(5, hidden=(8, 8), members=3),
+            lambda: make_camera_learner(num_samples=2),
+        ],
+    )
+    def test_every_parameter_changes(self, make):
+        torch.manual_seed(0)
+        learner = make()
+        before = [p.detach().clone() for p in learner.parameters()]
+        reinitialise(learner)
+        after = list(learner.parameters())
+        assert all(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+    def test_ensemble_members_stay_distinct_and_xavier(self):
+        torch.manual_seed(0)
+        learner = make_ensemble_learner(64, hidden=(128,), members=4)
+        reinitialise(learner)
+        weights = learner.params["hidden", "0", "weight"].detach()  # [K, 128, 64]
+        assert all(not torch.equal(weights[0], weights[i]) for i in range(1, 4))
+        bound = (6 / (64 + 128)) ** 0.5  # Xavier-uniform's, as HACO's members
+        assert float(weights.abs().max()) <= bound and float(weights.abs().max()) > 0.9 * bound
+
+    def test_a_parameter_no_reset_covers_is_named(self):
+        net = nn.Sequential(nn.Linear(2, 2))
+        net.register_parameter("scale", nn.Parameter(torch.ones(1)))
+        before = net[0].weight.detach().clone()
+        with pytest.raises(ValueError, match=r"\['scale'\]"):
+            reinitialise(net)
+        assert torch.equal(net[0].weight, before)  # nothing reset
+
+    @pytest.mark.parametrize("members", [1, 0])
+    def test_too_few_members(self, members):
+        with pytest.raises(ValueError, match="members"):
+            make_ensemble_learner(3, members=members)

@@ -30,6 +30,7 @@ BACKENDS = ("direct", "process", "ray")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 STORAGES = ("memory", "memmap")
 FIT_RNGS = ("global", "episode")
+REFITS = ("warm", "scratch")
 RESET_SEEDS = ("episode", "run")
 MAX_FRAMES_PER_BATCH = 16384
 EVAL_SEED_OFFSET = 100_000  # held-out evaluation starts: far from the training seeds
@@ -69,6 +70,22 @@ class TrainerConfig:
         "on its data)",
         choices=FIT_RNGS,
     )
+    teacher_episodes: int = _flag(
+        1,
+        "the first N episodes the teacher alone acts and labels (the warm start, inside the "
+        "run's episodes; 1: the paper's episode 0)",
+    )
+    fit_every: int = _flag(
+        1,
+        "train the learner after the warm start's last episode, then after every N-th episode "
+        "(a round of N episodes) and after the last one; 1: after every episode",
+    )
+    refit: str = _flag(
+        "warm",
+        "each training phase starts from the learner as it is ('warm') or from freshly "
+        "initialised weights and a cleared optimizer state ('scratch', HG-DAgger's reference)",
+        choices=REFITS,
+    )
     skip_first_episode: bool = _flag(
         False, "with demonstrations: they stand in for episode 0, which is not collected"
     )
@@ -89,6 +106,9 @@ class TrainerConfig:
         for name, low in [("episodes", 1), ("horizon", 1), ("epochs", 0), ("batch_size", 1)]:
             _int_field(self, name, low)
         _int_field(self, "eval_every", 1)
+        _int_field(self, "teacher_episodes", 1)
+        _int_field(self, "fit_every", 1)
+        check_choice("TrainerConfig.refit", self.refit, REFITS)
         _int_field(self, "eval_horizon", 1, optional=True)
         _int_field(self, "seed", None)  # before any folder is made (torch.manual_seed reads it)
         _int_field(self, "start_pose_seed", None)
@@ -102,6 +122,19 @@ class TrainerConfig:
         check_instance("TrainerConfig.log_dir", self.log_dir, folder)
         check_bool("TrainerConfig.progress", self.progress)
         check_bool("TrainerConfig.record", self.record)
+
+    def fit_due(self, episode: int) -> bool:
+        """Whether the learner trains after ``episode``: after the warm start's last episode
+        (``teacher_episodes - 1``), then after every ``fit_every``-th episode and after the
+        last one (every episode by default).
+
+        Examples:
+            >>> config = TrainerConfig(episodes=10, teacher_episodes=3, fit_every=2)
+            >>> [e for e in range(10) if config.fit_due(e)]
+            [2, 4, 6, 8, 9]
+        """
+        since = episode - (self.teacher_episodes - 1)
+        return episode == self.episodes - 1 or (since >= 0 and since % self.fit_every == 0)
 
     def fit_seed(self, episode: int) -> int:
         """The seed of the fit after ``episode`` under ``fit_rng="episode"``."""

@@ -48,6 +48,7 @@ from torchrl_upms.trainers.run_files import LEARNER_FILE, read_run_config
 # The built-in learner factories a run's config.json may name.
 LEARNER_FACTORIES = (
     "torchrl_upms.modules.models.make_camera_learner",
+    "torchrl_upms.modules.models.make_ensemble_learner",
     "torchrl_upms.modules.models.make_state_learner",
 )
 

@@ -21,6 +21,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, TensorSpec
 
 from torchrl_upms import keys
+from torchrl_upms.checks import check_int
 from torchrl_upms.contracts import LazyTeacher
 from torchrl_upms.mixing._shared import check_action, check_uncertainty, named_batch_errors
 from torchrl_upms.mixing.decision import Decision
@@ -140,7 +141,9 @@ class MixPolicyBase(TensorDictModuleBase):
         query: which rows query the teacher beyond those where it acts: ``"acting"`` (none),
             ``"attentive"`` (finite ``U_T``: an attentive teacher labels), ``"every"`` (all).
         teacher_first_episode: in episode 0 (see :meth:`set_episode`) the teacher acts and
-            labels everywhere (the paper's protocol: the algorithm registry turns it on).
+            labels everywhere (the paper's protocol: the algorithm registry turns it on); an
+            int ``N`` gives the first ``N`` episodes to the teacher (a longer warm start,
+            ``TrainerConfig.teacher_episodes``).
         action_spec: the spec of ``"action"`` for :attr:`spec`; defaults to the learner's. A
             discrete spec (``Categorical``, ``OneHot``) makes every action an index or a one-hot
             vector in the spec's own encoding and dtype: a learner whose own spec disagrees is
@@ -157,7 +160,7 @@ class MixPolicyBase(TensorDictModuleBase):
         *,
         explorer: TensorDictModuleBase | None = None,
         query: Literal["attentive", "acting", "every"] = "acting",
-        teacher_first_episode: bool = False,
+        teacher_first_episode: bool | int = False,
         action_spec: TensorSpec | None = None,
         validate: bool = True,
     ) -> None:
@@ -166,6 +169,8 @@ class MixPolicyBase(TensorDictModuleBase):
             raise ValueError(f"query={query!r} is not one of {QUERY_RULES}.")
         self.teacher, self.learner, self.explorer = teacher, learner, explorer
         self.query = query
+        if not isinstance(teacher_first_episode, bool):  # True / False, or N episodes
+            check_int("teacher_first_episode", teacher_first_episode, 0)
         self.teacher_first_episode = teacher_first_episode
         self.validate = validate
         self.lazy_teacher = isinstance(teacher, LazyTeacher)
@@ -208,7 +213,7 @@ class MixPolicyBase(TensorDictModuleBase):
         episode, horizon, _ = seen
         self.episode = episode
         self.horizon = None if horizon < 0 else horizon
-        self.teacher_only = self.teacher_first_episode and self.episode == 0
+        self.teacher_only = self.episode < int(self.teacher_first_episode)
         self.on_episode_start()
 
     def on_episode_start(self) -> None:

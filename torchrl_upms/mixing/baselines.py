@@ -175,6 +175,17 @@ class TakeoverPolicy(MixPolicyBase):
     would keep it until the episode ends. The teacher releases control when its gate does
     (for the lane teacher: back within 4 cm of the lane centre). Other teachers take over
     wherever their uncertainty is finite.
+
+    The teacher executes from the first gated step and for as long as its gate holds (EGPO's
+    MetaDrive env executes from the second consecutive one, ``expert_guided_env.py`` lines
+    180-189: not built here). As its reference runs it (HACO's
+    ``haco/run_baselines/train_hg_dagger.py`` at 16aa2b3: a warm start on 30k demonstration
+    steps, lines 19 and 54-64; a new 5-net ensemble fitted for 1000 epochs after each round of
+    5k steps, lines 20-27 and 118-126; takeover steps aggregated, lines 94-100), the protocol
+    gives it a longer warm start and rounds (``TrainerConfig.teacher_episodes``, ``fit_every``,
+    ``refit="scratch"``) and the ensemble learner
+    (:func:`~torchrl_upms.modules.models.make_ensemble_learner`); the MetaDrive table runs it
+    so as ``hg-dagger@haco`` (``benchmarks/metadrive_table.py``).
     """
 
     def decide(

@@ -132,7 +132,8 @@ class RationalMixPolicy(MixPolicyBase):
         query: ``"attentive"``, ``"acting"`` or ``"every"`` (every row queries: the paper's
             label-every-step wording).
         teacher_first_episode: the teacher acts and labels everywhere in episode 0 (see
-            :meth:`~torchrl_upms.mixing.base.MixPolicyBase.set_episode`).
+            :meth:`~torchrl_upms.mixing.base.MixPolicyBase.set_episode`); an int ``N``: in
+            the first ``N`` episodes.
         eps: the impossibility threshold on ``alpha_T + alpha_L``.
         handback: ``"sample"`` (the paper's rule: every step is drawn afresh, so an attending
             teacher hands control back with probability ``alpha_L / (alpha_T + alpha_L)`` per
@@ -175,7 +176,7 @@ class RationalMixPolicy(MixPolicyBase):
         explorer: TensorDictModuleBase | None = None,
         explore_weight: Literal["chosen", "confidence"] = "chosen",
         query: Literal["attentive", "acting", "every"] = "attentive",
-        teacher_first_episode: bool = False,
+        teacher_first_episode: bool | int = False,
         eps: float = DEFAULT_EPS,
         handback: Literal["sample", "sticky"] = "sample",
         release: float | None = None,

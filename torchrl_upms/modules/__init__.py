@@ -21,7 +21,11 @@ from torchrl_upms.modules.explorers import (
     make_explorer,
 )
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty
-from torchrl_upms.modules.models import make_camera_learner, make_state_learner
+from torchrl_upms.modules.models import (
+    make_camera_learner,
+    make_ensemble_learner,
+    make_state_learner,
+)
 from torchrl_upms.modules.teachers import (
     GatedTeacher,
     TeacherBase,
@@ -44,6 +48,7 @@ __all__ = [
     "categorical_summary",
     "categorical_uncertainty",
     "make_camera_learner",
+    "make_ensemble_learner",
     "make_explorer",
     "make_state_learner",
     "teacher_state_primer",

@@ -78,6 +78,21 @@ class EnsembleUncertainty(UncertaintyBase):
         self._base.train(mode)
         return self
 
+    def reset_parameters(self) -> None:
+        """New weights for every member, in place: a fresh copy of the members' architecture
+        is reinitialised (its layers' own ``reset_parameters``) once per member and copied into
+        the stacked parameters (a refit from scratch, :mod:`~torchrl_upms.modules.reinitialise`)."""
+        from torchrl_upms.modules.reinitialise import reinitialise
+
+        device = next(iter(self.params.values(True, True))).device
+        member = copy.deepcopy(self._base).to_empty(device=device)
+        with torch.no_grad():
+            for i in range(self.num_members):
+                reinitialise(member)
+                fresh = TensorDict.from_module(member)
+                for key, value in fresh.items(True, True):
+                    self.params.get(key).data[i].copy_(value)
+
     def _call(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
         with params.to_module(self._base):
             return self._base(*inputs)

@@ -1,12 +1,15 @@
-"""Learner networks: the UPMS authors' kind of small residual CNN, and an MLP.
+"""Learner networks: the UPMS authors' kind of small residual CNN, an MLP, and HG-DAgger's
+ensemble of MLPs.
 
-Both come wrapped in :class:`~torchrl_upms.modules.mc_dropout.MCDropoutUncertainty` by the
-``make_*_learner`` factories, so they write ``("learner", "action")`` and
-``("learner", "uncertainty")``.
+The CNN and the MLP come wrapped in :class:`~torchrl_upms.modules.mc_dropout.MCDropoutUncertainty`
+by the ``make_*_learner`` factories, the ensemble in
+:class:`~torchrl_upms.modules.ensemble.EnsembleUncertainty` (:func:`make_ensemble_learner`), so
+they all write ``("learner", "action")`` and ``("learner", "uncertainty")``.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any, Literal, cast
 
@@ -19,6 +22,7 @@ from torchrl_upms import keys
 from torchrl_upms.checks import check_choice, check_instance, check_int, check_real, check_size
 from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
 from torchrl_upms.modules.discrete_actions import DiscreteActions, spec_from_json, spec_text
+from torchrl_upms.modules.ensemble import EnsembleUncertainty
 from torchrl_upms.modules.mc_dropout import MCDropoutUncertainty, deterministic_prefix
 
 MC_MODES = ("head", "full")
@@ -263,3 +267,86 @@ def make_state_learner(
         action_spec=action_spec,
         measure=measure,
     )
+
+
+class XavierMLP(nn.Module):
+    """An MLP as HACO's HG-DAgger builds each ensemble member (``haco/algo/HG_Dagger/model.py``
+    lines 7-26 at 16aa2b3): ReLU hidden layers with Xavier-uniform weights, then a linear
+    output with PyTorch's default initialisation; :meth:`reset_parameters` draws them anew
+    the same way (a refit from scratch).
+
+    Args:
+        in_features: the input's size.
+        hidden: the hidden layers' widths.
+        out_features: the output's size.
+
+    Examples:
+        >>> net = XavierMLP(4, (8, 8), 2)
+        >>> net(torch.randn(3, 4)).shape
+        torch.Size([3, 2])
+    """
+
+    def __init__(self, in_features: int, hidden: Sequence[int], out_features: int) -> None:
+        super().__init__()
+        widths = [in_features, *hidden]
+        self.hidden = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(widths))
+        self.output = nn.Linear(widths[-1], out_features)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """New weights: Xavier-uniform hidden weights, PyTorch's default elsewhere."""
+        for layer in cast(Sequence[nn.Linear], self.hidden):
+            layer.reset_parameters()
+            nn.init.xavier_uniform_(layer.weight)
+        self.output.reset_parameters()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.hidden:
+            x = torch.relu(layer(x))
+        return self.output(x)
+
+
+def make_ensemble_learner(
+    obs_dim: int,
+    *,
+    action_dim: int | None = None,
+    hidden: Sequence[int] = (256, 256),
+    members: int = 5,
+    in_key: NestedKey = keys.OBSERVATION,
+    action_spec: TensorSpec | None = None,
+    measure: str = DEFAULT_MEASURE,
+) -> EnsembleUncertainty:
+    """HG-DAgger's learner: an ensemble of ``members`` MLPs (:class:`XavierMLP`), acting by
+    their mean action, its uncertainty their disagreement (HACO's ``Ensemble``,
+    ``haco/algo/HG_Dagger/model.py`` lines 29-59 at 16aa2b3: 5 nets of 256 x 256; Kelly et al.
+    2019 gate on the same spread). The members run in one ``vmap``
+    (:class:`~torchrl_upms.modules.ensemble.EnsembleUncertainty`); trained by
+    :class:`~torchrl_upms.trainers.losses.ImitationLoss`, each member on every minibatch.
+
+    Args:
+        obs_dim: the observation's size.
+        action_dim: the action's size (default: the spec's, else 2).
+        hidden: the hidden layers' widths.
+        members: the ensemble's size (at least 2).
+        in_key: where the observation is.
+        action_spec: the env's action spec (a discrete one: a categorical learner, as in
+            :func:`make_state_learner`).
+        measure: a categorical learner's uncertainty.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> learner = make_ensemble_learner(7, hidden=(16, 16), members=3)
+        >>> td = learner(TensorDict({"observation": torch.randn(4, 7)}, [4]))
+        >>> td["learner", "action"].shape, learner.num_members
+        (torch.Size([4, 2]), 3)
+    """
+    check_int("obs_dim", obs_dim, low=1)
+    check_instance("hidden", hidden, (list, tuple))
+    for i, width in enumerate(hidden):
+        check_int(f"hidden[{i}]", width, low=1)
+    check_int("members", members, low=2)
+    check_learner_args(1, 0.0, action_dim, in_key)
+    action_spec = spec_from_json(action_spec)
+    width = head_width(action_dim, action_spec)
+    nets = [XavierMLP(obs_dim, hidden, width) for _ in range(members)]
+    return EnsembleUncertainty(nets, in_keys=[in_key], action_spec=action_spec, measure=measure)

@@ -29,6 +29,7 @@ from torchrl_upms.fleet import FleetPolicy, FleetTeacher
 from torchrl_upms.mixing.episode_models import episode_models, module_device
 from torchrl_upms.modules.discrete_actions import DiscreteActions
 from torchrl_upms.modules.explorers import make_explorer
+from torchrl_upms.modules.reinitialise import check_reinitialisable
 from torchrl_upms.record.episodes import EpisodeRecord
 from torchrl_upms.record.loggers import make_logger
 from torchrl_upms.trainers.aggregation import AggregatedDataset
@@ -106,6 +107,8 @@ class RunParts:
             raise ValueError(
                 "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
             )
+        if config.refit == "scratch":  # every weight must be drawable anew
+            check_reinitialisable(learner)
         self.backend = backend = backend or BackendConfig()
         check_env_for_backend(env, backend)
         self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
@@ -122,12 +125,19 @@ class RunParts:
         self.loss = ImitationLoss(learner)
         spec = self.env.full_action_spec_unbatched[self.env.action_key]  # one row's action
         self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
+        # A longer warm start (config.teacher_episodes) is the rule's teacher-only schedule.
+        warm = (
+            {}
+            if config.teacher_episodes == 1
+            else {"teacher_first_episode": config.teacher_episodes}
+        )
         self.policy = self.algorithm.make_policy(
             teacher,
             learner,
             self.explorer,
             observation_spec=self.env.observation_spec_unbatched,
             action_spec=spec,
+            **warm,
         )
         # The logger (its folder) once the rule and its parameters are built: a refused
         # parameter leaves nothing behind.

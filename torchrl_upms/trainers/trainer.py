@@ -9,7 +9,10 @@ aggregated set (:class:`~torchrl_upms.trainers.losses.ImitationLoss`, AdaGrad at
 ``batch_size``), and the rule's own models
 (:class:`~torchrl_upms.mixing.episode_models.EpisodeModel`: SafeDAgger's classifier,
 ThriftyDAgger's critic, the calibration of UPMS) see every batch and are fitted after it. A
-checkpoint is written, then the metrics are logged.
+checkpoint is written, then the metrics are logged. The protocol's options of a reference that
+runs otherwise (HACO's HG-DAgger): ``config.teacher_episodes`` teacher-only episodes (a longer
+warm start), a fit only after every ``config.fit_every``-th episode after it (rounds), and
+``config.refit == "scratch"`` (new weights and a cleared optimizer state before each fit).
 
 Demonstrations (``demonstrations=``, :mod:`~torchrl_upms.trainers.demonstrations`) join the
 aggregated set before episode 0's rows; with ``config.skip_first_episode`` they stand in for
@@ -39,6 +42,7 @@ from torchrl_upms.config import episode_range
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.fleet.metrics import FleetTally, run_totals
 from torchrl_upms.mixing.episode_models import module_device
+from torchrl_upms.modules.reinitialise import reinitialise
 from torchrl_upms.record.loggers import log_row
 from torchrl_upms.trainers.aggregation import keep_given_labels
 from torchrl_upms.trainers.run_binding import RUN_ID
@@ -196,16 +200,31 @@ class InteractiveTrainer(RunParts):
         return row
 
     def fit(self, episode: int) -> float | None:
-        """Trains the learner on every aggregated row for ``epochs`` epochs after ``episode``;
-        the mean loss. Under ``config.fit_rng == "episode"`` its random numbers (dropout) come
-        from ``config.fit_seed(episode)`` and torch's global RNG is left as it was."""
+        """Trains the learner on every aggregated row for ``epochs`` epochs after ``episode``
+        when a fit is due then (``config.fit_due``: every episode by default; a round of
+        ``fit_every`` episodes after a warm start of ``teacher_episodes``); the mean loss, None
+        when none is due. With ``config.refit == "scratch"`` the learner's weights are drawn
+        anew and the optimizer's state cleared first (HACO's HG-DAgger trains a new ensemble
+        after every round, ``haco/run_baselines/train_hg_dagger.py`` lines 118-126 at
+        16aa2b3). Under ``config.fit_rng == "episode"`` its random numbers (the new weights,
+        dropout) come from ``config.fit_seed(episode)`` and torch's global RNG is left as it
+        was."""
+        if not self.config.fit_due(episode):
+            return None
         epochs, size, hooks = self.config.epochs, self.config.batch_size, self.training_hooks
 
         def phase() -> float | None:
+            if self.config.refit == "scratch":
+                reinitialise(self.learner)
+                self.optimizer.state.clear()  # no moments of the last fit's weights
             return train_epochs(
-                self.dataset, self.loss, self.optimizer, epochs=epochs, batch_size=size,
+                self.dataset,
+                self.loss,
+                self.optimizer,
+                epochs=epochs,
+                batch_size=size,
                 hooks=hooks,
-            )  # fmt: skip
+            )
 
         if self.config.fit_rng == "global":
             return phase()

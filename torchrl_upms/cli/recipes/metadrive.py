@@ -8,8 +8,11 @@ of native cost (a crash or out of road). After each run the learner alone drives
 episodic cost of HACO's and PVP's tables (EGPO's are on its own split). The default budget is
 10 episodes x 750 steps x 4 envs = 30k env steps (HACO's hour). The simulator's semantics are
 flags: ``--static-traffic-object`` (default true, MetaDrive 0.4.3's) and ``--out-of-road``
-(default protocol, HACO's and PVP's test). Prints per algorithm the takeover steps and rate, the
-training safety cost, and the test numbers beside the expert's own; writes OUT/metrics.csv,
+(default protocol, HACO's and PVP's test). HG-DAgger as HACO runs it (a warm start, rounds, a
+new ensemble fitted from scratch each round) is ``--learner ensemble --teacher-episodes N
+--refit scratch`` with the trainer's ``--fit-every``, ``--epochs`` and ``--batch-size``. Prints
+per algorithm the takeover steps and rate, the training safety cost, and the test numbers
+beside the expert's own; writes OUT/metrics.csv,
 OUT/test_maps.json (the numbers and every test episode) and each run's folder
 OUT/checkpoints/<algorithm>-seed<seed>/. Needs the ``metadrive`` extra; runs offline (state
 observations need no assets).
@@ -18,6 +21,8 @@ observations need no assets).
     torchrl-upms train metadrive --algorithm hg-dagger,upms-ne --seed 1
     torchrl-upms train metadrive --episodes 2 --horizon 100 --test-maps 5   # a short look
     torchrl-upms train metadrive --static-traffic-object false   # pushable objects (0.2.x)
+    torchrl-upms train metadrive --algorithm hg-dagger --learner ensemble --teacher-episodes 6 \
+        --refit scratch --epochs 50 --batch-size 256    # HG-DAgger as HACO runs it, in 30k steps
     torchrl-upms teach --env metadrive                           # drive it yourself
 """
 
@@ -88,6 +93,11 @@ def simulator_semantics(args: argparse.Namespace) -> dict:
 
 
 FREE_LEVEL_FLAG = Number(float, low=0, high=1, high_open=True)  # EGPO's level, in [0, 1)
+MEMBERS_FLAG = Number(int, low=2)  # an ensemble has two members at least
+LEARNERS = {  # --learner: the factory of the run's learner recipe (config.json)
+    "mc-dropout": "torchrl_upms.modules.models.make_state_learner",
+    "ensemble": "torchrl_upms.modules.models.make_ensemble_learner",
+}
 TEST_MAPS_FLAG = Number(int, low=0, high=SPLITS["test"][1])  # 0: no test
 
 
@@ -137,6 +147,16 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
         default="protocol",
         help="the out-of-road test: protocol (HACO's and PVP's: off the lane, the sidewalk or "
         "the route) or route (EGPO's: off the route only)",
+    )
+    parser.add_argument(
+        "--learner",
+        choices=tuple(LEARNERS),
+        default="mc-dropout",
+        help="mc-dropout (an MLP of 256 x 256 with MC dropout, the table's) or ensemble (HACO's "
+        "HG-DAgger learner: --members MLPs of 256 x 256, their mean action)",
+    )
+    parser.add_argument(
+        "--members", type=MEMBERS_FLAG, default=5, help="the ensemble's size (--learner ensemble)"
     )
     parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
     parser.add_argument(
@@ -209,11 +229,9 @@ def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> No
     started = time.time()
     for name in algorithms:
         torch.manual_seed(args.seed)
+        members = {"members": args.members} if args.learner == "ensemble" else {}
         learner_spec = recipe(
-            "torchrl_upms.modules.models.make_state_learner",
-            obs_dim=OBS_DIM,
-            action_dim=2,
-            hidden=(256, 256),
+            LEARNERS[args.learner], obs_dim=OBS_DIM, action_dim=2, hidden=(256, 256), **members
         )
         learner = build(learner_spec, LEARNER_FACTORIES)
         env, teacher = env_factory, make_teacher()
