@@ -44,7 +44,7 @@ import torch
 from torchrl.envs import RewardClipping
 
 from torchrl_upms._utils.allocator import keep_freed_memory
-from torchrl_upms.cli.fleet_flags import parse_params
+from torchrl_upms.cli.flag_types import parse_params
 from torchrl_upms.fleet import FleetTeacher, make_priority, priority_names, rohe, with_fleet_state
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.algorithms import make_algorithm

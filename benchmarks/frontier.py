@@ -73,7 +73,7 @@ from pathlib import Path
 import torch
 
 from torchrl_upms._utils.allocator import keep_freed_memory
-from torchrl_upms.cli.fleet_flags import parse_params
+from torchrl_upms.cli.flag_types import parse_params
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.contracts import draw_start_poses
 from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS

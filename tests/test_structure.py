@@ -72,6 +72,8 @@ SIDE = {"envs", "human"}  # plug in from the side: the core never imports them
 
 
 def layer_of(module: str):
+    if module == "torchrl_upms":  # the package's face imports every layer: above them all
+        return max(LAYERS.values()) + 1
     top = module.split(".")[1]
     return top if top in SIDE else LAYERS[top]
 
@@ -88,14 +90,33 @@ def all_imports() -> dict[str, set[str]]:
         deps = set()
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("torchrl_upms"):
-                if node.module == "torchrl_upms":
-                    deps.update(f"torchrl_upms.{a.name}" for a in node.names)
-                else:
-                    deps.add(node.module)
+                deps.update((node.module, f"{node.module}.{a.name}") for a in node.names)
             elif isinstance(node, ast.Import):
-                deps.update(a.name for a in node.names if a.name.startswith("torchrl_upms."))
+                deps.update(
+                    (a.name, a.name) for a in node.names if a.name.startswith("torchrl_upms.")
+                )
+            elif imported_by_name(node):  # importlib.import_module("torchrl_upms...")
+                deps.add((node.args[0].value, node.args[0].value))
         graph[name] = deps
-    return graph
+    # "from package import submodule" depends on the submodule, else on the module named
+    # ("from torchrl_upms import keys": torchrl_upms.keys).
+    modules = set(graph) | {"torchrl_upms"}
+    return {
+        name: {sub if sub in modules else mod for mod, sub in deps} - {name}
+        for name, deps in graph.items()
+    }
+
+
+def imported_by_name(node: ast.AST) -> bool:
+    """``importlib.import_module("torchrl_upms...")`` with the name written out."""
+    return (
+        isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr == "import_module"
+        and bool(node.args)
+        and isinstance(node.args[0], ast.Constant)
+        and str(node.args[0].value).startswith("torchrl_upms")
+    )
 
 
 def lane_trainer(tmp_path, algorithm="upms-ne-sl", learner=None, **kwargs):
@@ -158,8 +179,11 @@ class TestContracts:
 
 
 class TestImports:
-    def test_no_import_circle(self):
-        graph = module_imports()
+    @pytest.mark.parametrize("lazy", [False, True], ids=["top-level", "with-lazy-imports"])
+    def test_no_import_circle(self, lazy):
+        # With lazy imports too: a lazy import that closes a circle only hides it.
+        graph = all_imports() if lazy else module_imports()
+        graph = {name: {d for d in deps if d in graph} for name, deps in graph.items()}
         state: dict[str, int] = {}
 
         def visit(name, path):

@@ -197,9 +197,38 @@ def _algorithms(text: str) -> None:
     parse_algorithms(text)
 
 
-def _params(text: str) -> None:
-    from torchrl_upms.cli.fleet_flags import parse_params
+def parse_params(text: str) -> dict[str, Any]:
+    """``"a=1,b=x"`` as ``{"a": 1, "b": "x"}`` (ints, floats, true/false, else strings).
 
+    Examples:
+        >>> parse_params("order=CUR,cv_thresh=0.5,free_teachers=false")
+        {'order': 'CUR', 'cv_thresh': 0.5, 'free_teachers': False}
+        >>> parse_params("order=CU,order=UC")
+        Traceback (most recent call last):
+        ...
+        ValueError: order is given twice in 'order=CU,order=UC': give each once
+    """
+    out: dict[str, Any] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"{item!r} is not NAME=VALUE")
+        if name.strip() in out:
+            raise ValueError(f"{name.strip()} is given twice in {text!r}: give each once")
+        value = value.strip()
+        for kind in (int, float):
+            try:
+                out[name.strip()] = kind(value)
+                break
+            except ValueError:
+                continue
+        else:
+            lower = value.lower()
+            out[name.strip()] = lower == "true" if lower in ("true", "false") else value
+    return out
+
+
+def _params(text: str) -> None:
     parse_params(text)
 
 

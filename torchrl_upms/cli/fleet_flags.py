@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from torchrl_upms.cli.flag_types import NON_NEGATIVE_INT, PARAMS, POSITIVE_INT
+from torchrl_upms.cli.flag_types import NON_NEGATIVE_INT, PARAMS, POSITIVE_INT, parse_params
 from torchrl_upms.cli.flags import require_positive
 
 # The priorities' parameters the lane rules can give (none of them has a safety critic).
@@ -55,37 +55,6 @@ def add_fleet_flags(parser: argparse.ArgumentParser) -> None:
         default=5,
         help="t_R: a hard reset's attended steps",
     )
-
-
-def parse_params(text: str) -> dict[str, Any]:
-    """``"a=1,b=x"`` as ``{"a": 1, "b": "x"}`` (ints, floats, true/false, else strings).
-
-    Examples:
-        >>> parse_params("order=CUR,cv_thresh=0.5,free_teachers=false")
-        {'order': 'CUR', 'cv_thresh': 0.5, 'free_teachers': False}
-        >>> parse_params("order=CU,order=UC")
-        Traceback (most recent call last):
-        ...
-        ValueError: order is given twice in 'order=CU,order=UC': give each once
-    """
-    out: dict[str, Any] = {}
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise ValueError(f"{item!r} is not NAME=VALUE")
-        if name.strip() in out:
-            raise ValueError(f"{name.strip()} is given twice in {text!r}: give each once")
-        value = value.strip()
-        for kind in (int, float):
-            try:
-                out[name.strip()] = kind(value)
-                break
-            except ValueError:
-                continue
-        else:
-            lower = value.lower()
-            out[name.strip()] = lower == "true" if lower in ("true", "false") else value
-    return out
 
 
 def check_fleet_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:

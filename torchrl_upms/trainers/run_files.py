@@ -27,7 +27,7 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
-import importlib
+import importlib.metadata
 import json
 import os
 import platform
@@ -44,19 +44,30 @@ from torchrl_upms.checks import check_instance
 CONFIG_FILE = "config.json"
 LEARNER_FILE = "learner.pt"
 FORMAT_VERSION = 1
+# The packages a run's config.json names the versions of: import name -> distribution name.
+DISTRIBUTIONS = {
+    "torch": "torch",
+    "torchrl": "torchrl",
+    "tensordict": "tensordict",
+    "torchrl_upms": "torchrl-upms",
+}
 
 
 def versions() -> dict[str, str]:
-    """The versions of Python and of the packages a run depends on."""
+    """The versions of Python and of the packages a run depends on, as installed (this
+    package's own under its import name)."""
     out = {"python": platform.python_version()}
-    for name in ("torch", "torchrl", "tensordict", "torchrl_upms"):
-        out[name] = str(getattr(importlib.import_module(name), "__version__", "unknown"))
+    for name, distribution in DISTRIBUTIONS.items():
+        try:
+            out[name] = importlib.metadata.version(distribution)
+        except importlib.metadata.PackageNotFoundError:  # a source tree on the path
+            out[name] = "unknown"
     return out
 
 
 def git_commit() -> str | None:
     """The commit of the package's source folder when it is a git checkout, else None."""
-    source = Path(str(importlib.import_module("torchrl_upms").__file__)).parent
+    source = Path(__file__).resolve().parents[1]  # torchrl_upms/, above trainers/
     try:
         done = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True, timeout=10
