@@ -29,7 +29,7 @@ from torchrl_upms.envs import PurePursuitTeacher, make_env
 from torchrl_upms.envs.lane.signals import STATE_DIM
 from torchrl_upms.fleet import FleetPolicy, FleetTeacher, fleet_step, with_fleet_state
 from torchrl_upms.fleet.allocation import blocked_after
-from torchrl_upms.fleet.registry import PriorityContext
+from torchrl_upms.fleet.priority_registry import PriorityContext
 from torchrl_upms.mixing import RationalMixPolicy
 from torchrl_upms.modules.models import make_state_learner
 

@@ -80,8 +80,7 @@ from torchrl_upms.envs.duckietown import EVAL_LAP_STEPS
 from torchrl_upms.human import HumanFlaws, SimulatedHuman, env_frame_rate
 from torchrl_upms.modules.explorers import make_explorer
 from torchrl_upms.record.reports import write_metrics_csv
-from torchrl_upms.trainers.algorithms import make_algorithm
-from torchrl_upms.trainers.registry import REGISTRY, init_params
+from torchrl_upms.trainers.algorithms import REGISTRY, init_params, make_algorithm
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 GRID: dict[str, tuple[str, tuple[float, ...]]] = {

@@ -31,8 +31,7 @@ import torch
 
 from torchrl_upms import keys
 from torchrl_upms.collectors.evaluation import evaluate
-from torchrl_upms.trainers.algorithms import make_algorithm
-from torchrl_upms.trainers.registry import REGISTRY, register
+from torchrl_upms.trainers.algorithms import REGISTRY, make_algorithm, register
 
 TASKS = {  # name: (recipe module, recipe flags)
     "lunar-lander": ("torchrl_upms.cli.recipes.lunar_lander", []),

@@ -34,7 +34,7 @@ from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.trainers.aggregation import AggregatedDataset
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_files import read_run_config
-from torchrl_upms.trainers.training_phase import train_epochs
+from torchrl_upms.trainers.trainer import train_epochs
 
 SHOWN = ("success_rate", "episodic_cost", "route_completion", "crash_vehicle", "out_of_road")
 

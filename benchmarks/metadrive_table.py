@@ -282,7 +282,7 @@ def main() -> None:
                     totals["expert_labels"] = expert_labels(metrics)
                 runs.setdefault(rule, []).append(totals)
                 if "maps" in result:
-                    maps.setdefault(rule, []).append(result["maps"][rule])
+                    maps.setdefault(rule, []).append(result["maps"][rule.partition("@")[0]])
     text = table(runs, expert["summary"])
     (out / "table.md").write_text(text + "\n")
     plot(runs, out / "frontier.png")

@@ -19,8 +19,7 @@ from torchrl_upms.mixing import (
 )
 from torchrl_upms.modules.teachers import GatedTeacher, TeacherBase
 from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.trainers.algorithms import TABLE_ORDER, algorithm_names, make_algorithm
-from torchrl_upms.trainers.registry import REGISTRY
+from torchrl_upms.trainers.algorithms import REGISTRY, TABLE_ORDER, algorithm_names, make_algorithm
 
 PAPER = list(TABLE_ORDER)
 

@@ -36,6 +36,7 @@ def released_mb(mode: str) -> int:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 class TestKeepFreedMemory:
+    @pytest.mark.e2e
     def test_freed_blocks_stay_in_the_process(self):
         # Measured here: 22 MB handed back on every free by default, 0 tuned. (A page-fault
         # count of the same loop depends on what the process imported before: glibc's mmap

@@ -49,6 +49,7 @@ def check_learner_matches(collector, learner) -> None:
         torch.testing.assert_close(batch.get(keys.LEARNER_ACTION), local)
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(300)
 class TestProcessBackend:
     def test_same_metric_keys_and_counts_as_direct(self):

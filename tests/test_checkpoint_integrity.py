@@ -191,6 +191,7 @@ KILLED_RUN = textwrap.dedent(
 )
 
 
+@pytest.mark.e2e
 @pytest.mark.slow
 class TestKillDuringSave:
     @pytest.mark.parametrize("delay", [0.0, 0.02, 0.08])

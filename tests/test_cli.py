@@ -171,6 +171,7 @@ class TestCommand:
         assert rows_of(run_dir / "metrics.csv") == rows_of(lane_run / "cmd" / "metrics.csv")
         assert (run_dir / "learner.pt").is_file() and (run_dir / "checkpoint").is_dir()
 
+    @pytest.mark.e2e
     def test_eval_reproduces_the_run_s_last_evaluation(self, lane_run):
         run_dir = lane_run / "cmd" / "checkpoints" / "upms-seed0"
         scores = last_json(command("eval", "--run", str(run_dir), "--json", cwd=lane_run))
@@ -239,6 +240,7 @@ class TestCommand:
         monkeypatch.chdir(tmp_path)
         assert message in cli_error(capsys, *args)
 
+    @pytest.mark.e2e
     @pytest.mark.parametrize(
         "args,message",
         [(["fly"], "invalid choice: 'fly'"), (["eval", "--run", "."], "No config.json in .")],
@@ -251,6 +253,7 @@ class TestCommand:
 
 
 class TestPendulumRecipe:
+    @pytest.mark.e2e
     def test_eval_reproduces_the_learner_s_score(self, tmp_path, monkeypatch, capsys):
         """In this process (the lane recipe's test runs the command in fresh ones)."""
         flags = ["--episodes", "2", "--horizon", "20", "--num-envs", "2", "--eval-envs", "2"]
@@ -267,6 +270,7 @@ class TestPendulumRecipe:
 @pytest.mark.box2d
 @pytest.mark.skipif(importlib.util.find_spec("Box2D") is None, reason="the box2d extra")
 class TestCarRacingRecipe:
+    @pytest.mark.e2e
     def test_eval_reproduces_the_learner_s_score(self, tmp_path):
         flags = ["--episodes", "2", "--horizon", "40", "--eval-episodes", "1", "--epochs", "1"]
         command("train", "car-racing", *flags, "--out", "out", cwd=tmp_path)

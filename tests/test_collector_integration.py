@@ -87,6 +87,7 @@ class TestCollectors:
         for batch in batches:
             check_batch(batch, explore)
 
+    @pytest.mark.e2e
     @pytest.mark.timeout(240)
     def test_multisync_two_workers(self):
         envs = [make_pendulum_env, make_pendulum_env]

@@ -432,6 +432,7 @@ def pendulum_collector(num_collectors: int):
 
 
 class TestCollectors:
+    @pytest.mark.e2e
     @pytest.mark.timeout(120)
     def test_worker_processes_of_a_process_collector(self):
         collector = pendulum_collector(num_collectors=1)

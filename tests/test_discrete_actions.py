@@ -8,6 +8,7 @@ import math
 
 import pytest
 import torch
+from end_to_end import rule_params
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
@@ -438,7 +439,9 @@ class TestSeeding:
 
 
 class TestRulesEndToEnd:
-    @pytest.mark.parametrize("algorithm", [a for a in algorithm_names() if a not in REFUSED])
+    @pytest.mark.parametrize(
+        "algorithm", rule_params([a for a in algorithm_names() if a not in REFUSED])
+    )
     def test_every_rule_runs_on_a_discrete_spec(self, algorithm):
         env = make_cart_pole_env(num_envs=2)
         spec = env.action_spec_unbatched
@@ -575,7 +578,7 @@ class TestDemonstrations:
     def test_labels_checked_in_the_spec_encoding(self, name):
         from torchrl.data import Composite, Unbounded
 
-        from torchrl_upms.trainers.demonstrations import check_demonstrations
+        from torchrl_upms.trainers.demonstration_checks import check_demonstrations
 
         spec, obs_spec = SPECS[name], Composite(observation=Unbounded(shape=(8,)))
         actions = DiscreteActions(spec)

@@ -39,6 +39,7 @@ def run(mode: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(600)
 class TestNumpyShim:
     def test_needed(self):

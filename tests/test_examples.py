@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e  # fresh processes: CI runs them (-m e2e)
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 

@@ -173,6 +173,7 @@ class TestLeRobot:
         assert len(sidecar["episodes"]) == info["total_episodes"]
         assert sidecar["run"]["algorithm"] == "upms"
 
+    @pytest.mark.e2e
     def test_offline_with_the_network_cut(self, runs, tmp_path, network_cut):
         record, steps = ordered_steps(runs["state"])
         export(runs["state"], tmp_path / "lr")
@@ -279,6 +280,7 @@ class TestBadInput:
             export(tmp_path / "run", tmp_path / "out")
         assert not (tmp_path / "out").exists() and not (tmp_path / ".out.partial").exists()
 
+    @pytest.mark.e2e
     @pytest.mark.parametrize("existing", [False, True])
     def test_kill_9_during_export(self, runs, tmp_path, existing):
         out = tmp_path / "out"

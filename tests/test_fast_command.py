@@ -76,6 +76,7 @@ class TestCachedParsers:
 
 
 class TestNoTorchBeforeWork:
+    @pytest.mark.e2e
     @pytest.mark.parametrize(
         "argv,code",
         [

@@ -24,7 +24,7 @@ from torchrl_upms.fleet import (
     with_fleet_state,
 )
 from torchrl_upms.fleet.priorities import lexicographic
-from torchrl_upms.fleet.registry import PriorityContext
+from torchrl_upms.fleet.priority_registry import PriorityContext
 from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.mixing import BetaMixPolicy, RationalMixPolicy, rational_weights
 from torchrl_upms.modules.models import make_state_learner

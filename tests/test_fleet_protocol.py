@@ -13,7 +13,7 @@ from tensordict import TensorDict
 from torchrl_upms import keys
 from torchrl_upms.fleet import FleetPolicy, FleetTally, FleetTeacher, make_priority
 from torchrl_upms.fleet.fleet_dagger import CURPriority, RandomPriority
-from torchrl_upms.fleet.registry import PriorityContext
+from torchrl_upms.fleet.priority_registry import PriorityContext
 from torchrl_upms.mixing import RationalMixPolicy
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.modules.teachers import GatedTeacher

@@ -24,6 +24,7 @@ from torchrl_upms.data.record import load_record
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [
+    pytest.mark.e2e,
     pytest.mark.xvfb,
     pytest.mark.skipif(
         not (shutil.which("Xvfb") and shutil.which("xdotool")),

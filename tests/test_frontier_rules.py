@@ -4,6 +4,7 @@ import math
 
 import pytest
 import torch
+from end_to_end import rule_params
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Composite, Unbounded
@@ -583,7 +584,7 @@ class TestThroughTheTrainer:
         assert bool(episode_models(t.policy)) == (name in MODEL_METRIC)  # sticky rules: none
         t.close()
 
-    @pytest.mark.parametrize("name", sorted(MODEL_METRIC))
+    @pytest.mark.parametrize("name", rule_params(sorted(MODEL_METRIC)))
     def test_models_are_fitted_every_episode(self, tmp_path, name):
         t = lane_trainer(tmp_path, name, checkpoint=False)
         assert episode_models(t.policy)  # each rule owns a model
@@ -596,7 +597,7 @@ class TestThroughTheTrainer:
             assert rows[0]["classifier_unsafe_share_held_out"] >= 0
 
     @pytest.mark.parametrize(
-        "name", ["safe-dagger", "thrifty-dagger", "upms-cal", "upms-conformal"]
+        "name", rule_params(["safe-dagger", "thrifty-dagger", "upms-cal", "upms-conformal"])
     )
     def test_resume_equals_uninterrupted(self, tmp_path, name):
         full = lane_trainer(tmp_path / "full", name, episodes=4, checkpoint=False)

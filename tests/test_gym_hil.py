@@ -21,7 +21,7 @@ from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_upms import keys  # noqa: E402
-from torchrl_upms.envs import gym_hil_gym as hg  # noqa: E402
+from torchrl_upms.envs import gym_hil as hg  # noqa: E402
 from torchrl_upms.envs.gym_hil import (  # noqa: E402
     TAKEOVER,
     TELEOP_ACTION,

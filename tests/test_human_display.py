@@ -38,6 +38,7 @@ def example(out: Path, *flags: str, driver: str | None = None) -> subprocess.Com
     )
 
 
+@pytest.mark.e2e
 class TestNoDisplayIsAnError:
     @pytest.mark.parametrize(
         "driver, flags, fixes",
@@ -114,6 +115,7 @@ def takeover_recording(path: Path, held: set[int], polls: int) -> Path:
     return path
 
 
+@pytest.mark.e2e
 class TestRunsNobodyWatches:
     """Replayed and simulated teachers run headless; a replay aggregates only takeover rows."""
 

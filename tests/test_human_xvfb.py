@@ -17,6 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [
+    pytest.mark.e2e,
     pytest.mark.xvfb,
     pytest.mark.skipif(
         not (shutil.which("Xvfb") and shutil.which("xdotool")),

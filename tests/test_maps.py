@@ -213,6 +213,7 @@ class TestLoading:
         assert ((r > 0.9) & (g > 0.7) & (b < 0.2)).any()
         assert ((r > 0.9) & (g > 0.9) & (b > 0.9)).any()
 
+    @pytest.mark.e2e
     def test_texture_does_not_import_maps(self):
         # The texture draws tiles only (no import circle with maps): it imports tiles alone.
         source = Path(texture.__file__).read_text()

@@ -20,6 +20,7 @@ pytest.importorskip("metadrive", reason="MetaDrive (the metadrive extra) is not 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [
     pytest.mark.metadrive,
+    pytest.mark.e2e,
     pytest.mark.xvfb,
     pytest.mark.timeout(600),
     pytest.mark.skipif(

@@ -167,6 +167,7 @@ class TestResume:
         run(ckpt, 3, resume=True)
         assert_same_record(ckpt, full[0])
 
+    @pytest.mark.e2e
     def test_kill_9_mid_episode_then_resume(self, full, tmp_path):
         ckpt = tmp_path / "ck"
         code = KILLED.format(tests=str(Path(__file__).parent), ckpt=str(ckpt))

@@ -26,7 +26,7 @@ from torchrl_upms.cli.main import main
 from torchrl_upms.data import export, load_record
 from torchrl_upms.data.run_check import check_totals
 from torchrl_upms.trainers.checkpoint import read_checkpoint
-from torchrl_upms.trainers.run_binding import RunMismatchError
+from torchrl_upms.trainers.run_files import RunMismatchError
 
 LANE = ["--obs", "state", "--episodes", "2", "--horizon", "8", "--eval-envs", "1"]
 LANE += ["--epochs", "1", "--threads", "1", "--no-progress"]
@@ -188,6 +188,7 @@ class TestTrainKeepsRuns:
             assert message in err and str(run_of(out) / "config.json") in err
             assert_unchanged(before, out)
 
+    @pytest.mark.e2e
     def test_a_second_writer_is_refused_naming_the_lock(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
@@ -362,6 +363,7 @@ class TestExportKeepsRuns:
         main([*argv, "--out", str(tmp_path / "lr")])  # its own previous export: replaced
         assert (tmp_path / "lr" / ".torchrl_upms_export.json").is_file()
 
+    @pytest.mark.e2e
     def test_a_second_export_to_one_target_is_refused(self, base, tmp_path, capsys):
         pytest.importorskip("pyarrow")
         target = tmp_path / "lr"
@@ -568,6 +570,7 @@ main(["export", "--run", sys.argv[1], "--out", sys.argv[2], "--format", "lerobot
 """
 
 
+@pytest.mark.e2e
 @pytest.mark.slow  # a second process (the command's imports)
 class TestKilled:
     def test_a_killed_export_leaves_the_run_and_the_previous_export(self, base, tmp_path):

@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+from end_to_end import rule_params
 from torchrl.envs import TransformedEnv
 
 from torchrl_upms import keys, teacher_state_primer
@@ -131,7 +132,7 @@ class TestProtocol:
 
 
 class TestEndToEnd:
-    @pytest.mark.parametrize("name", algorithm_names())
+    @pytest.mark.parametrize("name", rule_params(algorithm_names()))
     def test_three_short_episodes(self, tmp_path, name):
         t = trainer(
             tmp_path,
@@ -304,3 +305,25 @@ class TestWarmStartAndRounds:
         run = trainer(tmp_path, "hg-dagger", episodes=2, horizon=8, refit=refit, adam=True)
         run.train()  # <= 16 rows, batch 32, 2 epochs: 2 Adam steps a fit
         assert {int(s["step"]) for s in run.optimizer.state.values()} == {steps}
+
+
+class TestThreads:
+    """``TrainerConfig.threads``: one torch thread while the run trains by default, torch's own
+    setting again when ``train()`` returns."""
+
+    @pytest.mark.parametrize("threads, during", [(1, 1), (2, 2), (None, 3)])
+    def test_threads_while_training(self, tmp_path, threads, during):
+        before = torch.get_num_threads()
+        torch.set_num_threads(3)
+        try:
+            run = trainer(tmp_path, "upms-ne", episodes=1, horizon=8, threads=threads)
+            seen = []
+            run.register_training_hook(lambda done, total: seen.append(torch.get_num_threads()))
+            run.train()
+            assert set(seen) == {during} and torch.get_num_threads() == 3
+        finally:
+            torch.set_num_threads(before)
+
+    def test_bad_threads_are_named(self):
+        with pytest.raises(ValueError, match="TrainerConfig.threads"):
+            TrainerConfig(threads=0)

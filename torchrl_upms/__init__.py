@@ -37,9 +37,13 @@ if TYPE_CHECKING:  # the names for type checkers and IDEs, as eager imports
         with_teacher_state,
     )
     from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
-    from torchrl_upms.trainers.algorithms import algorithm_names, make_algorithm
+    from torchrl_upms.trainers.algorithms import (
+        Algorithm,
+        algorithm_names,
+        make_algorithm,
+        register,
+    )
     from torchrl_upms.trainers.losses import ImitationLoss
-    from torchrl_upms.trainers.registry import Algorithm, register
     from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 # Each public name -> the module that defines it: imported on first use (PEP 562), so that
@@ -72,8 +76,8 @@ _LAZY = {
     "algorithm_names": "torchrl_upms.trainers.algorithms",
     "make_algorithm": "torchrl_upms.trainers.algorithms",
     "ImitationLoss": "torchrl_upms.trainers.losses",
-    "Algorithm": "torchrl_upms.trainers.registry",
-    "register": "torchrl_upms.trainers.registry",
+    "Algorithm": "torchrl_upms.trainers.algorithms",
+    "register": "torchrl_upms.trainers.algorithms",
     "InteractiveTrainer": "torchrl_upms.trainers.trainer",
 }
 

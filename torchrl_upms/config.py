@@ -101,6 +101,12 @@ class TrainerConfig:
         choices=LOGGERS,
     )
     progress: bool = _flag(True, "show a progress bar (tqdm)", flag=False)
+    threads: int | None = _flag(
+        1,
+        "torch threads while the run trains, one by default: on 2 cores a second thread makes "
+        "a run 1.03x faster alone and 1.8x slower beside one busy process (benchmarks/results/"
+        "speed.md, 'Threads'); None, in Python: torch's own setting",
+    )
 
     def __post_init__(self) -> None:
         for name, low in [("episodes", 1), ("horizon", 1), ("epochs", 0), ("batch_size", 1)]:
@@ -108,6 +114,7 @@ class TrainerConfig:
         _int_field(self, "eval_every", 1)
         _int_field(self, "teacher_episodes", 1)
         _int_field(self, "fit_every", 1)
+        _int_field(self, "threads", 1, optional=True)
         check_choice("TrainerConfig.refit", self.refit, REFITS)
         _int_field(self, "eval_horizon", 1, optional=True)
         _int_field(self, "seed", None)  # before any folder is made (torch.manual_seed reads it)

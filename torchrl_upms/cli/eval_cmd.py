@@ -40,7 +40,9 @@ def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument(
         "--seeds", type=ANY_INT, nargs="+", help="held-out starts (None: the run's)"
     )
-    parser.add_argument("--threads", type=POSITIVE_INT, help="torch threads (None: all)")
+    parser.add_argument(
+        "--threads", type=POSITIVE_INT, default=1, help="torch threads (one, as a run's default)"
+    )
     parser.add_argument("--json", action="store_true", help="print the scores as JSON")
     return parser
 

@@ -183,7 +183,7 @@ def demonstrations_from_flags(args: argparse.Namespace, learner: Any, env: Any, 
         return None
     from torchrl_upms.data.demonstrations import load_demonstrations
     from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
-    from torchrl_upms.trainers.demonstrations import check_demonstrations
+    from torchrl_upms.trainers.demonstration_checks import check_demonstrations
 
     try:
         rows = load_demonstrations(

@@ -26,8 +26,7 @@ from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.record.record_checksums import RecordDamagedError
 from torchrl_upms.record.reports import write_metrics_csv
 from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
-from torchrl_upms.trainers.run_binding import RunMismatchError
-from torchrl_upms.trainers.run_files import CONFIG_FILE, run_config
+from torchrl_upms.trainers.run_files import CONFIG_FILE, RunMismatchError, run_config
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 RUNS = "checkpoints"  # OUT/checkpoints/<run>/

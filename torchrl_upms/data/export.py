@@ -19,7 +19,7 @@ from typing import Any
 from torchrl_upms.data.record import load_record
 from torchrl_upms.data.run_check import check_run
 from torchrl_upms.data.target import exporting
-from torchrl_upms.trainers.run_binding import RUN_ID
+from torchrl_upms.trainers.run_files import RUN_ID
 
 FORMATS = ("lerobot", "minari")
 
@@ -53,7 +53,7 @@ def export(
 
     Raises:
         ValueError: an unknown format; a damaged record, or another run's (the file named,
-            :class:`~torchrl_upms.trainers.run_binding.RunMismatchError`); ``out`` is or
+            :class:`~torchrl_upms.trainers.run_files.RunMismatchError`); ``out`` is or
             holds the source, or lies inside it.
         FileNotFoundError: no record at ``run_dir`` (the missing file named).
         FileExistsError: ``out`` is not empty and ``overwrite`` is False, or is not a

@@ -3,7 +3,7 @@
 :func:`check_run` runs before a record is exported or inspected. The record's own checksums are
 checked when it is opened (:func:`~torchrl_upms.data.record.load_record`); here, for a record in
 a run's folder (``<run>/record``), the run id of ``config.json``, of the checkpoint and of the
-record's ``meta.json`` must be one (:mod:`~torchrl_upms.trainers.run_binding`), and the record's
+record's ``meta.json`` must be one (:mod:`~torchrl_upms.trainers.run_files`), and the record's
 rows of every episode the checkpoint counts must match the run's own totals, episode by episode:
 its frames, the steps the teacher executed (``teacher_steps``: an export's interventions) and
 the steps it was asked (``interventions``). A mismatch is refused, the file named.
@@ -43,8 +43,13 @@ from torchrl_upms import keys
 from torchrl_upms.data.record import Record
 from torchrl_upms.record.episodes import META
 from torchrl_upms.trainers.checkpoint import STATE_FILE, checkpoint_to_resume, read_checkpoint
-from torchrl_upms.trainers.run_binding import RUN_ID, RunMismatchError, check_same_run, json_run_id
-from torchrl_upms.trainers.run_files import CONFIG_FILE
+from torchrl_upms.trainers.run_files import (
+    CONFIG_FILE,
+    RUN_ID,
+    RunMismatchError,
+    check_same_run,
+    json_run_id,
+)
 
 COUNTS = ("frames", "teacher_steps", "interventions")  # a metrics row's, the record's
 

@@ -35,7 +35,7 @@ from torch import nn
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_bool
-from torchrl_upms.envs.gym_hil_gym import ACTION_DIM, CUBE, GRIPPER, OBS_DIM, STEP, TOOL
+from torchrl_upms.envs.gym_hil import ACTION_DIM, CUBE, GRIPPER, OBS_DIM, STEP, TOOL
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.modules.teachers import GatedTeacher
 

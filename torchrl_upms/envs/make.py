@@ -53,7 +53,7 @@ def make_env(
         except ImportError as err:
             raise ImportError(
                 "kind='duckietown' needs the Duckietown simulator: install the duckietown extra "
-                "in a venv of its own (it pins numpy < 2), see the README."
+                "in a venv of its own (it pins numpy < 2), see docs/guides/scaling.md."
             ) from err
         from torchrl_upms.envs.duckietown import make_duckietown_env
 

@@ -40,7 +40,7 @@ from torch import nn
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_bool, check_real
-from torchrl_upms.envs.metadrive_gym import OBS_DIM
+from torchrl_upms.envs.metadrive import OBS_DIM
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.modules.teachers import GatedTeacher
 

@@ -1,8 +1,8 @@
 """Fleet teaching: M teachers for the N robots of a batched env (interactive fleet learning).
 
 * :mod:`~torchrl_upms.fleet.allocation`: the allocation step (``t_T``, ``t_R``), tensor ops;
-* :mod:`~torchrl_upms.fleet.registry`, :mod:`~torchrl_upms.fleet.priorities`: the priorities
-  (random, C.U.R., Fleet-ThriftyDAgger, UPMS's ``p_T``, the conformal ``U_L``) by name;
+* :mod:`~torchrl_upms.fleet.priority_registry`, :mod:`~torchrl_upms.fleet.priorities`: the
+  priorities (random, C.U.R., Fleet-ThriftyDAgger, UPMS's ``p_T``, the conformal ``U_L``) by name;
 * :mod:`~torchrl_upms.fleet.teacher`: :class:`FleetTeacher`, the M teachers behind one lazy
   teacher; :mod:`~torchrl_upms.fleet.state`: its carried state, :func:`with_fleet_state`;
 * :mod:`~torchrl_upms.fleet.live`: :class:`LiveSlots`, the teachers a person holds (their
@@ -19,7 +19,7 @@ from torchrl_upms.fleet.live import LiveSlots
 from torchrl_upms.fleet.metrics import FleetTally, rohe, run_totals
 from torchrl_upms.fleet.policy import FleetPolicy
 from torchrl_upms.fleet.priorities import make_priority, priority_names
-from torchrl_upms.fleet.registry import (
+from torchrl_upms.fleet.priority_registry import (
     PRIORITIES,
     Priority,
     PriorityContext,

@@ -18,7 +18,7 @@ from tensordict import TensorDictBase
 
 from torchrl_upms import keys
 from torchrl_upms.checks import check_bool, check_int, check_probability, check_real
-from torchrl_upms.fleet.registry import Priority, PriorityContext, check_policy_has
+from torchrl_upms.fleet.priority_registry import Priority, PriorityContext, check_policy_has
 
 NONE = float("-inf")
 

@@ -1,5 +1,6 @@
-"""The built-in fleet priorities, one :func:`~torchrl_upms.fleet.registry.register_priority`
-call each, and :func:`make_priority`.
+"""The built-in fleet priorities, one
+:func:`~torchrl_upms.fleet.priority_registry.register_priority` call each, and
+:func:`make_priority`.
 
 * ``"random"``: a fresh uniform draw per robot and step, or the reference's budgeted random
   (:class:`~torchrl_upms.fleet.fleet_dagger.RandomPriority`);
@@ -30,7 +31,7 @@ from tensordict import TensorDictBase
 
 from torchrl_upms.checks import check_probability, check_real
 from torchrl_upms.fleet.fleet_dagger import NONE, CURPriority, RandomPriority, lexicographic
-from torchrl_upms.fleet.registry import (
+from torchrl_upms.fleet.priority_registry import (
     PRIORITIES,
     Priority,
     PriorityContext,

@@ -2,7 +2,7 @@
 
 The fleet is a lazy teacher (:class:`~torchrl_upms.modules.teachers.TeacherBase`) in front
 of the M teachers: its uncertainty step runs the teachers' own uncertainty steps on every
-robot, scores the robots (a :class:`~torchrl_upms.fleet.registry.Priority`), allocates the
+robot, scores the robots (a :class:`~torchrl_upms.fleet.priority_registry.Priority`), allocates the
 teachers (:func:`~torchrl_upms.fleet.allocation.fleet_step`: ``t_T``, ``t_R``) and reports
 ``U_T = inf`` wherever no teacher attends or the robot idles for its reset, so any mixing rule
 sees a teacher only where one is; its action step asks a teacher only on the rows it attends
@@ -43,8 +43,8 @@ from torchrl_upms.checks import check_bool, check_callable, check_instance, chec
 from torchrl_upms.fleet.allocation import FleetStep, blocked_after, check_fleet, fleet_step
 from torchrl_upms.fleet.live import LiveSlots, given_labels
 from torchrl_upms.fleet.priorities import priority_named
-from torchrl_upms.fleet.registry import Priority
-from torchrl_upms.fleet.scoring import score_robots
+from torchrl_upms.fleet.priority_registry import Priority
+from torchrl_upms.fleet.robot_scores import score_robots
 from torchrl_upms.fleet.state import (
     distinct,
     fleet_keys,
@@ -64,7 +64,8 @@ class FleetTeacher(TeacherBase):
         num_robots: N, the env's batch.
         num_teachers: M (with one module; checked against the sequence otherwise).
         priority: a registered name (:mod:`~torchrl_upms.fleet.priorities`) or a
-            :class:`~torchrl_upms.fleet.registry.Priority`; ``priority_params`` go to a name.
+            :class:`~torchrl_upms.fleet.priority_registry.Priority`; ``priority_params`` go to a
+            name.
         min_time: ``t_T``, the steps a teacher stays at least.
         reset_time: ``t_R``, the attended steps a hard reset takes.
         violation_key: the env's bool ``[*B, 1]`` constraint flag, read when a step begins (the

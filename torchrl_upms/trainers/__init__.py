@@ -8,9 +8,8 @@ Examples:
 """
 
 from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.trainers.algorithms import algorithm_names, make_algorithm
+from torchrl_upms.trainers.algorithms import Algorithm, algorithm_names, make_algorithm, register
 from torchrl_upms.trainers.losses import ImitationLoss
-from torchrl_upms.trainers.registry import Algorithm, register
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 
 __all__ = [

@@ -50,8 +50,13 @@ from torchrl_upms.trainers.checkpoint import (
     tensor_bytes,
     write_checkpoint,
 )
-from torchrl_upms.trainers.run_binding import RUN_ID, RunMismatchError, check_same_run, json_run_id
-from torchrl_upms.trainers.run_files import CONFIG_FILE
+from torchrl_upms.trainers.run_files import (
+    CONFIG_FILE,
+    RUN_ID,
+    RunMismatchError,
+    check_same_run,
+    json_run_id,
+)
 
 _PARTS = StateDictCheckpointAdapter(payload_format="torch")
 _ROWS = DumpLoadCheckpointAdapter()

@@ -9,6 +9,13 @@ returns; a recipe gives the trainer its learner, env and evaluation recipes for 
 (:mod:`~torchrl_upms.data.recipes`), which rebuild the learner
 (:func:`~torchrl_upms.data.learner_io.load_learner`) and its evaluation env.
 
+A run's id, shared by its ``config.json``, its checkpoint and its episode record's ``meta.json``.
+
+A run gets a fresh id when it starts, and a resumed run keeps its checkpoint's; each of the three
+files stores it (``"run_id"``). :func:`check_same_run` refuses files of different runs side by
+side (another run's record or checkpoint copied in), naming the file that differs. Files written
+before ids existed carry none and are not compared.
+
 Examples:
     >>> import tempfile
     >>> from torchrl_upms.config import TrainerConfig
@@ -22,6 +29,16 @@ Examples:
     >>> saved = read_run_config(run_dir)
     >>> saved["algorithm"]["name"], saved["trainer"]["episodes"], "torch" in saved["versions"]
     ('upms', 2, True)
+    >>> run_id = new_run_id()
+    >>> len(run_id)
+    32
+    >>> check_same_run({"config.json": run_id, "record/meta.json": run_id, "old": None}) == run_id
+    True
+    >>> try:
+    ...     check_same_run({"config.json": run_id, "record/meta.json": "0" * 32})
+    ... except RunMismatchError as err:
+    ...     print(err)  # doctest: +ELLIPSIS
+    record/meta.json belongs to the run 000...000, not to config.json's run ... (another run's...
 """
 
 from __future__ import annotations
@@ -32,6 +49,7 @@ import json
 import os
 import platform
 import subprocess
+import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +58,51 @@ import torch
 from torch import nn
 
 from torchrl_upms.checks import check_instance
+
+RUN_ID = "run_id"
+
+
+class RunMismatchError(ValueError):
+    """Files of different runs in one run folder (the file named)."""
+
+
+def new_run_id() -> str:
+    """A fresh run id (32 hex digits)."""
+    return uuid.uuid4().hex
+
+
+def json_run_id(path: str | Path) -> str | None:
+    """The ``"run_id"`` of the JSON file ``path`` (None: no such file, or none written)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        value: Any = json.loads(path.read_text())
+    except ValueError:
+        return None  # its own reader names the damage
+    return value.get(RUN_ID) if isinstance(value, dict) else None
+
+
+def check_same_run(ids: Mapping[str, str | None]) -> str | None:
+    """Checks that every file of ``ids`` (file name -> its run id, None where it has none)
+    names one run; returns it (None: no file has an id).
+
+    Raises:
+        RunMismatchError: two files name different runs (the second one named).
+    """
+    first: tuple[str, str] | None = None
+    for name, run_id in ids.items():
+        if run_id is None:
+            continue
+        if first is None:
+            first = (name, run_id)
+        elif run_id != first[1]:
+            raise RunMismatchError(
+                f"{name} belongs to the run {run_id}, not to {first[0]}'s run {first[1]} "
+                "(another run's file in this folder)."
+            )
+    return None if first is None else first[1]
+
 
 CONFIG_FILE = "config.json"
 LEARNER_FILE = "learner.pt"
@@ -84,7 +147,7 @@ def _settings(value: Any) -> Any:
 
 
 def algorithm_settings(algorithm: Any) -> dict[str, Any]:
-    """An :class:`~torchrl_upms.trainers.registry.Algorithm` as JSON data."""
+    """An :class:`~torchrl_upms.trainers.algorithms.Algorithm` as JSON data."""
     cls = algorithm.policy_cls
     return {
         "name": algorithm.name,
@@ -109,7 +172,7 @@ def run_config(
     """Everything a run's ``config.json`` holds.
 
     Args:
-        algorithm: the run's :class:`~torchrl_upms.trainers.registry.Algorithm`.
+        algorithm: the run's :class:`~torchrl_upms.trainers.algorithms.Algorithm`.
         config, backend: its ``TrainerConfig`` and ``BackendConfig`` (every field).
         learner: the learner's recipe (needed by ``load_learner``).
         env: the training env's recipe.

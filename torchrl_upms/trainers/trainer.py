@@ -14,7 +14,7 @@ runs otherwise (HACO's HG-DAgger): ``config.teacher_episodes`` teacher-only epis
 warm start), a fit only after every ``config.fit_every``-th episode after it (rounds), and
 ``config.refit == "scratch"`` (new weights and a cleared optimizer state before each fit).
 
-Demonstrations (``demonstrations=``, :mod:`~torchrl_upms.trainers.demonstrations`) join the
+Demonstrations (``demonstrations=``, :mod:`~torchrl_upms.trainers.demonstration_checks`) join the
 aggregated set before episode 0's rows; with ``config.skip_first_episode`` they stand in for
 episode 0, which is then not collected (its row counts no steps; the learner is fitted on
 them). A run that resumes after episode 0 finds them in its checkpoint.
@@ -26,41 +26,150 @@ the rows get the fleet's metrics (ROHE, idle robot-steps, hard resets, utilisati
 An :class:`~torchrl_upms.contracts.IntermittentTeacher` (a person) labels only the rows where
 it gave its command: elsewhere ``("teacher", "queried")`` is cleared before the batch is
 tallied and aggregated (:func:`~torchrl_upms.trainers.aggregation.keep_given_labels`).
+
+The trainer builds the run's parts from its arguments: the env (made from a factory and seeded
+where it runs here), the algorithm and its mixing policy, the explorer, the rule's own models,
+the aggregated dataset, the optimizer and loss, the logger, the evaluation schedule and the
+checkpoint, every argument checked first, each named when of the wrong kind, before any folder
+is made. :func:`train_epochs` is the training phase of an episode (epochs of minibatches over
+every row).
+
+Examples:
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> from torchrl_upms.trainers.aggregation import AggregatedDataset
+    >>> from torchrl_upms.trainers.losses import ImitationLoss
+    >>> from torchrl_upms.modules.models import make_state_learner
+    >>> learner = make_state_learner(3)
+    >>> data = AggregatedDataset(["observation"], max_size=8)
+    >>> _ = data.buffer.extend(TensorDict(
+    ...     {"observation": torch.randn(8, 3), "label": torch.zeros(8, 2)}, [8]))
+    >>> loss = train_epochs(data, ImitationLoss(learner), torch.optim.Adagrad(
+    ...     learner.parameters(), lr=1e-3), epochs=2, batch_size=4)
+    >>> loss > 0
+    True
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.envs import EnvBase
+from torchrl.objectives import LossModule
+from torchrl.record.loggers import Logger
 
 from torchrl_upms._utils.locks import hold_lock
-from torchrl_upms.collectors.interactive import InteractiveCollector
-from torchrl_upms.config import episode_range
-from torchrl_upms.contracts import draw_start_poses
+from torchrl_upms.checks import check_callable, check_instance
+from torchrl_upms.collectors.evaluation import Evaluation
+from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
+from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
+from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
+from torchrl_upms.fleet import FleetPolicy, FleetTeacher
 from torchrl_upms.fleet.metrics import FleetTally, run_totals
-from torchrl_upms.mixing.episode_models import module_device
-from torchrl_upms.modules.reinitialise import reinitialise
-from torchrl_upms.record.loggers import log_row
-from torchrl_upms.trainers.aggregation import keep_given_labels
-from torchrl_upms.trainers.run_binding import RUN_ID
+from torchrl_upms.mixing.episode_models import episode_models, module_device
+from torchrl_upms.modules.discrete_actions import DiscreteActions
+from torchrl_upms.modules.explorers import make_explorer
+from torchrl_upms.modules.reinitialise import check_reinitialisable, reinitialise
+from torchrl_upms.record.episodes import EpisodeRecord
+from torchrl_upms.record.loggers import log_row, make_logger
+from torchrl_upms.trainers.aggregation import AggregatedDataset, keep_given_labels
+from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
+from torchrl_upms.trainers.demonstration_checks import check_demonstrations
+from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
-from torchrl_upms.trainers.run_files import save_learner, write_run_config
-from torchrl_upms.trainers.run_parts import RunParts
+from torchrl_upms.trainers.run_files import (
+    RUN_ID,
+    new_run_id,
+    run_config,
+    save_learner,
+    write_run_config,
+)
 from torchrl_upms.trainers.tally import EpisodeTally
-from torchrl_upms.trainers.training_phase import train_epochs
 
 
-class InteractiveTrainer(RunParts):
+def train_epochs(
+    dataset,
+    loss: LossModule,
+    optimizer: torch.optim.Optimizer,
+    *,
+    epochs: int,
+    batch_size: int,
+    hooks: Sequence[Callable[[int, int], None]] = (),
+) -> float | None:
+    """Minimises ``loss`` (its ``"loss_imitation"``) over every row of ``dataset`` for
+    ``epochs`` shuffled epochs in minibatches of ``batch_size``; the mean loss per row (None
+    when nothing was trained).
+
+    Args:
+        dataset: an :class:`~torchrl_upms.trainers.aggregation.AggregatedDataset` (its ``epochs``).
+        loss: the loss module; its learner is put in training mode.
+        optimizer: steps once per minibatch.
+        epochs, batch_size: the phase's length and minibatch size.
+        hooks: called ``hook(done, total)`` after every minibatch (``total`` in the phase).
+    """
+    loss.learner.train()
+    total, count = 0.0, 0
+    phase = epochs * -(-len(dataset) // batch_size)  # minibatches in this phase
+    for done, batch in enumerate(dataset.epochs(epochs, batch_size), 1):
+        value = loss(batch)["loss_imitation"]
+        optimizer.zero_grad()
+        value.backward()
+        optimizer.step()
+        total, count = total + float(value.detach()) * len(batch), count + len(batch)
+        for hook in hooks:
+            hook(done, phase)
+    return total / count if count else None
+
+
+def check_trainer_arguments(
+    env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer, eval_env,
+    eval_metrics, demonstrations,
+) -> None:  # fmt: skip
+    """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
+    folder is made)."""
+    if not isinstance(env, EnvBase):
+        check_callable("env (an EnvBase or a factory)", env)
+    check_instance("teacher", teacher, nn.Module)
+    check_instance("learner", learner, nn.Module)
+    check_instance("algorithm", algorithm, (str, Algorithm))
+    check_instance("config", config, TrainerConfig, optional=True)
+    check_instance("backend", backend, BackendConfig, optional=True)
+    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
+    check_instance("logger", logger, Logger, optional=True)
+    check_instance("explorer", explorer, (str, nn.Module))
+    check_instance("eval_env", eval_env, EnvBase, optional=True)
+    check_callable("eval_metrics", eval_metrics, optional=True)
+    check_instance("demonstrations", demonstrations, TensorDictBase, optional=True)
+
+
+def make_record(env: EnvBase, algorithm: Algorithm, config: TrainerConfig, rows: int):
+    """The run's :class:`~torchrl_upms.record.episodes.EpisodeRecord` in
+    ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate,
+    and a discrete action spec: ``DiscreteActions.to_json()``)."""
+    base = getattr(env, "base_env", env)
+    info = {"algorithm": algorithm.name, "seed": config.seed, "horizon": config.horizon}
+    rate = getattr(base, "frame_rate", None)
+    info["fps"] = float(rate) if isinstance(rate, (int, float)) else None
+    discrete = DiscreteActions.from_spec(env.full_action_spec_unbatched[env.action_key])
+    info["action_spec"] = None if discrete is None else discrete.to_json()  # for the exports
+    path = f"{config.checkpoint_dir}/record"
+    return EpisodeRecord(path, rows, label_rule=algorithm.labels, info=info)
+
+
+class InteractiveTrainer:
     """Batched online interactive imitation learning with any registered algorithm.
 
     Args:
         env: the training env, or a callable making it (then seeded with ``config.seed``:
             here for the direct backend, in every worker for the others).
         teacher, learner: the teacher and learner modules (the mixing policy's contracts).
-        algorithm: a registered name or an :class:`~torchrl_upms.trainers.registry.Algorithm`.
+        algorithm: a registered name or an :class:`~torchrl_upms.trainers.algorithms.Algorithm`.
         config: the protocol's settings (:class:`~torchrl_upms.config.TrainerConfig`);
             ``**overrides`` replace single fields (``episodes=3``).
         backend: where the envs run (:class:`~torchrl_upms.config.BackendConfig`); with
@@ -75,13 +184,13 @@ class InteractiveTrainer(RunParts):
             100000``).
         eval_metrics: the env's evaluation extras (:class:`~torchrl_upms.contracts.EvalMetricsFn`).
         demonstrations: labelled rows that seed the aggregated set before episode 0 (a
-            TensorDict ``[N]``, see :mod:`~torchrl_upms.trainers.demonstrations`; read one
+            TensorDict ``[N]``, see :mod:`~torchrl_upms.trainers.demonstration_checks`; read one
             with :func:`~torchrl_upms.data.demonstrations.load_demonstrations`), checked
             against the env's specs here.
 
     The parts (env, policy, models, dataset, optimizer, logger, evaluation, checkpoint) are
-    built by :class:`~torchrl_upms.trainers.run_parts.RunParts`, every argument checked first;
-    this class runs the protocol over them. With workers, each worker's env draws its own
+    built here, every argument checked first (each named when of the wrong kind, before any
+    folder is made); the protocol runs over them. With workers, each worker's env draws its own
     start poses, and a resumed run restores every aggregated row but not the workers' env RNGs
     (no data lost, not bit-identical).
 
@@ -97,6 +206,116 @@ class InteractiveTrainer(RunParts):
         >>> [r["interventions"] for r in rows][0]  # episode 0: the teacher, 2 envs x 32 steps
         64
     """
+
+    def __init__(
+        self,
+        env: EnvBase | Callable[[], EnvBase],
+        teacher: TensorDictModuleBase,
+        learner: TensorDictModuleBase,
+        algorithm: str | Algorithm,
+        config: TrainerConfig | None = None,
+        *,
+        backend: BackendConfig | None = None,
+        optimizer: torch.optim.Optimizer | None = None,
+        logger: Logger | None = None,
+        explorer: str | TensorDictModuleBase = "uniform",
+        eval_env: EnvBase | None = None,
+        eval_metrics: EvalMetricsFn | None = None,
+        demonstrations: TensorDictBase | None = None,
+        **overrides: Any,
+    ) -> None:
+        check_trainer_arguments(
+            env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer,
+            eval_env, eval_metrics, demonstrations,
+        )  # fmt: skip
+        self.config = config = with_overrides(config, overrides)
+        if config.skip_first_episode and demonstrations is None:
+            raise ValueError(
+                "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
+            )
+        if config.refit == "scratch":  # every weight must be drawable anew
+            check_reinitialisable(learner)
+        self.backend = backend = backend or BackendConfig()
+        check_env_for_backend(env, backend)
+        self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
+        self._env_factory = env if backend.remote else None
+        self.env = env if isinstance(env, EnvBase) else env()
+        self._owns_env = not isinstance(env, EnvBase)  # made here: closed by close()
+        if not isinstance(env, EnvBase) and not backend.remote:  # as the workers' envs are
+            self.env.set_seed(config.seed)
+        self.teacher, self.learner = teacher, learner
+        self.evaluation = None
+        if eval_env is not None:
+            self.evaluation = Evaluation.from_config(eval_env, config, eval_metrics)
+        self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
+        self.loss = ImitationLoss(learner)
+        spec = self.env.full_action_spec_unbatched[self.env.action_key]  # one row's action
+        self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
+        # A longer warm start (config.teacher_episodes) is the rule's teacher-only schedule.
+        warm = (
+            {}
+            if config.teacher_episodes == 1
+            else {"teacher_first_episode": config.teacher_episodes}
+        )
+        self.policy = self.algorithm.make_policy(
+            teacher,
+            learner,
+            self.explorer,
+            observation_spec=self.env.observation_spec_unbatched,
+            action_spec=spec,
+            **warm,
+        )
+        # The logger (its folder) once the rule and its parameters are built: a refused
+        # parameter leaves nothing behind.
+        name = f"{self.algorithm.name}-seed{config.seed}"
+        self.logger = logger or make_logger(config.logger, config.log_dir, name)
+        # A fleet of teachers (M for the env's N robots): its rules hold after the rule's.
+        self.fleet = teacher if isinstance(teacher, FleetTeacher) else None
+        if self.fleet is not None:
+            self.policy = FleetPolicy(self.policy)
+        # The rule's own models (a classifier, a critic, a calibration): fitted after the
+        # learner every episode, checkpointed with it.
+        self.models = episode_models(self.policy)
+        self.num_envs = max(1, self.env.batch_size.numel()) * backend.workers
+        # Demonstrations: checked against the env's specs now, added before episode 0.
+        self.demonstrations = None
+        if demonstrations is not None:
+            self.demonstrations = check_demonstrations(
+                demonstrations,
+                learner.in_keys,
+                self.env.observation_spec_unbatched,
+                self.env.full_action_spec_unbatched[self.env.action_key],
+            )
+        rows = config.episodes * config.horizon * self.num_envs
+        seeded = 0 if self.demonstrations is None else len(self.demonstrations)
+        self.dataset = AggregatedDataset.from_config(
+            learner.in_keys, rows + seeded, self.algorithm, config, device=module_device(learner)
+        )
+        self.metrics: list[dict[str, Any]] = []
+        self.checkpoint = self.record = None
+        if config.checkpoint_dir is not None and config.record:  # every step, beside it
+            self.record = make_record(self.env, self.algorithm, config, rows)
+        # How the run was made: config.json, written by train() once the resume is checked.
+        self.run_settings: dict[str, Any] = {}
+        self.run_id = new_run_id()  # a resumed run takes its checkpoint's
+        if config.checkpoint_dir is not None:
+            self.run_settings = run_config(algorithm=self.algorithm, config=config, backend=backend)
+            self.checkpoint = RunCheckpoint(
+                config.checkpoint_dir,
+                self.algorithm.name,
+                learner=learner,
+                optimizer=self.optimizer,
+                dataset=self.dataset,
+                teacher=teacher,
+                models=self.models,
+                envs=[None if backend.remote else self.env, eval_env],  # workers keep theirs
+                record=self.record,
+            )
+        # Observers of the protocol (the trainer's register_*_hook) and its state.
+        self.episode_hooks: list[Callable[[dict], None]] = []
+        self.training_hooks: list[Callable[[int, int], None]] = []
+        self.stop_requested = False
+        self._collector: InteractiveCollector | None = None
 
     def register_episode_hook(self, hook: Callable[[dict], None]) -> None:
         """Calls ``hook(row)`` with every episode's metrics (e.g. to print a table)."""
@@ -125,12 +344,20 @@ class InteractiveTrainer(RunParts):
         With a ``checkpoint_dir``, the run folder's lock is held throughout (a second writer
         is refused: :class:`~torchrl_upms._utils.locks.FolderLockedError`), a resumed
         checkpoint is checked against the folder's run first
-        (:class:`~torchrl_upms.trainers.run_binding.RunMismatchError`: nothing is written
-        then), and ``config.json`` is written after that, before episode 0."""
-        if self.config.checkpoint_dir is None:
-            return self._train(resume)
-        with hold_lock(self.config.checkpoint_dir, f"The run folder {self.config.checkpoint_dir}"):
-            return self._train(resume)
+        (:class:`~torchrl_upms.trainers.run_files.RunMismatchError`: nothing is written
+        then), and ``config.json`` is written after that, before episode 0. Torch runs
+        ``config.threads`` threads meanwhile (one by default), and its own setting again after."""
+        threads = torch.get_num_threads()
+        if self.config.threads is not None:  # torch's setting back when train() returns
+            torch.set_num_threads(self.config.threads)
+        try:
+            if self.config.checkpoint_dir is None:
+                return self._train(resume)
+            folder = self.config.checkpoint_dir
+            with hold_lock(folder, f"The run folder {folder}"):
+                return self._train(resume)
+        finally:
+            torch.set_num_threads(threads)
 
     def _train(self, resume: bool) -> list[dict[str, Any]]:
         self.stop_requested = False

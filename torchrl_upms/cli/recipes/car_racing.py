@@ -72,7 +72,6 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
         "--eval-episodes", type=POSITIVE_INT, default=3, help="fixed evaluation tracks"
     )
     parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
-    parser.add_argument("--threads", type=POSITIVE_INT, help="torch threads (None: all)")
     parser.add_argument("--out", default="runs/car_racing", help="the output folder")
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     add_flags(parser, BackendConfig)
@@ -88,7 +87,7 @@ def main(
     parser = make_parser(prog, defaults)
     args = parser.parse_args(argv)
     check_demonstration_flags(parser, args)
-    require_positive(parser, args, "eval_episodes", "threads")
+    require_positive(parser, args, "eval_episodes")
     check_teacher_flags(parser, args)
     # An unknown or empty name: exit 2, the known names listed.
     algorithms = algorithms_flag(parser, args.algorithm)
@@ -105,7 +104,7 @@ def run(args: argparse.Namespace, algorithms: list[str], prog: str | None) -> No
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    # Ray: a local cluster on loopback with one CPU per actor (multi-node: see the README).
+    # Ray: a local cluster on loopback, one CPU per actor (multi-node: docs/guides/scaling.md).
     ray_options = start_local_ray(args.num_collectors) if args.backend == "ray" else None
 
     # ------------------------------------------------------------------------ envs

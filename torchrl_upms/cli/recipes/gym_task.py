@@ -98,7 +98,6 @@ def make_parser(task: GymTask, prog: str | None, defaults: dict | None) -> argpa
     parser.add_argument("--num-envs", type=POSITIVE_INT, default=1, help="envs per collector")
     parser.add_argument("--eval-envs", type=POSITIVE_INT, default=10, help="held-out seeds")
     parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
-    parser.add_argument("--threads", type=POSITIVE_INT, help="torch threads (None: all)")
     parser.add_argument("--out", default=f"runs/{task.name}", help="the output folder")
     for flag, dest, options in task.env_flags:
         parser.add_argument(flag, dest=dest, **options)
@@ -120,7 +119,7 @@ def main(
     parser = make_parser(task, prog, defaults)
     args = parser.parse_args(argv)
     check_demonstration_flags(parser, args)
-    require_positive(parser, args, "num_envs", "eval_envs", "threads")
+    require_positive(parser, args, "num_envs", "eval_envs")
     if args.teacher != "script":  # no input mapping for these tasks' actions yet
         parser.error(
             f"--teacher {args.teacher}: the {task.name} recipe has a scripted teacher only"

@@ -94,7 +94,6 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
     parser.add_argument(
         "--eval-envs", type=POSITIVE_INT, default=4, help="robots in each evaluation"
     )
-    parser.add_argument("--threads", type=POSITIVE_INT, help="torch threads (None: all)")
     parser.add_argument(
         "--mc",
         default="head",
@@ -133,7 +132,7 @@ def parse_args(
     parser = make_parser(prog, defaults)
     args = parser.parse_args(argv)
     check_fleet_flags(parser, args)  # sets num_envs (1, or the fleet's N)
-    require_positive(parser, args, "seeds", "num_envs", "eval_envs", "threads")
+    require_positive(parser, args, "seeds", "num_envs", "eval_envs")
     check_teacher_flags(parser, args)
     check_demonstration_flags(parser, args)
     if args.compile_signals and args.env != "lane":

@@ -159,9 +159,6 @@ def make_parser(prog: str | None = None, defaults: dict | None = None) -> argpar
         "--members", type=MEMBERS_FLAG, default=5, help="the ensemble's size (--learner ensemble)"
     )
     parser.add_argument("--lr", type=POSITIVE_FLOAT, default=1e-3, help="Adam's learning rate")
-    parser.add_argument(
-        "--threads", type=POSITIVE_INT, default=1, help="torch threads of this process"
-    )
     parser.add_argument("--out", default="runs/metadrive", help="the output folder")
     add_flags(parser, TrainerConfig, skip=("checkpoint_dir", "log_dir"))  # the shared flags
     # reset_seeds="run": the simulator seeded once per run, as the stored table (benchmarks/

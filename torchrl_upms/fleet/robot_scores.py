@@ -1,10 +1,10 @@
 """The fleet's scoring step: every robot's priority from its signals, before the allocation.
 
-:func:`score_robots` builds the priority's :class:`~torchrl_upms.fleet.registry.PriorityContext`
-from the step's tensordict (the teachers' own ``U_T``, the learner's ``U_L``, the robots
-waiting for a reset), runs the fleet's priority, checks its output, and, in the protocol's
-teacher-only episode, ranks the robots the priority leaves at ``-inf`` last in random order
-(every robot wants a teacher then).
+:func:`score_robots` builds the priority's
+:class:`~torchrl_upms.fleet.priority_registry.PriorityContext` from the step's tensordict (the
+teachers' own ``U_T``, the learner's ``U_L``, the robots waiting for a reset), runs the fleet's
+priority, checks its output, and, in the protocol's teacher-only episode, ranks the robots the
+priority leaves at ``-inf`` last in random order (every robot wants a teacher then).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_upms import keys
-from torchrl_upms.fleet.registry import PriorityContext
+from torchrl_upms.fleet.priority_registry import PriorityContext
 from torchrl_upms.fleet.state import check_priority_output
 
 
