@@ -56,10 +56,15 @@ def build(priority: str, m: int):
     torch.manual_seed(0)
     env = make_env("lane", "udem1", num_envs=args.robots, obs="state", seed=0)
     fleet = FleetTeacher(
-        PurePursuitTeacher(env.base_env.map), num_robots=args.robots, num_teachers=m,
-        priority=priority, priority_params=PARAMS.get(priority), min_time=args.min_time,
-        reset_time=args.reset_time, action_spec=env.action_spec_unbatched,
-    )  # fmt: skip
+        PurePursuitTeacher(env.base_env.map),
+        num_robots=args.robots,
+        num_teachers=m,
+        priority=priority,
+        priority_params=PARAMS.get(priority),
+        min_time=args.min_time,
+        reset_time=args.reset_time,
+        action_spec=env.action_spec_unbatched,
+    )
     env = with_fleet_state(env, fleet)
     learner = make_state_learner(STATE_DIM, num_samples=args.samples)
     policy = FleetPolicy(RationalMixPolicy(fleet, learner))
@@ -74,14 +79,23 @@ def allocation_only(fleet: FleetTeacher, td) -> None:
         td.get(keys.FLEET_RESET_LEFT).reshape(-1), td.get(keys.OUT_OF_BOUNDS).reshape(-1), 5
     )
     context = PriorityContext(
-        td.get(keys.TEACHER_UNCERTAINTY).reshape(n), td.get(keys.LEARNER_UNCERTAINTY).reshape(n),
-        reset_left > 0, fleet.num_teachers, fleet.policy, fleet.generator, fleet.max_variance,
-    )  # fmt: skip
+        td.get(keys.TEACHER_UNCERTAINTY).reshape(n),
+        td.get(keys.LEARNER_UNCERTAINTY).reshape(n),
+        reset_left > 0,
+        fleet.num_teachers,
+        fleet.policy,
+        fleet.generator,
+        fleet.max_variance,
+    )
     priority = fleet.priority(td, context)
     fleet_step(
-        priority, td.get(keys.FLEET_TEACHER).reshape(-1), td.get(keys.FLEET_ATTENDED).reshape(-1),
-        reset_left, num_teachers=fleet.num_teachers, min_time=fleet.min_time,
-    )  # fmt: skip
+        priority,
+        td.get(keys.FLEET_TEACHER).reshape(-1),
+        td.get(keys.FLEET_ATTENDED).reshape(-1),
+        reset_left,
+        num_teachers=fleet.num_teachers,
+        min_time=fleet.min_time,
+    )
 
 
 @torch.no_grad()
@@ -102,14 +116,22 @@ def measure(priority: str, m: int) -> dict:
             allocation_only(fleet, out)
         alloc_s.append((time.perf_counter() - start) / args.steps)
     step, alloc = statistics.median(step_s), statistics.median(alloc_s)
-    return {"priority": priority, "M": m, "steps/s": args.robots / step,
-            "step ms": 1e3 * step, "allocation ms": 1e3 * alloc, "share": alloc / step}  # fmt: skip
+    return {
+        "priority": priority,
+        "M": m,
+        "steps/s": args.robots / step,
+        "step ms": 1e3 * step,
+        "allocation ms": 1e3 * alloc,
+        "share": alloc / step,
+    }
 
 
-print(f"# Fleet: N = {args.robots}, t_T = {args.min_time}, t_R = {args.reset_time}, "
-      f"MC-dropout learner with {args.samples} passes; "
-      f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
-      f"{rounds} rounds x {args.steps} steps (medians)\n")  # fmt: skip
+print(
+    f"# Fleet: N = {args.robots}, t_T = {args.min_time}, t_R = {args.reset_time}, "
+    f"MC-dropout learner with {args.samples} passes; "
+    f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
+    f"{rounds} rounds x {args.steps} steps (medians)\n"
+)
 print("| priority | M | env steps/s | fleet step, ms | allocation, ms | allocation share |")
 print("|---|---|---|---|---|---|")
 results = []
@@ -117,8 +139,11 @@ for name in args.priorities.split(","):
     for m in (int(x) for x in args.teachers.split(",")):
         r = measure(name, m)
         results.append(r)
-        print(f"| {name} | {m} | {r['steps/s']:,.0f} | {r['step ms']:.2f} | "
-              f"{r['allocation ms']:.3f} | {100 * r['share']:.1f} % |", flush=True)  # fmt: skip
+        print(
+            f"| {name} | {m} | {r['steps/s']:,.0f} | {r['step ms']:.2f} | "
+            f"{r['allocation ms']:.3f} | {100 * r['share']:.1f} % |",
+            flush=True,
+        )
 print("\n| goal | measured | met |\n|---|---|---|")
 worst_rate = min(r["steps/s"] for r in results)
 worst_share = max(r["share"] for r in results)

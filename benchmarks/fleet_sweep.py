@@ -148,17 +148,32 @@ def run_one(  # noqa: PLR0913
     if "action_budget" in params and "num_steps" not in params:  # over the mixed steps
         params["num_steps"] = (protocol["episodes"] - 1) * protocol["horizon"]
     fleet = FleetTeacher(
-        script, num_robots=robots, num_teachers=m, priority=name, priority_params=params,
-        min_time=args["min_time"], reset_time=args["reset_time"], violation_key=violation,
-        action_spec=env.action_spec_unbatched, seed=seed, teleoperate=args["teleoperate"],
-    )  # fmt: skip
+        script,
+        num_robots=robots,
+        num_teachers=m,
+        priority=name,
+        priority_params=params,
+        min_time=args["min_time"],
+        reset_time=args["reset_time"],
+        violation_key=violation,
+        action_spec=env.action_spec_unbatched,
+        seed=seed,
+        teleoperate=args["teleoperate"],
+    )
     started = time.time()
     trainer = InteractiveTrainer(
-        with_fleet_state(env, fleet), fleet, learner, make_algorithm(args["algorithm"]),
-        episodes=protocol["episodes"], horizon=protocol["horizon"], epochs=protocol["epochs"],
-        seed=seed, checkpoint_dir=run_dir / "checkpoint", log_dir=run_dir / "logs",
+        with_fleet_state(env, fleet),
+        fleet,
+        learner,
+        make_algorithm(args["algorithm"]),
+        episodes=protocol["episodes"],
+        horizon=protocol["horizon"],
+        epochs=protocol["epochs"],
+        seed=seed,
+        checkpoint_dir=run_dir / "checkpoint",
+        log_dir=run_dir / "logs",
         progress=False,
-    )  # fmt: skip
+    )
     try:
         rows = trainer.train(resume=True)
     finally:
@@ -192,21 +207,29 @@ def summarise(rows: list[dict], env: str, priority: str, m: int, seed: int, n: i
     else:
         mixed_reward = total("reward", mixed)
     return {
-        "env": env, "priority": priority, "M": m, "N": n, "seed": seed,
+        "env": env,
+        "priority": priority,
+        "M": m,
+        "N": n,
+        "seed": seed,
         "rohe": rohe(reward, int(actions), m, n),
         "rohe_mixed": rohe(mixed_reward, int(total("fleet_human_actions", mixed)), m, n),
         "rohe_acted": None if acted_mixed is None else rohe(mixed_reward, int(acted_mixed), m, n),
         "demo_human_actions": rows[0].get("fleet_human_actions"),
         "acted_mixed": acted_mixed,
-        "reward": total("reward"), "frames": frames, "human_actions": actions,
+        "reward": total("reward"),
+        "frames": frames,
+        "human_actions": actions,
         "human_actions_mixed": total("fleet_human_actions", mixed),
-        "interventions": total("interventions"), "learner_steps": total("learner_steps"),
+        "interventions": total("interventions"),
+        "learner_steps": total("learner_steps"),
         "violations": total("safety_violations"),
         "violations_mixed": total("safety_violations", mixed),
-        "hard_resets": total("fleet_hard_resets"), "idle": total("fleet_idle_robot_steps"),
+        "hard_resets": total("fleet_hard_resets"),
+        "idle": total("fleet_idle_robot_steps"),
         "utilisation_mixed": statistics.mean(float(r["fleet_utilisation"]) for r in mixed),
         "rows": total("rows_added"),
-    }  # fmt: skip
+    }
 
 
 # ------------------------------------------------------------------- reports
@@ -275,8 +298,9 @@ def report(out: Path) -> None:
             ratios = ", ".join(
                 f"{p} {r['rohe_acted'] / ref['rohe_acted']:.2f}x "
                 f"({r['rohe_acted_median'] / ref['rohe_acted_median']:.2f}x)"
-                for p, r in sorted(at_m.items()) if p != base and r["rohe_acted"] is not None
-            )  # fmt: skip
+                for p, r in sorted(at_m.items())
+                if p != base and r["rohe_acted"] is not None
+            )
             lines.append(f"\nM = {m}: ROHE (mixed, acted) over {base}'s, means (medians): {ratios}")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -303,12 +327,22 @@ def plot(rows: list[dict], means: list[dict], out: Path) -> None:
         )
         part = [r for r in means if r["priority"] == priority]
         ms = [r["M"] for r in part]
-        axes[0].errorbar(ms, [r["rohe"] for r in part], yerr=[r["rohe_std"] for r in part],
-                         marker="o", capsize=3, label=priority)  # fmt: skip
+        axes[0].errorbar(
+            ms,
+            [r["rohe"] for r in part],
+            yerr=[r["rohe_std"] for r in part],
+            marker="o",
+            capsize=3,
+            label=priority,
+        )
         runs = [r for r in rows if r["priority"] == priority]
         runs = [r for r in runs if r["violations_mixed"] is not None]
-        axes[1].scatter([r["human_actions_mixed"] for r in runs],
-                        [r["violations_mixed"] for r in runs], label=priority, s=18)  # fmt: skip
+        axes[1].scatter(
+            [r["human_actions_mixed"] for r in runs],
+            [r["violations_mixed"] for r in runs],
+            label=priority,
+            s=18,
+        )
     axes[0].set_xlabel("M (teachers)")
     axes[0].set_ylabel("ROHE (the run)")
     axes[0].set_xscale("log")
@@ -333,9 +367,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="lane", choices=sorted(ENVS))
     parser.add_argument(
-        "--priorities", default=" ".join(priority_names()),
+        "--priorities",
+        default=" ".join(priority_names()),
         help="space-separated NAME or NAME:key=value,... (e.g. 'random cur:uncertainty_thresh=0')",
-    )  # fmt: skip
+    )
     parser.add_argument("--teachers", default="1,5,10,25", help="M, comma-separated")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--algorithm", default="upms-risk")

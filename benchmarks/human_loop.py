@@ -87,10 +87,17 @@ def teaching_loop(view: bool, pace: bool) -> tuple[float, TeachingSession]:
     session = TeachingSession(inputs(), CommandMapping.lane(), view=view, pace=pace, horizon=steps)
     env = session.attach_env(make_env(args.env, "udem1", num_envs=1, obs="camera", seed=0))
     trainer = InteractiveTrainer(
-        env, session.teacher, make_camera_learner(), args.algorithm, episodes=2,
-        horizon=steps, epochs=0, log_dir=tempfile.mkdtemp(), progress=False,
+        env,
+        session.teacher,
+        make_camera_learner(),
+        args.algorithm,
+        episodes=2,
+        horizon=steps,
+        epochs=0,
+        log_dir=tempfile.mkdtemp(),
+        progress=False,
         backend=BackendConfig(max_frames_per_batch=1),
-    )  # fmt: skip
+    )
     session.attach_trainer(trainer)
     times = []
     trainer.register_episode_hook(lambda row: times.append(time.perf_counter()))
@@ -119,8 +126,10 @@ for name, value in [
 ]:
     print(f"| {name} | {1000 * value:.1f} | {100 * value / budget:.0f}% |")
 print(f"| of which the view's drawing (median) | {1000 * draw:.1f} | {100 * draw / budget:.0f}% |")
-print(f"| library overhead over the bare loop | {1000 * (viewed - floor):.1f} | "
-      f"{100 * (viewed - floor) / budget:.0f}% |")  # fmt: skip
+print(
+    f"| library overhead over the bare loop | {1000 * (viewed - floor):.1f} | "
+    f"{100 * (viewed - floor) / budget:.0f}% |"
+)
 print(
     f"\npaced at {paced_session.pacing.frame_rate:.0f} Hz: {drift['steps']} periods, mean "
     f"{1000 * drift['mean_period_s']:.2f} ms (target {1000 * drift['target_period_s']:.2f}), "

@@ -49,10 +49,20 @@ import numpy as np
 VARIANTS: dict[str, tuple[str, ...]] = {
     "": (),
     "haco": (
-        "--learner", "ensemble", "--teacher-episodes", "6", "--fit-every", "1",
-        "--refit", "scratch", "--epochs", "50", "--batch-size", "256",
+        "--learner",
+        "ensemble",
+        "--teacher-episodes",
+        "6",
+        "--fit-every",
+        "1",
+        "--refit",
+        "scratch",
+        "--epochs",
+        "50",
+        "--batch-size",
+        "256",
     ),
-}  # fmt: skip
+}
 
 COLUMNS = (  # (name in the table, key in a run's totals, format)
     ("takeover steps", "takeover_steps", "{:.0f}"),
@@ -93,16 +103,35 @@ def run_one(rule: str, seed: int, args: argparse.Namespace) -> dict | None:
         return None
     if not result.exists():
         command = [
-            sys.executable, "-m", "torchrl_upms.cli.main", "train", "metadrive",
-            "--algorithm", algorithm, "--seed", str(seed), "--out", str(out),
-            "--episodes", str(args.episodes), "--horizon", str(args.horizon),
-            "--num-envs", str(args.num_envs), "--test-maps", str(args.test_maps),
-            "--eval-workers", str(args.eval_workers), "--no-expert-test",
-            "--static-traffic-object", args.static_traffic_object,
-            "--out-of-road", args.out_of_road,
+            sys.executable,
+            "-m",
+            "torchrl_upms.cli.main",
+            "train",
+            "metadrive",
+            "--algorithm",
+            algorithm,
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+            "--episodes",
+            str(args.episodes),
+            "--horizon",
+            str(args.horizon),
+            "--num-envs",
+            str(args.num_envs),
+            "--test-maps",
+            str(args.test_maps),
+            "--eval-workers",
+            str(args.eval_workers),
+            "--no-expert-test",
+            "--static-traffic-object",
+            args.static_traffic_object,
+            "--out-of-road",
+            args.out_of_road,
             "--replace",  # a run stopped before its test maps: trained anew
             *VARIANTS[variant],
-        ]  # fmt: skip
+        ]
         started = time.time()
         subprocess.run(command, check=True)
         print(f"{rule} seed {seed}: {time.time() - started:.0f} s", flush=True)

@@ -46,10 +46,12 @@ torch.manual_seed(0)
 env = make_env("lane", "udem1", num_envs=1, obs="camera", seed=0)
 algorithm = make_algorithm("upms")
 policy = algorithm.make_policy(
-    make_teacher("lane", "udem1"), make_camera_learner(), make_explorer("uniform", env.action_spec),
+    make_teacher("lane", "udem1"),
+    make_camera_learner(),
+    make_explorer("uniform", env.action_spec),
     observation_spec=env.observation_spec_unbatched,
     action_spec=env.full_action_spec_unbatched[env.action_key],
-)  # fmt: skip
+)
 collector = InteractiveCollector(env, policy, horizon=args.horizon)
 batches = [b.clone() for b in collector.episode(1, draw_start_poses(env, 1235))]
 collector.shutdown()
@@ -64,8 +66,10 @@ for _ in range(args.reps):
             record.append(batch, 1)
         record.commit(1)
         times.append(time.perf_counter() - start)
-print(f"record, one episode ({args.horizon} rows): median {statistics.median(times):.4f} s "
-      f"over {args.reps} (min {min(times):.4f}, max {max(times):.4f})")  # fmt: skip
+print(
+    f"record, one episode ({args.horizon} rows): median {statistics.median(times):.4f} s "
+    f"over {args.reps} (min {min(times):.4f}, max {max(times):.4f})"
+)
 
 if args.run_dir:
     from torchrl_upms.data import export, load_record

@@ -150,9 +150,16 @@ class TestArguments:
         learner = make_state_learner(7)
         before = [p.clone() for p in learner.parameters()]
         trainer = InteractiveTrainer(
-            env, make_teacher("lane", "loop_empty"), learner, "upms-ne", episodes=2, horizon=16,
-            epochs=0, log_dir=str(tmp_path), progress=False,
-        )  # fmt: skip
+            env,
+            make_teacher("lane", "loop_empty"),
+            learner,
+            "upms-ne",
+            episodes=2,
+            horizon=16,
+            epochs=0,
+            log_dir=str(tmp_path),
+            progress=False,
+        )
         rows = trainer.train()
         trainer.close()
         assert [r["loss"] for r in rows] == [None, None] and rows[1]["dataset_size"] > 0

@@ -38,9 +38,17 @@ def trainer(ckpt: Path, episodes: int, obs: str = "state") -> InteractiveTrainer
     else:
         learner = make_state_learner(7)
     return InteractiveTrainer(
-        env, make_teacher("lane", "udem1"), learner, "upms-ne", episodes=episodes, horizon=16,
-        epochs=1, log_dir=str(ckpt.parent / "logs"), checkpoint_dir=str(ckpt), progress=False,
-    )  # fmt: skip
+        env,
+        make_teacher("lane", "udem1"),
+        learner,
+        "upms-ne",
+        episodes=episodes,
+        horizon=16,
+        epochs=1,
+        log_dir=str(ckpt.parent / "logs"),
+        checkpoint_dir=str(ckpt),
+        progress=False,
+    )
 
 
 def run(ckpt: Path, episodes: int, resume: bool = False, obs: str = "state") -> list[dict]:

@@ -65,8 +65,12 @@ def command(*args, cwd, check=True):
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     done = subprocess.run(
         [sys.executable, "-m", "torchrl_upms.cli.main", *args],
-        cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if check:
         assert done.returncode == 0, done.stderr[-4000:]
     return done
@@ -149,8 +153,11 @@ def lane_run(tmp_path_factory):
     command("train", "lane", *LANE, "--out", str(tmp / "cmd"), cwd=tmp)
     done = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "lane_following.py"), *LANE, "--out", "ex"],
-        cwd=tmp, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, timeout=600,
-    )  # fmt: skip
+        cwd=tmp,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-4000:]
     return tmp
 
@@ -166,8 +173,13 @@ class TestCommand:
         assert settings["algorithm"]["name"] == "upms"
         assert settings["trainer"]["horizon"] == 16 and settings["backend"]["backend"] == "direct"
         assert settings["env"]["kwargs"]["obs"] == "state"
-        assert set(settings["versions"]) == {"python", "torch", "torchrl", "tensordict",
-                                             "torchrl_upms"}  # fmt: skip
+        assert set(settings["versions"]) == {
+            "python",
+            "torch",
+            "torchrl",
+            "tensordict",
+            "torchrl_upms",
+        }
         assert rows_of(run_dir / "metrics.csv") == rows_of(lane_run / "cmd" / "metrics.csv")
         assert (run_dir / "learner.pt").is_file() and (run_dir / "checkpoint").is_dir()
 
@@ -215,9 +227,19 @@ class TestCommand:
             assert capsys.readouterr().out
 
     @pytest.mark.parametrize(
-        "args", [[], ["train"], ["train", "lane"], ["train", "pendulum"], ["train", "car-racing"],
-                 ["teach"], ["eval"], ["inspect"], ["export"]],
-    )  # fmt: skip
+        "args",
+        [
+            [],
+            ["train"],
+            ["train", "lane"],
+            ["train", "pendulum"],
+            ["train", "car-racing"],
+            ["teach"],
+            ["eval"],
+            ["inspect"],
+            ["export"],
+        ],
+    )
     def test_help_shows_the_defaults(self, capsys, args):
         with pytest.raises(SystemExit) as exit_:
             main([*args, "--help"])
@@ -314,10 +336,17 @@ def camera_run(tmp_path_factory):
     torch.manual_seed(0)
     env = make_env("lane", "loop_empty", num_envs=1, obs="camera", seed=0)
     trainer = InteractiveTrainer(
-        env, make_teacher("lane", "loop_empty"), make_camera_learner(), "upms", episodes=2,
-        horizon=4, epochs=1, log_dir=str(ckpt.parent / "logs"), checkpoint_dir=str(ckpt),
+        env,
+        make_teacher("lane", "loop_empty"),
+        make_camera_learner(),
+        "upms",
+        episodes=2,
+        horizon=4,
+        epochs=1,
+        log_dir=str(ckpt.parent / "logs"),
+        checkpoint_dir=str(ckpt),
         progress=False,
-    )  # fmt: skip
+    )
     try:
         trainer.train()
     finally:
@@ -349,8 +378,19 @@ class TestExportCommand:
     def test_the_minari_export_reads_back(self, lane_run, tmp_path, monkeypatch, capsys):
         minari = pytest.importorskip("minari")
         run_dir, out = recorded_run(lane_run), tmp_path / "mn"
-        main(["export", "--run", str(run_dir), "--out", str(out), "--format", "minari",
-              "--dataset-id", "test/lane/cli-v0"])  # fmt: skip
+        main(
+            [
+                "export",
+                "--run",
+                str(run_dir),
+                "--out",
+                str(out),
+                "--format",
+                "minari",
+                "--dataset-id",
+                "test/lane/cli-v0",
+            ]
+        )
         assert "minari.load_dataset('test/lane/cli-v0')" in capsys.readouterr().out
         monkeypatch.setenv("MINARI_DATASETS_PATH", str(out))
         dataset = minari.load_dataset("test/lane/cli-v0")
@@ -383,23 +423,36 @@ class TestExportCommand:
             ([], "the following arguments are required: --format"),
             (["--format", "lerobot", "--fps", "0"], "--fps: must be a finite number > 0, got 0.0"),
             (["--format", "lerobot", "--fps", "nan"], "--fps: must be a finite number > 0"),
-            (["--format", "lerobot", "--dataset-id", "a/b-v0"],
-             "--dataset-id applies to --format minari only, not lerobot"),
-            (["--format", "minari", "--task", "drive"],
-             "--task applies to --format lerobot only, not minari"),
+            (
+                ["--format", "lerobot", "--dataset-id", "a/b-v0"],
+                "--dataset-id applies to --format minari only, not lerobot",
+            ),
+            (
+                ["--format", "minari", "--task", "drive"],
+                "--task applies to --format lerobot only, not minari",
+            ),
         ],
-    )  # fmt: skip
+    )
     def test_bad_flags_exit_2_naming_them(self, lane_run, tmp_path, capsys, flags, message):
         run_dir = recorded_run(lane_run)
-        err = cli_error(capsys, "export", "--run", str(run_dir), "--out", str(tmp_path / "x"),
-                        *flags)  # fmt: skip
+        err = cli_error(
+            capsys, "export", "--run", str(run_dir), "--out", str(tmp_path / "x"), *flags
+        )
         assert message in err
         assert not (tmp_path / "x").exists()
 
     def test_a_target_that_is_a_file_exits_2(self, lane_run, tmp_path, capsys):
         (tmp_path / "x").write_text("")
-        err = cli_error(capsys, "export", "--run", str(recorded_run(lane_run)),
-                        "--out", str(tmp_path / "x"), "--format", "lerobot")  # fmt: skip
+        err = cli_error(
+            capsys,
+            "export",
+            "--run",
+            str(recorded_run(lane_run)),
+            "--out",
+            str(tmp_path / "x"),
+            "--format",
+            "lerobot",
+        )
         assert f"--out {tmp_path / 'x'} is a file, not a directory" in err
 
     @pytest.mark.parametrize("fmt", ["lerobot", "minari"])
@@ -407,24 +460,37 @@ class TestExportCommand:
         source = recorded_run(lane_run)
         for name in ("config.json", "metrics.csv", "learner.pt"):
             (tmp_path / name).write_bytes((source / name).read_bytes())
-        err = cli_error(capsys, "export", "--run", str(tmp_path), "--out",
-                        str(tmp_path / "x"), "--format", fmt)  # fmt: skip
+        err = cli_error(
+            capsys, "export", "--run", str(tmp_path), "--out", str(tmp_path / "x"), "--format", fmt
+        )
         assert f"{tmp_path / 'meta.json'} is missing" in err
 
     @pytest.mark.parametrize("damage", ["truncated", "missing"])
     def test_a_damaged_record_exits_2_naming_the_file(self, lane_run, tmp_path, capsys, damage):
         run_dir, message = damaged_copy(recorded_run(lane_run), tmp_path, damage)
-        err = cli_error(capsys, "export", "--run", str(run_dir), "--out", str(tmp_path / "x"),
-                        "--format", "lerobot")  # fmt: skip
+        err = cli_error(
+            capsys,
+            "export",
+            "--run",
+            str(run_dir),
+            "--out",
+            str(tmp_path / "x"),
+            "--format",
+            "lerobot",
+        )
         assert message in err
         assert not (tmp_path / "x").exists()
 
     @pytest.mark.parametrize(
         "command_,flags",
-        [("export", ["--run", "--out", "--format", "--overwrite", "--fps", "--task",
-                     "--dataset-id"]),
-         ("inspect", ["--run", "--trajectory", "--plot", "--video"])],
-    )  # fmt: skip
+        [
+            (
+                "export",
+                ["--run", "--out", "--format", "--overwrite", "--fps", "--task", "--dataset-id"],
+            ),
+            ("inspect", ["--run", "--trajectory", "--plot", "--video"]),
+        ],
+    )
     def test_help_has_a_line_for_every_flag(self, capsys, command_, flags):
         with pytest.raises(SystemExit) as exit_:
             main([command_, "--help"])
@@ -452,11 +518,15 @@ class TestInspectTrajectory:
         t = record.trajectory(record.trajectory_indices()[n])
         source = t.get(keys.MIX_SOURCE).reshape(-1)
         expected = [
-            len(t), *(int((source == s).sum()) for s in (keys.SOURCE_TEACHER,
-                      keys.SOURCE_LEARNER, keys.SOURCE_EXPLORER)),
-            int(t.get(keys.TEACHER_QUERIED).sum()), int(t["next", "out_of_bounds"].sum()),
+            len(t),
+            *(
+                int((source == s).sum())
+                for s in (keys.SOURCE_TEACHER, keys.SOURCE_LEARNER, keys.SOURCE_EXPLORER)
+            ),
+            int(t.get(keys.TEACHER_QUERIED).sum()),
+            int(t["next", "out_of_bounds"].sum()),
             int(t["next", "penalty"].sum()),
-        ]  # fmt: skip
+        ]
         cells = table_row(out)
         assert [int(c) for c in cells[:-1]] == expected
         assert float(cells[-1]) == pytest.approx(float(t["next", "reward"].sum()), abs=0.005)
@@ -472,8 +542,17 @@ class TestInspectTrajectory:
         from PIL import Image
 
         path = tmp_path / "plots" / f"t{n}.png"
-        main(["inspect", "--run", str(recorded_run(lane_run)), "--trajectory", str(n),
-              "--plot", str(path)])  # fmt: skip
+        main(
+            [
+                "inspect",
+                "--run",
+                str(recorded_run(lane_run)),
+                "--trajectory",
+                str(n),
+                "--plot",
+                str(path),
+            ]
+        )
         assert f"wrote {path}" in capsys.readouterr().out
         assert path.stat().st_size > 0 and path.read_bytes()[:8] == PNG
         with Image.open(path) as image:
@@ -492,8 +571,7 @@ class TestInspectTrajectory:
         ],
     )
     def test_bad_flags_exit_2_naming_them(self, lane_run, capsys, flags, message):
-        assert message in cli_error(capsys, "inspect", "--run", str(recorded_run(lane_run)),
-                                    *flags)  # fmt: skip
+        assert message in cli_error(capsys, "inspect", "--run", str(recorded_run(lane_run)), *flags)
 
     def test_a_run_without_record_exits_2_naming_the_file(self, tmp_path, capsys):
         err = cli_error(capsys, "inspect", "--run", str(tmp_path), "--trajectory", "0")

@@ -42,8 +42,9 @@ def teacher(attending: bool, action: float = 0.0):
     u = 0.0 if attending else float("inf")
     return TensorDictModule(
         lambda obs: (torch.full((*obs.shape[:-1], 2), action), torch.full((*obs.shape[:-1], 1), u)),
-        in_keys=["observation"], out_keys=[keys.TEACHER_ACTION, keys.TEACHER_UNCERTAINTY],
-    )  # fmt: skip
+        in_keys=["observation"],
+        out_keys=[keys.TEACHER_ACTION, keys.TEACHER_UNCERTAINTY],
+    )
 
 
 def learner(sigma: float, action: float = 0.0):
@@ -55,9 +56,10 @@ def learner(sigma: float, action: float = 0.0):
         return torch.full((*shape, 2), action), variance.mean(-1, keepdim=True), variance
 
     return TensorDictModule(
-        run, in_keys=["observation"],
+        run,
+        in_keys=["observation"],
         out_keys=[keys.LEARNER_ACTION, keys.LEARNER_UNCERTAINTY, keys.LEARNER_VARIANCE],
-    )  # fmt: skip
+    )
 
 
 def rows(n=N):
@@ -81,22 +83,30 @@ class TestQuantileTracker:
 
     def test_unlabelled_rows_change_nothing(self):
         tracker = IntermittentQuantileTracker()
-        out = tracker.step(torch.full((4, 1), 9.0), torch.zeros(4, 1, dtype=torch.bool),
-                           torch.zeros(4, 1))  # fmt: skip
+        out = tracker.step(
+            torch.full((4, 1), 9.0), torch.zeros(4, 1, dtype=torch.bool), torch.zeros(4, 1)
+        )
         assert float(tracker.current()) == 1.0 and not bool(out["miss"].any())
         assert float(out["weight"].abs().sum()) == 0.0
 
     def test_folding_a_batch_replaces_the_local_part(self):
         """In one process the policy's working q and the trainer's folded q are the same."""
         tracker = IntermittentQuantileTracker(alpha=0.1, lr=0.5)
-        outs = [tracker.step(torch.full((2, 1), s), torch.ones(2, 1, dtype=torch.bool),
-                             torch.ones(2, 1)) for s in (3.0, 0.1, 2.0)]  # fmt: skip
+        outs = [
+            tracker.step(
+                torch.full((2, 1), s), torch.ones(2, 1, dtype=torch.bool), torch.ones(2, 1)
+            )
+            for s in (3.0, 0.1, 2.0)
+        ]
         working = float(tracker.current())
-        batch = TensorDict({
-            keys.CONFORMAL_UPDATE: torch.stack([o["update"] for o in outs], 1),
-            keys.CONFORMAL_WEIGHT: torch.stack([o["weight"] for o in outs], 1),
-            keys.CONFORMAL_MISS: torch.stack([o["miss"] for o in outs], 1),
-        }, [2, 3])  # fmt: skip
+        batch = TensorDict(
+            {
+                keys.CONFORMAL_UPDATE: torch.stack([o["update"] for o in outs], 1),
+                keys.CONFORMAL_WEIGHT: torch.stack([o["weight"] for o in outs], 1),
+                keys.CONFORMAL_MISS: torch.stack([o["miss"] for o in outs], 1),
+            },
+            [2, 3],
+        )
         tracker.observe(batch)
         assert float(tracker.current()) == pytest.approx(working, abs=1e-6)
         metrics = tracker.fit(None, None)
@@ -125,9 +135,14 @@ class TestQuantileTracker:
 
     @pytest.mark.parametrize(
         "kwargs,match",
-        [({"alpha": 0.0}, "alpha"), ({"alpha": 1.0}, "alpha"), ({"lr": 0.0}, "lr"),
-         ({"q_init": -1.0}, "q_init"), ({"max_weight": 0.5}, "max_weight")],
-    )  # fmt: skip
+        [
+            ({"alpha": 0.0}, "alpha"),
+            ({"alpha": 1.0}, "alpha"),
+            ({"lr": 0.0}, "lr"),
+            ({"q_init": -1.0}, "q_init"),
+            ({"max_weight": 0.5}, "max_weight"),
+        ],
+    )
     def test_bad_arguments_are_named(self, kwargs, match):
         with pytest.raises(ValueError, match=match):
             IntermittentQuantileTracker(**kwargs)
@@ -173,17 +188,22 @@ class TestConformalRule:
         torch.manual_seed(0)
         spec = Bounded(-1.0, 1.0, shape=(2,))
         policy = ConformalRationalMixPolicy(
-            teacher(True), learner(0.03), tau=0.1, explorer=UniformExplorer(spec),
-            explore_weight=explore_weight, lr=1e-9,
-        )  # fmt: skip
+            teacher(True),
+            learner(0.03),
+            tau=0.1,
+            explorer=UniformExplorer(spec),
+            explore_weight=explore_weight,
+            lr=1e-9,
+        )
         td = policy(rows(20_000))
         acted = (td["mix", "source"] == keys.SOURCE_TEACHER).float()
         p = 1 / td["conformal", "weight"][acted.bool()][0]
         assert float(acted.mean()) == pytest.approx(float(p), abs=0.01)
 
     def test_episode_zero_calibrates_nothing(self):
-        policy = ConformalRationalMixPolicy(teacher(True, 1.0), learner(0.1), tau=1.0,
-                                            teacher_first_episode=True)  # fmt: skip
+        policy = ConformalRationalMixPolicy(
+            teacher(True, 1.0), learner(0.1), tau=1.0, teacher_first_episode=True
+        )
         policy.set_episode(0)
         td = policy(rows(16))
         assert float(policy.tracker.current()) == 1.0 and not bool(td["conformal", "miss"].any())
@@ -197,8 +217,9 @@ class TestConformalRule:
             ConformalRationalMixPolicy(teacher(True), learner(0.1), graded=True)
         no_variance = TensorDictModule(
             lambda obs: (torch.zeros(*obs.shape[:-1], 2), torch.zeros(*obs.shape[:-1], 1)),
-            in_keys=["observation"], out_keys=[keys.LEARNER_ACTION, keys.LEARNER_UNCERTAINTY],
-        )  # fmt: skip
+            in_keys=["observation"],
+            out_keys=[keys.LEARNER_ACTION, keys.LEARNER_UNCERTAINTY],
+        )
         with pytest.raises(KeyError, match="variance"):
             ConformalRationalMixPolicy(teacher(True), no_variance)(rows(2))
 
@@ -214,10 +235,13 @@ class TestConformalRule:
 class TestRiskRule:
     def make(self, risk_level=0.5):
         return RiskRationalMixPolicy(
-            teacher(False), learner(0.01), tau=0.1, risk_level=risk_level,
+            teacher(False),
+            learner(0.01),
+            tau=0.1,
+            risk_level=risk_level,
             observation_spec=Composite(observation=Unbounded(shape=(3,))),
             action_spec=Bounded(-1.0, 1.0, shape=(2,)),
-        )  # fmt: skip
+        )
 
     @pytest.mark.parametrize("risk,called", [(0.1, False), (0.6, True)])
     def test_a_confident_but_risky_learner_calls_the_teacher_in(self, risk, called):
@@ -241,15 +265,24 @@ class TestRiskRule:
 def lane_trainer(tmp_path, name, backend=None, **kwargs):
     torch.manual_seed(0)
     if backend is None:
-        env = TransformedEnv(LaneFollowingEnv("udem1", num_envs=2, obs="state", seed=0),
-                             teacher_state_primer())  # fmt: skip
+        env = TransformedEnv(
+            LaneFollowingEnv("udem1", num_envs=2, obs="state", seed=0), teacher_state_primer()
+        )
     else:  # worker processes make their own env
         env = functools.partial(make_env, "lane", "udem1", num_envs=1, obs="state", seed=0)
     return InteractiveTrainer(
-        env, make_teacher("lane", "udem1"), make_state_learner(STATE_DIM), name,
-        episodes=3, horizon=64, epochs=2, progress=False, log_dir=tmp_path / "logs",
-        backend=backend, **kwargs,
-    )  # fmt: skip
+        env,
+        make_teacher("lane", "udem1"),
+        make_state_learner(STATE_DIM),
+        name,
+        episodes=3,
+        horizon=64,
+        epochs=2,
+        progress=False,
+        log_dir=tmp_path / "logs",
+        backend=backend,
+        **kwargs,
+    )
 
 
 class TestThroughTheTrainer:

@@ -29,12 +29,20 @@ def trainer(ckpt: Path, obs: str, algorithm: str = "upms", demos=None, **kw):
     env = make_env("lane", "udem1", num_envs=NUM_ENVS, obs=obs, seed=0)
     learner = make_state_learner(7) if obs == "state" else make_camera_learner()
     return InteractiveTrainer(
-        env, make_teacher("lane", "udem1"), learner, algorithm, horizon=HORIZON, epochs=2,
-        log_dir=str(ckpt.parent / "logs"), checkpoint_dir=str(ckpt), progress=False,
-        fit_rng="episode", demonstrations=demos,
+        env,
+        make_teacher("lane", "udem1"),
+        learner,
+        algorithm,
+        horizon=HORIZON,
+        epochs=2,
+        log_dir=str(ckpt.parent / "logs"),
+        checkpoint_dir=str(ckpt),
+        progress=False,
+        fit_rng="episode",
+        demonstrations=demos,
         backend=BackendConfig(max_frames_per_batch=24),  # episodes in 3 batches
         **{"episodes": 1, **kw},
-    )  # fmt: skip
+    )
 
 
 def run(t: InteractiveTrainer, resume: bool = False) -> InteractiveTrainer:
@@ -134,9 +142,13 @@ class TestLoad:
 class TestWarmStart:
     @pytest.mark.parametrize(
         "obs,source,algorithm",
-        [("state", "lerobot", "upms"), ("state", "minari", "hg-dagger"),
-         ("camera", "minari", "upms"), ("camera", "record", "dropout-dagger")],
-    )  # fmt: skip
+        [
+            ("state", "lerobot", "upms"),
+            ("state", "minari", "hg-dagger"),
+            ("camera", "minari", "upms"),
+            ("camera", "record", "dropout-dagger"),
+        ],
+    )
     def test_same_rows_and_weights_after_the_first_fit(
         self, sources, tmp_path, obs, source, algorithm
     ):
@@ -208,27 +220,55 @@ class TestBadInput:
 
 class TestCommandLine:
     def test_demos_flag_warm_starts_the_recipe(self, sources, tmp_path, capsys):
-        flags = ["--obs", "state", "--num-envs", str(NUM_ENVS), "--horizon", str(HORIZON),
-                 "--episodes", "2", "--epochs", "1", "--threads", "1", "--eval-envs", "1",
-                 "--out", str(tmp_path / "out")]  # fmt: skip
-        lane.main([*flags, "--demos", str(sources["state"]["minari"]), "--skip-first-episode",
-                   "--demos-episodes", "0"])  # fmt: skip
+        flags = [
+            "--obs",
+            "state",
+            "--num-envs",
+            str(NUM_ENVS),
+            "--horizon",
+            str(HORIZON),
+            "--episodes",
+            "2",
+            "--epochs",
+            "1",
+            "--threads",
+            "1",
+            "--eval-envs",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+        ]
+        lane.main(
+            [
+                *flags,
+                "--demos",
+                str(sources["state"]["minari"]),
+                "--skip-first-episode",
+                "--demos-episodes",
+                "0",
+            ]
+        )
         import csv
 
         with open(tmp_path / "out/checkpoints/upms-seed0/metrics.csv") as f:
             rows = list(csv.DictReader(f))
         n = NUM_ENVS * HORIZON  # episode 0: the demonstrations, no step
         assert [rows[0][k] for k in ("teacher_steps", "learner_steps", "dataset_size")] == [
-            "0", "0", str(n)]  # fmt: skip
+            "0",
+            "0",
+            str(n),
+        ]
         assert int(rows[1]["teacher_steps"]) + int(rows[1]["learner_steps"]) == n
 
     @pytest.mark.parametrize(
         "extra,message",
-        [(["--skip-first-episode"], "--skip-first-episode needs --demos"),
-         (["--demos", "nowhere"], "--demos: No demonstrations at nowhere"),
-         (["--demos", "DEMOS", "--demos-episodes", "a"], "--demos-episodes: must be integers"),
-         (["--demos", "DEMOS", "--obs", "camera"], "no feature for the learner's 'pixels'")],
-    )  # fmt: skip
+        [
+            (["--skip-first-episode"], "--skip-first-episode needs --demos"),
+            (["--demos", "nowhere"], "--demos: No demonstrations at nowhere"),
+            (["--demos", "DEMOS", "--demos-episodes", "a"], "--demos-episodes: must be integers"),
+            (["--demos", "DEMOS", "--obs", "camera"], "no feature for the learner's 'pixels'"),
+        ],
+    )
     def test_bad_flags_exit_2_in_one_line(self, sources, tmp_path, capsys, extra, message):
         extra = [str(sources["state"]["lerobot"]) if e == "DEMOS" else e for e in extra]
         with pytest.raises(SystemExit) as exit_:

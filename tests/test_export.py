@@ -37,10 +37,17 @@ def run(ckpt: Path, obs: str, episodes: int = 2, horizon: int = 16) -> Path:
         teacher = make_teacher("lane", "udem1")
         learner = make_state_learner(7) if obs == "state" else make_camera_learner()
     t = InteractiveTrainer(
-        env, teacher, learner, "upms", episodes=episodes,
-        horizon=horizon, epochs=1, log_dir=str(ckpt.parent / "logs"),
-        checkpoint_dir=str(ckpt), progress=False,
-    )  # fmt: skip
+        env,
+        teacher,
+        learner,
+        "upms",
+        episodes=episodes,
+        horizon=horizon,
+        epochs=1,
+        log_dir=str(ckpt.parent / "logs"),
+        checkpoint_dir=str(ckpt),
+        progress=False,
+    )
     try:
         t.train()
     finally:
@@ -160,15 +167,21 @@ class TestLeRobot:
         export(runs["camera"], tmp_path / "lr")
         out = tmp_path / "lr"
         for path in (
-            "meta/info.json", "meta/stats.json", "meta/tasks.parquet", "meta/iil.json",
-            "meta/episodes/chunk-000/file-000.parquet", "data/chunk-000/file-000.parquet",
+            "meta/info.json",
+            "meta/stats.json",
+            "meta/tasks.parquet",
+            "meta/iil.json",
+            "meta/episodes/chunk-000/file-000.parquet",
+            "data/chunk-000/file-000.parquet",
             "videos/observation.images.pixels/chunk-000/file-000.mp4",
-        ):  # fmt: skip
+        ):
             assert (out / path).is_file(), path
         info = json.loads((out / "meta/info.json").read_text())
         assert info["codebase_version"] == "v3.0" and info["features"]["intervention"] == {
-            "dtype": "bool", "shape": [1], "names": None,
-        }  # fmt: skip
+            "dtype": "bool",
+            "shape": [1],
+            "names": None,
+        }
         sidecar = json.loads((out / "meta/iil.json").read_text())
         assert len(sidecar["episodes"]) == info["total_episodes"]
         assert sidecar["run"]["algorithm"] == "upms"
@@ -178,11 +191,11 @@ class TestLeRobot:
         record, steps = ordered_steps(runs["state"])
         export(runs["state"], tmp_path / "lr")
         repo = as_snapshot(tmp_path / "lr", tmp_path / "hub", "cut")
-        code = LEROBOT_READ.format(repo=repo, root=str(tmp_path / "conv"),
-                                   out=str(tmp_path / "read.pt"))  # fmt: skip
+        code = LEROBOT_READ.format(
+            repo=repo, root=str(tmp_path / "conv"), out=str(tmp_path / "read.pt")
+        )
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HUB_CACHE": str(tmp_path / "hub")}
-        subprocess.run([*network_cut, sys.executable, "-c", code], check=True, env=env,
-                       timeout=300)  # fmt: skip
+        subprocess.run([*network_cut, sys.executable, "-c", code], check=True, env=env, timeout=300)
         read = torch.load(tmp_path / "read.pt")
         assert read["n"] == len(record) and torch.equal(read["action"], steps.get(keys.ACTION))
 
@@ -208,9 +221,11 @@ class TestMinari:
         teacher = steps.get(keys.MIX_SOURCE).reshape(-1) == keys.SOURCE_TEACHER
         assert np.array_equal(intervention, teacher.numpy())  # info t + 1: step t's
         rb = MinariExperienceReplay(
-            f"test/lane/{obs}-v0", batch_size=4, load_from_local_minari=True,
+            f"test/lane/{obs}-v0",
+            batch_size=4,
+            load_from_local_minari=True,
             root=str(tmp_path / "conv"),
-        )  # fmt: skip
+        )
         data = rb.storage[torch.arange(len(rb))]
         assert len(rb) == len(record)
         assert data["action"].shape == steps.get(keys.ACTION).shape
@@ -228,9 +243,11 @@ class TestMinari:
         export(runs["state"], tmp_path / "mn", format="minari", dataset_id="test/lane/v-v0")
         monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "mn"))
         rb = MinariExperienceReplay(
-            "test/lane/v-v0", batch_size=4, load_from_local_minari=True,
+            "test/lane/v-v0",
+            batch_size=4,
+            load_from_local_minari=True,
             root=str(tmp_path / "conv"),
-        )  # fmt: skip
+        )
         data = rb.storage[torch.arange(len(rb))]
         assert torch.equal(data["action"], steps.get(keys.ACTION))
         teacher = steps.get(keys.MIX_SOURCE).reshape(-1) == keys.SOURCE_TEACHER

@@ -51,9 +51,10 @@ def context(n, m=2, u_l=None, u_t=None, blocked=None, policy=None, seed=0):
 
 def script(sticky=False):
     return GatedTeacher(
-        lambda td: -td["observation"][..., :2], lambda td: td["observation"][..., :1] > 0,
+        lambda td: -td["observation"][..., :2],
+        lambda td: td["observation"][..., :1] > 0,
         sticky=sticky,
-    )  # fmt: skip
+    )
 
 
 class Fixed(Priority):
@@ -85,26 +86,38 @@ class TestAllocation:
         for spent in range(t_t + 1):
             attended = torch.tensor([spent, 0, 0])
             out = allocate(
-                torch.tensor([0.0, 1.0, 0.5]), teacher, attended, torch.zeros(3, dtype=torch.bool),
-                num_teachers=1, min_time=t_t,
-            )  # fmt: skip
+                torch.tensor([0.0, 1.0, 0.5]),
+                teacher,
+                attended,
+                torch.zeros(3, dtype=torch.bool),
+                num_teachers=1,
+                min_time=t_t,
+            )
             assert out.tolist() == ([0, -1, -1] if spent < t_t else [-1, 0, -1])
 
     def test_no_teacher_is_moved_off_a_robot_being_reset(self):
         teacher = torch.tensor([0, -1])
         blocked = torch.tensor([True, False])
         out = allocate(
-            torch.tensor([INF, 9.0]), teacher, torch.tensor([50, 0]), blocked,
-            num_teachers=1, min_time=1,
-        )  # fmt: skip
+            torch.tensor([INF, 9.0]),
+            teacher,
+            torch.tensor([50, 0]),
+            blocked,
+            num_teachers=1,
+            min_time=1,
+        )
         assert out.tolist() == [0, -1]
 
     def test_a_teacher_on_a_top_robot_stays_there(self):
         teacher = torch.tensor([-1, 1, 0])
         out = allocate(
-            torch.tensor([0.9, 0.8, 0.1]), teacher, torch.tensor([0, 9, 9]),
-            torch.zeros(3, dtype=torch.bool), num_teachers=2, min_time=2,
-        )  # fmt: skip
+            torch.tensor([0.9, 0.8, 0.1]),
+            teacher,
+            torch.tensor([0, 9, 9]),
+            torch.zeros(3, dtype=torch.bool),
+            num_teachers=2,
+            min_time=2,
+        )
         assert out.tolist() == [0, 1, -1]  # teacher 1 keeps robot 1, teacher 0 moves to robot 0
 
 
@@ -116,9 +129,13 @@ class TestHardReset:
         idle_steps = 0
         for _ in range(t_r + 3):
             step = fleet_step(
-                torch.tensor([1.0, 0.5]), teacher, attended, reset_left, num_teachers=1,
+                torch.tensor([1.0, 0.5]),
+                teacher,
+                attended,
+                reset_left,
+                num_teachers=1,
                 min_time=1,
-            )  # fmt: skip
+            )
             idle_steps += int(step.idle[0])
             teacher, attended, reset_left = step.teacher, step.attended, step.reset_left
             if step.reset_done[0]:
@@ -127,9 +144,13 @@ class TestHardReset:
 
     def test_an_unattended_blocked_robot_owes_its_steps(self):
         step = fleet_step(
-            torch.tensor([INF, 1.0]), torch.tensor([-1, -1]), torch.zeros(2, dtype=torch.long),
-            torch.tensor([3, 0]), num_teachers=1, min_time=1,
-        )  # fmt: skip
+            torch.tensor([INF, 1.0]),
+            torch.tensor([-1, -1]),
+            torch.zeros(2, dtype=torch.long),
+            torch.tensor([3, 0]),
+            num_teachers=1,
+            min_time=1,
+        )
         assert step.idle.tolist() == [True, False] and step.reset_left.tolist() == [3, 0]
 
 
@@ -232,8 +253,9 @@ class TestFleetPolicy:
     def test_violation_idles_the_robot_with_a_no_op_and_no_label(self, t_r):
         torch.manual_seed(0)
         cur = make_priority("cur", order="CU", uncertainty_thresh=0.0)  # the reset first
-        fleet = FleetTeacher(script(), num_robots=4, num_teachers=1, priority=cur,
-                             min_time=1, reset_time=t_r)  # fmt: skip
+        fleet = FleetTeacher(
+            script(), num_robots=4, num_teachers=1, priority=cur, min_time=1, reset_time=t_r
+        )
         policy = FleetPolicy(BetaMixPolicy(fleet, make_state_learner(3), p=1.0))
         obs = torch.ones(4, 3)
         td = TensorDict({"observation": obs, **fleet.initial_state(4)}, [4])
@@ -287,8 +309,15 @@ class TestMetrics:
         assert row["fleet_successes"] is None
 
     def test_run_totals_accumulate(self):
-        rows = [{"reward": 4.0, "fleet_human_actions": 1, "fleet_successes": 2,
-                 "fleet_teachers": 1, "num_envs": 2}]  # fmt: skip
+        rows = [
+            {
+                "reward": 4.0,
+                "fleet_human_actions": 1,
+                "fleet_successes": 2,
+                "fleet_teachers": 1,
+                "num_envs": 2,
+            }
+        ]
         out = run_totals(rows, dict(rows[0]))
         assert out == {"fleet_cumulative_successes": 4, "fleet_run_rohe": 0.5 * 8.0 / 3}
 
@@ -297,9 +326,13 @@ def fleet_env_and_teacher(n=8, m=2, priority="upms", **kwargs):
     torch.manual_seed(0)
     env = make_env("lane", "udem1", num_envs=n, obs="state", seed=0)
     fleet = FleetTeacher(
-        PurePursuitTeacher(env.base_env.map), num_robots=n, num_teachers=m, priority=priority,
-        action_spec=env.action_spec_unbatched, **kwargs,
-    )  # fmt: skip
+        PurePursuitTeacher(env.base_env.map),
+        num_robots=n,
+        num_teachers=m,
+        priority=priority,
+        action_spec=env.action_spec_unbatched,
+        **kwargs,
+    )
     return with_fleet_state(env, fleet), fleet
 
 
@@ -325,9 +358,16 @@ class TestFleetRun:
     def test_trainer_rows_and_metrics_csv(self, tmp_path, algorithm, priority):
         env, fleet = fleet_env_and_teacher(priority=priority)
         trainer = InteractiveTrainer(
-            env, fleet, make_state_learner(STATE_DIM), algorithm, episodes=2, horizon=32,
-            epochs=1, log_dir=str(tmp_path), progress=False,
-        )  # fmt: skip
+            env,
+            fleet,
+            make_state_learner(STATE_DIM),
+            algorithm,
+            episodes=2,
+            horizon=32,
+            epochs=1,
+            log_dir=str(tmp_path),
+            progress=False,
+        )
         rows = trainer.train()
         trainer.close()
         for row in rows:

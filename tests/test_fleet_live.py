@@ -77,12 +77,14 @@ class TestRequests:
         step = run(live, [0.9, 0.5, 0.1])
         assert step.teacher.tolist() == [1, -1, 0]
         live.release(0)
-        step = live.step(torch.tensor([0.1, 0.2, 0.9]), step.teacher, step.attended,
-                         step.reset_left, min_time=0)  # fmt: skip
+        step = live.step(
+            torch.tensor([0.1, 0.2, 0.9]), step.teacher, step.attended, step.reset_left, min_time=0
+        )
         assert step.teacher.tolist() == [-1, -1, 1]  # the script took robot 2 on that step
         for _ in range(5):  # and the allocation never gives the person a robot
-            step = live.step(torch.rand(3), step.teacher, step.attended, step.reset_left,
-                             min_time=0)  # fmt: skip
+            step = live.step(
+                torch.rand(3), step.teacher, step.attended, step.reset_left, min_time=0
+            )
             assert not bool((step.teacher == 0).any())
 
     def test_a_robot_another_person_attends_is_not_taken(self):
@@ -127,14 +129,16 @@ class TestReset:
         r = torch.tensor([t_r, 0])  # robot 0 waits for its reset
         step = live.step(torch.zeros(2), t, a, r, min_time=0)
         for _ in range(4):  # attended but not reset: it owes every step still
-            step = live.step(torch.zeros(2), step.teacher, step.attended, step.reset_left,
-                             min_time=0)  # fmt: skip
+            step = live.step(
+                torch.zeros(2), step.teacher, step.attended, step.reset_left, min_time=0
+            )
             assert step.reset_left.tolist() == [t_r, 0] and bool(step.idle[0])
         live.reset(0)
         done = []
         for _ in range(t_r):
-            step = live.step(torch.zeros(2), step.teacher, step.attended, step.reset_left,
-                             min_time=0)  # fmt: skip
+            step = live.step(
+                torch.zeros(2), step.teacher, step.attended, step.reset_left, min_time=0
+            )
             done.append(bool(step.reset_done[0]))
         assert done == [False] * (t_r - 1) + [True] and int(step.reset_left[0]) == 0
         assert not live.resetting  # over: a later violation needs a new request
@@ -155,8 +159,9 @@ class TestReset:
         live.release(0)
         left = []
         for _ in range(2):
-            step = live.step(torch.tensor([INF, -INF]), step.teacher, step.attended,
-                             step.reset_left, min_time=0)  # fmt: skip
+            step = live.step(
+                torch.tensor([INF, -INF]), step.teacher, step.attended, step.reset_left, min_time=0
+            )
             left.append(int(step.reset_left[0]))
         assert left == [1, 0] and int(step.teacher[0]) == 1
 
@@ -172,8 +177,9 @@ class TestBadRequests:
         ],
     )
     def test_named(self, call, match):
-        fleet = FleetTeacher(PurePursuitTeacher("loop_empty"), num_robots=4, num_teachers=2,
-                             live_slots=[0])  # fmt: skip
+        fleet = FleetTeacher(
+            PurePursuitTeacher("loop_empty"), num_robots=4, num_teachers=2, live_slots=[0]
+        )
         with pytest.raises(ValueError, match=match):
             call(fleet)
 
@@ -182,8 +188,9 @@ class TestBadRequests:
     )
     def test_bad_live_slots(self, slots, match):
         with pytest.raises(ValueError, match=match):
-            FleetTeacher(PurePursuitTeacher("loop_empty"), num_robots=4, num_teachers=2,
-                         live_slots=slots)  # fmt: skip
+            FleetTeacher(
+                PurePursuitTeacher("loop_empty"), num_robots=4, num_teachers=2, live_slots=slots
+            )
 
     def test_a_fleet_without_live_slots_refuses_requests(self):
         fleet = FleetTeacher(PurePursuitTeacher("loop_empty"), num_robots=2, num_teachers=1)
@@ -203,16 +210,28 @@ def person_run(tmp_path, states):
     script = PurePursuitTeacher("loop_empty")
     person = FleetPerson(ScriptedInput(states, when_done="neutral"), CommandMapping.lane())
     fleet = FleetTeacher(
-        [person, script], num_robots=4, priority="random", live_slots=[0], min_time=2,
-        reset_time=2, action_spec=env.action_spec_unbatched,
-    )  # fmt: skip
+        [person, script],
+        num_robots=4,
+        priority="random",
+        live_slots=[0],
+        min_time=2,
+        reset_time=2,
+        action_spec=env.action_spec_unbatched,
+    )
     person.attach(fleet, 0)
     env = with_fleet_state(env, fleet)
     torch.manual_seed(0)
     trainer = InteractiveTrainer(
-        env, fleet, make_state_learner(STATE_DIM), "hg-dagger", episodes=2, horizon=H, epochs=1,
-        checkpoint_dir=str(tmp_path / "run"), log_dir=str(tmp_path / "logs"),
-    )  # fmt: skip
+        env,
+        fleet,
+        make_state_learner(STATE_DIM),
+        "hg-dagger",
+        episodes=2,
+        horizon=H,
+        epochs=1,
+        checkpoint_dir=str(tmp_path / "run"),
+        log_dir=str(tmp_path / "logs"),
+    )
     return trainer.train(), person
 
 
@@ -259,9 +278,13 @@ class TestFleetFlags:
 
     @pytest.mark.parametrize(
         "priority, params, expected",
-        [("cur", None, {"order": "CU"}), ("cur", "order=CUR", {"order": "CUR"}),
-         ("random", None, {}), ("thrifty", None, {"alpha_weight": 0.0})],
-    )  # fmt: skip
+        [
+            ("cur", None, {"order": "CU"}),
+            ("cur", "order=CUR", {"order": "CUR"}),
+            ("random", None, {}),
+            ("thrifty", None, {"alpha_weight": 0.0}),
+        ],
+    )
     def test_the_priority_s_parameters(self, priority, params, expected):
         extra = ("--fleet-priority-params", params) if params else ()
         args = self.parse("--fleet-robots", "4", "--fleet-priority", priority, *extra)
@@ -272,14 +295,26 @@ class TestFleetFlags:
         [
             (("--fleet-robots", "8", "--num-envs", "4"), "--num-envs must be 8 (or left out)"),
             (("--fleet-robots", "2", "--fleet-teachers", "3"), "must be <= --fleet-robots (N = 2)"),
-            (("--fleet-teachers", "2",), "--fleet-teachers is read with --fleet-robots only"),
-            (("--fleet-robots", "0",), "--fleet-robots: must be >= 1, got 0"),
+            (
+                (
+                    "--fleet-teachers",
+                    "2",
+                ),
+                "--fleet-teachers is read with --fleet-robots only",
+            ),
+            (
+                (
+                    "--fleet-robots",
+                    "0",
+                ),
+                "--fleet-robots: must be >= 1, got 0",
+            ),
             (("--fleet-robots", "4", "--fleet-reset-time", "-1"), "reset-time: must be >= 0"),
             (("--fleet-robots", "4", "--fleet-priority-params", "order"), "is not NAME=VALUE"),
             (("--fleet-robots", "4", "--fleet-priority-params", "order=XY"), "order must be a"),
             (("--teacher", "human", "--num-envs", "2"), "or teach a fleet: --fleet-robots N"),
         ],
-    )  # fmt: skip
+    )
     def test_bad_flags_exit_2_naming_them(self, flags, message, capsys):
         with pytest.raises(SystemExit) as exit:
             self.parse(*flags)

@@ -123,8 +123,13 @@ class TestRobotsOnTheMap:
 
 class TestQueue:
     def test_unattended_robots_that_want_a_teacher_highest_first(self):
-        td = step_td([[0, 0]] * 5, [1] * 5, [False] * 5, [-1, 0, -1, -1, -1],
-                     [0.5, 0.9, float("-inf"), 0.75, 0.25])  # fmt: skip
+        td = step_td(
+            [[0, 0]] * 5,
+            [1] * 5,
+            [False] * 5,
+            [-1, 0, -1, -1, -1],
+            [0.5, 0.9, float("-inf"), 0.75, 0.25],
+        )
         assert queue_of(td, 10) == [(3, 0.75), (0, 0.5), (4, 0.25)]
         assert queue_of(td, 1) == [(3, 0.75)]
 

@@ -42,11 +42,36 @@ def child_env(server: str) -> dict:
 
 def example(out: Path, *flags: str) -> list[str]:
     return [
-        sys.executable, str(ROOT / "examples" / "lane_following.py"), "--algorithm", "hg-dagger",
-        "--obs", "state", "--fleet-robots", str(N), "--fleet-teachers", "2", "--fleet-min-time",
-        "5", "--fleet-reset-time", str(T_R), "--episodes", "2", "--horizon", str(H), "--epochs",
-        "1", "--eval-envs", "1", "--threads", "1", "--teacher", "human", "--out", str(out), *flags,
-    ]  # fmt: skip
+        sys.executable,
+        str(ROOT / "examples" / "lane_following.py"),
+        "--algorithm",
+        "hg-dagger",
+        "--obs",
+        "state",
+        "--fleet-robots",
+        str(N),
+        "--fleet-teachers",
+        "2",
+        "--fleet-min-time",
+        "5",
+        "--fleet-reset-time",
+        str(T_R),
+        "--episodes",
+        "2",
+        "--horizon",
+        str(H),
+        "--epochs",
+        "1",
+        "--eval-envs",
+        "1",
+        "--threads",
+        "1",
+        "--teacher",
+        "human",
+        "--out",
+        str(out),
+        *flags,
+    ]
 
 
 def episode_steps(out: Path, episode: int):
@@ -59,8 +84,11 @@ class TestAFleetTaughtInAWindow:
         out, shot = tmp_path / "live", tmp_path / "fleet_view.png"
         proc = subprocess.Popen(
             example(out, "--input", "keyboard", "--screenshot", str(shot)),
-            env=child_env(display), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            env=child_env(display),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         recording = out / "inputs" / f"{RUN}.jsonl"
         wait_for(recording.exists, "the window", proc=proc)
         focus(display)
@@ -126,7 +154,10 @@ class TestAFleetTaughtInAWindow:
         again = tmp_path / "replay"
         replay = subprocess.run(
             example(again, "--input", "replay", "--replay", str(out / "inputs")),
-            env=child_env(display), capture_output=True, text=True, timeout=300,
-        )  # fmt: skip
+            env=child_env(display),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert replay.returncode == 0, replay.stdout[-3000:] + replay.stderr[-3000:]
         assert (again / "metrics.csv").read_text() == (out / "metrics.csv").read_text()

@@ -480,14 +480,24 @@ class TestSimulatedHuman:
             torch.manual_seed(0)
             env = make_env("lane", "udem1", num_envs=2, obs="state", seed=0)
             human = SimulatedHuman(
-                make_teacher("lane", "udem1"), action_dim=2, noise_std=0.2, seed=3,
+                make_teacher("lane", "udem1"),
+                action_dim=2,
+                noise_std=0.2,
+                seed=3,
                 action_spec=env.action_spec,
-            )  # fmt: skip
+            )
             return InteractiveTrainer(
-                env, human, make_state_learner(7), "supervised", episodes=episodes, horizon=16,
-                epochs=1, checkpoint_dir=str(ckpt), log_dir=str(tmp_path / "logs"),
+                env,
+                human,
+                make_state_learner(7),
+                "supervised",
+                episodes=episodes,
+                horizon=16,
+                epochs=1,
+                checkpoint_dir=str(ckpt),
+                log_dir=str(tmp_path / "logs"),
                 progress=False,
-            )  # fmt: skip
+            )
 
         full = trainer(tmp_path / "full", 3)
         full.train()

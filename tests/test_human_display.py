@@ -30,9 +30,22 @@ def headless_env(driver: str | None) -> dict:
 
 def example(out: Path, *flags: str, driver: str | None = None) -> subprocess.CompletedProcess:
     cmd = [
-        sys.executable, str(EXAMPLE), "--obs", "state", "--episodes", "2", "--horizon", str(H),
-        "--epochs", "1", "--eval-envs", "1", "--out", str(out), *flags,
-    ]  # fmt: skip
+        sys.executable,
+        str(EXAMPLE),
+        "--obs",
+        "state",
+        "--episodes",
+        "2",
+        "--horizon",
+        str(H),
+        "--epochs",
+        "1",
+        "--eval-envs",
+        "1",
+        "--out",
+        str(out),
+        *flags,
+    ]
     return subprocess.run(
         cmd, env=headless_env(driver), capture_output=True, text=True, timeout=300, cwd=ROOT
     )
@@ -125,9 +138,16 @@ class TestRunsNobodyWatches:
         recording = takeover_recording(tmp_path / "in.jsonl", self.HELD, 1 + 2 * H)
         out = tmp_path / "run"
         done = example(
-            out, "--teacher", "human", "--input", "replay", "--replay", str(recording),
-            "--algorithm", "hg-dagger,dagger",
-        )  # fmt: skip
+            out,
+            "--teacher",
+            "human",
+            "--input",
+            "replay",
+            "--replay",
+            str(recording),
+            "--algorithm",
+            "hg-dagger,dagger",
+        )
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
         with (out / "metrics.csv").open() as f:
             rows = list(csv.DictReader(f))
@@ -142,7 +162,12 @@ class TestRunsNobodyWatches:
 
     def test_a_simulated_human_runs_headless(self, tmp_path):
         done = example(
-            tmp_path / "run", "--teacher", "simulated-human", "--reaction-delay", "0.1",
-            "--algorithm", "hg-dagger",
-        )  # fmt: skip
+            tmp_path / "run",
+            "--teacher",
+            "simulated-human",
+            "--reaction-delay",
+            "0.1",
+            "--algorithm",
+            "hg-dagger",
+        )
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]

@@ -73,10 +73,24 @@ def wait_for(condition, what: str, timeout: float = 120.0, proc=None) -> None:
 
 def start_example(display: str, out: Path, *extra: str) -> subprocess.Popen:
     cmd = [
-        sys.executable, str(ROOT / "examples" / "lane_following.py"),
-        "--teacher", "human", "--input", "keyboard", "--algorithm", "hg-dagger",
-        "--episodes", "2", "--horizon", str(H), "--epochs", "1", "--out", str(out), *extra,
-    ]  # fmt: skip
+        sys.executable,
+        str(ROOT / "examples" / "lane_following.py"),
+        "--teacher",
+        "human",
+        "--input",
+        "keyboard",
+        "--algorithm",
+        "hg-dagger",
+        "--episodes",
+        "2",
+        "--horizon",
+        str(H),
+        "--epochs",
+        "1",
+        "--out",
+        str(out),
+        *extra,
+    ]
     return subprocess.Popen(
         cmd, env=child_env(display), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
@@ -174,7 +188,7 @@ class TestKeyboardInAWindow:
                 "1",
                 "--out",
                 str(again),
-            ],  # fmt: skip
+            ],
             env=child_env(display),
             capture_output=True,
             text=True,

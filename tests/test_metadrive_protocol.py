@@ -157,9 +157,24 @@ class TestRecipe:
 
     def test_teach_with_a_simulated_human(self, tmp_path, capsys):
         cli.main(
-            ["teach", "--env", "metadrive", "--teacher", "simulated-human", "--episodes", "2",
-             "--horizon", "16", "--num-envs", "1", "--test-maps", "0", "--out", str(tmp_path)]
-        )  # fmt: skip
+            [
+                "teach",
+                "--env",
+                "metadrive",
+                "--teacher",
+                "simulated-human",
+                "--episodes",
+                "2",
+                "--horizon",
+                "16",
+                "--num-envs",
+                "1",
+                "--test-maps",
+                "0",
+                "--out",
+                str(tmp_path),
+            ]
+        )
         result = json.loads((tmp_path / "test_maps.json").read_text())
         run = result["runs"]["upms"]
         assert run["frames"] == 2 * 16 and run["takeover_steps"] >= 16  # episode 0: the teacher
@@ -231,9 +246,17 @@ class TestBenchmarkScripts:
         out = tmp_path / "table"
         flags = ["--episodes", "1", "--horizon", "16", "--num-envs", "1", "--test-maps", "1"]
         table = run_script(
-            "metadrive_table.py", "--rules", "hg-dagger", "--seeds", "0", *flags,
-            "--eval-workers", "1", "--out", str(out),
-        )  # fmt: skip
+            "metadrive_table.py",
+            "--rules",
+            "hg-dagger",
+            "--seeds",
+            "0",
+            *flags,
+            "--eval-workers",
+            "1",
+            "--out",
+            str(out),
+        )
         assert table.returncode == 0, table.stderr[-3000:]
         assert json.loads((out / "expert.json").read_text())["summary"]["test_maps"] == 1
         assert "| hg-dagger | 1 |" in (out / "table.md").read_text()
@@ -251,9 +274,18 @@ class TestBenchmarkScripts:
 
         refits = tmp_path / "refit.json"
         refit = run_script(
-            "metadrive_refit.py", str(out / "hg-dagger-seed0" / "checkpoints" / "hg-dagger-seed0"),
-            "--epochs", "1", "2", "--test-maps", "1", "--eval-workers", "1", "--out", str(refits),
-        )  # fmt: skip
+            "metadrive_refit.py",
+            str(out / "hg-dagger-seed0" / "checkpoints" / "hg-dagger-seed0"),
+            "--epochs",
+            "1",
+            "2",
+            "--test-maps",
+            "1",
+            "--eval-workers",
+            "1",
+            "--out",
+            str(refits),
+        )
         assert refit.returncode == 0, refit.stderr[-3000:]
         result = json.loads(refits.read_text())
         assert result["as_trained"]["success_rate"] == trained["test_success_rate"]

@@ -36,11 +36,32 @@ class TestTeachMetaDriveInAWindow:
     def test_held_keys_take_over(self, display, tmp_path):  # noqa: F811
         out, shot = tmp_path / "live", tmp_path / "metadrive_view.png"
         command = [
-            sys.executable, "-m", "torchrl_upms.cli.main", "teach", "--env", "metadrive",
-            "--input", "keyboard", "--algorithm", "hg-dagger", "--episodes", "2", "--horizon",
-            str(H), "--epochs", "1", "--num-envs", "1", "--test-maps", "0", "--no-progress",
-            "--screenshot", str(shot), "--out", str(out),
-        ]  # fmt: skip
+            sys.executable,
+            "-m",
+            "torchrl_upms.cli.main",
+            "teach",
+            "--env",
+            "metadrive",
+            "--input",
+            "keyboard",
+            "--algorithm",
+            "hg-dagger",
+            "--episodes",
+            "2",
+            "--horizon",
+            str(H),
+            "--epochs",
+            "1",
+            "--num-envs",
+            "1",
+            "--test-maps",
+            "0",
+            "--no-progress",
+            "--screenshot",
+            str(shot),
+            "--out",
+            str(out),
+        ]
         environ = {**child_env(display), "PYTHONPATH": str(ROOT)}
         proc = subprocess.Popen(
             command, env=environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

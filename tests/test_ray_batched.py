@@ -101,13 +101,26 @@ def fleet_run(remote: bool, tmp) -> list[dict]:
     env = with_teacher_state(base)
     env.set_seed(3)  # an env instance is seeded by its maker (the trainer seeds factories)
     fleet = FleetTeacher(
-        make_pendulum_teacher(sticky=True), num_robots=8, num_teachers=2, priority="upms",
-        violation_key=None, action_spec=env.action_spec_unbatched, seed=0,
-    )  # fmt: skip
+        make_pendulum_teacher(sticky=True),
+        num_robots=8,
+        num_teachers=2,
+        priority="upms",
+        violation_key=None,
+        action_spec=env.action_spec_unbatched,
+        seed=0,
+    )
     trainer = InteractiveTrainer(
-        with_fleet_state(env, fleet), fleet, learner, "upms-ne", episodes=3, horizon=40,
-        epochs=2, seed=0, progress=False, log_dir=str(tmp),
-    )  # fmt: skip
+        with_fleet_state(env, fleet),
+        fleet,
+        learner,
+        "upms-ne",
+        episodes=3,
+        horizon=40,
+        epochs=2,
+        seed=0,
+        progress=False,
+        log_dir=str(tmp),
+    )
     try:
         return trainer.train()
     finally:
@@ -117,7 +130,15 @@ def fleet_run(remote: bool, tmp) -> list[dict]:
 class TestFleetOverRay:
     def test_same_seed_same_counts_as_the_local_fleet(self, cluster, tmp_path):
         local, remote = fleet_run(False, tmp_path / "a"), fleet_run(True, tmp_path / "b")
-        names = ("interventions", "learner_steps", "reward", "loss", "fleet_human_actions",
-                 "fleet_rohe", "fleet_utilisation", "rows_added")  # fmt: skip
+        names = (
+            "interventions",
+            "learner_steps",
+            "reward",
+            "loss",
+            "fleet_human_actions",
+            "fleet_rohe",
+            "fleet_utilisation",
+            "rows_added",
+        )
         assert [[r[k] for k in names] for r in local] == [[r[k] for k in names] for r in remote]
         assert local[1]["learner_steps"] > 0 and local[0]["fleet_human_actions"] == 2 * 40

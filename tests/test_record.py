@@ -28,12 +28,19 @@ def trainer(ckpt: Path, episodes: int, algorithm: str = "upms-ne-sl", **kw) -> I
     torch.manual_seed(0)
     env = make_env("lane", "udem1", num_envs=NUM_ENVS, obs="state", seed=0)
     return InteractiveTrainer(
-        env, make_teacher("lane", "udem1"), make_state_learner(7), algorithm,
-        episodes=episodes, horizon=HORIZON, epochs=1, log_dir=str(ckpt.parent / "logs"),
-        checkpoint_dir=str(ckpt), progress=False,
+        env,
+        make_teacher("lane", "udem1"),
+        make_state_learner(7),
+        algorithm,
+        episodes=episodes,
+        horizon=HORIZON,
+        epochs=1,
+        log_dir=str(ckpt.parent / "logs"),
+        checkpoint_dir=str(ckpt),
+        progress=False,
         backend=BackendConfig(max_frames_per_batch=8),  # 4 batches an episode
         **kw,
-    )  # fmt: skip
+    )
 
 
 def run(ckpt: Path, episodes: int, resume: bool = False, **kw) -> InteractiveTrainer:
@@ -70,12 +77,24 @@ class TestRows:
         assert len(record) == 3 * HORIZON * NUM_ENVS
         steps = record.steps()
         for key in (
-            keys.ACTION, keys.MIX_SOURCE, keys.TEACHER_ACTION, keys.TEACHER_QUERIED,
-            keys.LEARNER_ACTION, keys.TEACHER_UNCERTAINTY, keys.LEARNER_UNCERTAINTY,
-            keys.MIX_P_TEACHER, keys.OBSERVATION, ("next", "reward"), ("next", "done"),
-            ("next", "terminated"), ("next", "truncated"), ("next", "penalty"),
-            ("next", "out_of_bounds"), keys.LABEL, keys.RECORD_AGGREGATED,
-        ):  # fmt: skip
+            keys.ACTION,
+            keys.MIX_SOURCE,
+            keys.TEACHER_ACTION,
+            keys.TEACHER_QUERIED,
+            keys.LEARNER_ACTION,
+            keys.TEACHER_UNCERTAINTY,
+            keys.LEARNER_UNCERTAINTY,
+            keys.MIX_P_TEACHER,
+            keys.OBSERVATION,
+            ("next", "reward"),
+            ("next", "done"),
+            ("next", "terminated"),
+            ("next", "truncated"),
+            ("next", "penalty"),
+            ("next", "out_of_bounds"),
+            keys.LABEL,
+            keys.RECORD_AGGREGATED,
+        ):
             assert key in steps.keys(True, True), key
         episode = steps.get(keys.RECORD_EPISODE).flatten()
         assert torch.bincount(episode).tolist() == [HORIZON * NUM_ENVS] * 3

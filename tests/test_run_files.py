@@ -20,10 +20,18 @@ def trainer(run_dir, algorithm="upms-ne", **kw):
     torch.manual_seed(0)
     env = make_env("lane", "udem1", num_envs=2, obs="state", seed=0)
     return InteractiveTrainer(
-        env, make_teacher("lane", "udem1"), make_state_learner(7), algorithm, episodes=2,
-        horizon=16, epochs=1, log_dir=str(run_dir.parent / "logs"), checkpoint_dir=str(run_dir),
-        progress=False, **kw,
-    )  # fmt: skip
+        env,
+        make_teacher("lane", "udem1"),
+        make_state_learner(7),
+        algorithm,
+        episodes=2,
+        horizon=16,
+        epochs=1,
+        log_dir=str(run_dir.parent / "logs"),
+        checkpoint_dir=str(run_dir),
+        progress=False,
+        **kw,
+    )
 
 
 class TestRunFiles:

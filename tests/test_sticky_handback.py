@@ -24,8 +24,9 @@ class Gated(TensorDictModule):
     def __init__(self):
         super().__init__(
             lambda obs: (torch.zeros(*obs.shape[:-1], 2), torch.zeros(*obs.shape[:-1], 1)),
-            in_keys=["observation"], out_keys=[keys.TEACHER_ACTION, keys.TEACHER_UNCERTAINTY],
-        )  # fmt: skip
+            in_keys=["observation"],
+            out_keys=[keys.TEACHER_ACTION, keys.TEACHER_UNCERTAINTY],
+        )
 
     def gate(self, tensordict):
         return tensordict["observation"][..., :1] > 0
@@ -34,8 +35,9 @@ class Gated(TensorDictModule):
 def learner(u: float):
     return TensorDictModule(
         lambda obs: (torch.ones(*obs.shape[:-1], 2), torch.full((*obs.shape[:-1], 1), u)),
-        in_keys=["observation"], out_keys=[keys.LEARNER_ACTION, keys.LEARNER_UNCERTAINTY],
-    )  # fmt: skip
+        in_keys=["observation"],
+        out_keys=[keys.LEARNER_ACTION, keys.LEARNER_UNCERTAINTY],
+    )
 
 
 def rows(gate: bool, in_control: bool) -> TensorDict:
@@ -76,9 +78,13 @@ class TestStickyRule:
         torch.manual_seed(0)
         spec = make_env("lane", "udem1", num_envs=1, obs="state").action_spec
         policy = RationalMixPolicy(
-            Gated(), learner(0.5), handback="sticky", release=0.1, explore_weight="confidence",
+            Gated(),
+            learner(0.5),
+            handback="sticky",
+            release=0.1,
+            explore_weight="confidence",
             explorer=make_explorer("uniform", spec),
-        )  # fmt: skip
+        )
         td = rows(gate=False, in_control=True)
         td["teacher", "uncertainty"] = torch.full((N, 1), float("inf"))
         assert bool((policy(td)["mix", "source"] == 0).all())

@@ -284,9 +284,14 @@ class TestWarmStartAndRounds:
 
     def test_warm_start_and_rounds_in_a_run(self, tmp_path):
         rows = trainer(
-            tmp_path, "hg-dagger", episodes=5, horizon=16, num_envs=2, teacher_episodes=2,
+            tmp_path,
+            "hg-dagger",
+            episodes=5,
+            horizon=16,
+            num_envs=2,
+            teacher_episodes=2,
             fit_every=2,
-        ).train()  # fmt: skip
+        ).train()
         steps = 2 * 16
         assert [r["teacher_steps"] for r in rows[:2]] == [steps, steps]  # the warm start
         assert [r["rows_added"] for r in rows[:2]] == [steps, steps]  # all of it labelled

@@ -28,9 +28,11 @@ def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's parser."""
     parser = command_parser(prog, __doc__, "Score a run's final learner alone on an env recipe.")
     parser.add_argument(
-        "--run", required=True, type=EXISTING_PATH,
+        "--run",
+        required=True,
+        type=EXISTING_PATH,
         help="the run's folder (config.json, learner.pt)",
-    )  # fmt: skip
+    )
     parser.add_argument("--map", type=MAP, help="another map (None: the run's)")
     parser.add_argument("--num-envs", type=POSITIVE_INT, help="robots (None: the run's)")
     parser.add_argument(

@@ -28,8 +28,11 @@ from torchrl_upms.data.target import check_target
 from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
 
 # The flags of one format only: flag -> (its argument name, the format).
-FORMAT_FLAGS = {"--fps": ("fps", "lerobot"), "--task": ("task", "lerobot"),
-                "--dataset-id": ("dataset_id", "minari")}  # fmt: skip
+FORMAT_FLAGS = {
+    "--fps": ("fps", "lerobot"),
+    "--task": ("task", "lerobot"),
+    "--dataset-id": ("dataset_id", "minari"),
+}
 
 
 def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -38,29 +41,35 @@ def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
         prog, __doc__, "Export a run's episode record (every collected step) as a dataset."
     )
     parser.add_argument(
-        "--run", required=True, type=EXISTING_PATH,
+        "--run",
+        required=True,
+        type=EXISTING_PATH,
         help="the run's folder (with record/) or its record directory",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--out", required=True,
+        "--out",
+        required=True,
         help="the dataset's directory (LeRobot: the dataset root; Minari: the datasets root, "
         "MINARI_DATASETS_PATH for loading)",
-    )  # fmt: skip
+    )
     parser.add_argument("--format", required=True, choices=FORMATS, help="the dataset format")
     parser.add_argument(
         "--overwrite", action="store_true", help="replace a previous export at --out"
     )
     parser.add_argument(
-        "--fps", type=POSITIVE_FLOAT, default=None,
+        "--fps",
+        type=POSITIVE_FLOAT,
+        default=None,
         help="lerobot: the frame rate; None: the record's, else 30",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--task", default=None, help="lerobot: the task string; None: '<algorithm> run'"
     )
     parser.add_argument(
-        "--dataset-id", default=None,
+        "--dataset-id",
+        default=None,
         help="minari: the dataset id; None: torchrl_upms/<algorithm>/seed<seed>-v0",
-    )  # fmt: skip
+    )
     return parser
 
 
@@ -121,13 +130,20 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
     try:
         out = export(args.run, args.out, format=args.format, overwrite=args.overwrite, **options)
     except ImportError as err:
-        parser.exit(1, f"{parser.prog}: error: export needs the data extra (pyarrow, "
-                       f"datasets, minari[hdf5], huggingface_hub): {err}\n")  # fmt: skip
+        parser.exit(
+            1,
+            f"{parser.prog}: error: export needs the data extra (pyarrow, "
+            f"datasets, minari[hdf5], huggingface_hub): {err}\n",
+        )
     except (FileNotFoundError, FileExistsError, ValueError, FolderLockedError) as err:
         parser.error(str(err))
-    print(f"wrote {out} ({args.format}): {len(record)} frames, {episodes} episodes "
-          f"(one per trajectory) from {record.path}")  # fmt: skip
+    print(
+        f"wrote {out} ({args.format}): {len(record)} frames, {episodes} episodes "
+        f"(one per trajectory) from {record.path}"
+    )
     if args.format == "minari":
         dataset_id = args.dataset_id or default_dataset_id(record)
-        print(f"load it with MINARI_DATASETS_PATH={Path(out).resolve()}: "
-              f"minari.load_dataset({dataset_id!r})")  # fmt: skip
+        print(
+            f"load it with MINARI_DATASETS_PATH={Path(out).resolve()}: "
+            f"minari.load_dataset({dataset_id!r})"
+        )

@@ -51,9 +51,11 @@ def add_output_flags(parser: argparse.ArgumentParser, progress: bool = True) -> 
     """``--no-progress`` (with ``progress``: the command shows a tqdm bar) and ``--verbose``."""
     if progress:
         parser.add_argument(
-            "--progress", action=argparse.BooleanOptionalAction, default=True,
+            "--progress",
+            action=argparse.BooleanOptionalAction,
+            default=True,
             help="show the episodes' progress bar (tqdm)",
-        )  # fmt: skip
+        )
     parser.add_argument(
         "--verbose", action="store_true", help="show torchrl's INFO messages (hidden otherwise)"
     )
@@ -201,6 +203,7 @@ def demonstrations_from_flags(args: argparse.Namespace, learner: Any, env: Any, 
                 spec_env.close()
     except (FileNotFoundError, KeyError, ValueError, CorruptCheckpointError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        sys.stderr.write(f"{prog or Path(sys.argv[0]).name}: error: --demos {args.demos}: "
-                         f"{message}\n")  # fmt: skip
+        sys.stderr.write(
+            f"{prog or Path(sys.argv[0]).name}: error: --demos {args.demos}: {message}\n"
+        )
         raise SystemExit(2) from None

@@ -34,18 +34,22 @@ def add_fleet_flags(parser: argparse.ArgumentParser) -> None:
 
     group = parser.add_argument_group("fleet (M teachers for N robots)")
     group.add_argument(
-        "--fleet-robots", type=POSITIVE_INT, default=None,
+        "--fleet-robots",
+        type=POSITIVE_INT,
+        default=None,
         help="N robots taught by a fleet of --fleet-teachers (the env's batch: --num-envs N)",
-    )  # fmt: skip
+    )
     group.add_argument("--fleet-teachers", type=POSITIVE_INT, default=1, help="M teachers")
     group.add_argument(
         "--fleet-priority", default="cur", choices=priority_names(), help="who is attended first"
     )
     group.add_argument(
-        "--fleet-priority-params", default=None, type=PARAMS,
+        "--fleet-priority-params",
+        default=None,
+        type=PARAMS,
         help="the priority's parameters, e.g. order=CUR (default: order=CU for cur, "
         "alpha_weight=0 for thrifty: the lane rules have no safety critic)",
-    )  # fmt: skip
+    )
     group.add_argument(
         "--fleet-min-time", type=NON_NEGATIVE_INT, default=5, help="t_T: steps a teacher stays"
     )
@@ -81,8 +85,9 @@ def check_fleet_flags(parser: argparse.ArgumentParser, args: argparse.Namespace)
             f"got {args.num_envs}"
         )
     try:
-        params = None if args.fleet_priority_params is None else parse_params(
-            args.fleet_priority_params)  # fmt: skip
+        params = (
+            None if args.fleet_priority_params is None else parse_params(args.fleet_priority_params)
+        )
     except ValueError as err:
         parser.error(f"--fleet-priority-params: {err}")
     if params is None:

@@ -45,8 +45,15 @@ class FleetTeaching(Teaching):
         super().__init__(args, out)
         self.pose_key = pose_key
 
-    def _slots(self, env: EnvBase, script, mapping: CommandMapping, run: str, seed: int,
-               horizon: int | None) -> list:  # fmt: skip
+    def _slots(
+        self,
+        env: EnvBase,
+        script,
+        mapping: CommandMapping,
+        run: str,
+        seed: int,
+        horizon: int | None,
+    ) -> list:
         m = self.args.fleet_teachers
         if self.kind == "script":
             return [script] * m
@@ -56,9 +63,12 @@ class FleetTeaching(Teaching):
                 name = type(env).__name__
                 raise ValueError(f"{name} tells no frame rate for the simulated human's delays.")
             person = SimulatedHuman.from_flaws(
-                script, self.flaws, frame_rate=rate, action_spec=env.action_spec_unbatched,
+                script,
+                self.flaws,
+                frame_rate=rate,
+                action_spec=env.action_spec_unbatched,
                 seed=seed,
-            )  # fmt: skip
+            )
             return [person] * m
         self.session = FleetTeachingSession(
             self._device(run),
@@ -74,8 +84,16 @@ class FleetTeaching(Teaching):
         )
         return [self.session.teacher] + [script] * (m - 1)
 
-    def setup(self, env: EnvBase, script, mapping: CommandMapping, *, run: str, seed: int = 0,
-              horizon: int | None = None):  # fmt: skip
+    def setup(
+        self,
+        env: EnvBase,
+        script,
+        mapping: CommandMapping,
+        *,
+        run: str,
+        seed: int = 0,
+        horizon: int | None = None,
+    ):
         """The env (with the fleet's state, and the person's view) and the fleet of one run."""
         args = self.args
         fleet = FleetTeacher(

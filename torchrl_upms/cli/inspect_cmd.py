@@ -37,8 +37,15 @@ COLUMNS = (
     ("eval_return", "eval return"),
 )
 DROVE = ("teacher_steps", "learner_steps", "explorer_steps")
-TOTALS = ("steps", "teacher_steps", "learner_steps", "explorer_steps", "interventions",
-          "safety_violations", "penalties")  # fmt: skip
+TOTALS = (
+    "steps",
+    "teacher_steps",
+    "learner_steps",
+    "explorer_steps",
+    "interventions",
+    "safety_violations",
+    "penalties",
+)
 
 
 def read_rows(run_dir: Path) -> list[dict]:
@@ -90,9 +97,11 @@ def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
         prog, __doc__, "A run's episodes, or one trajectory: who drove, interventions, violations."
     )
     parser.add_argument(
-        "--run", required=True, type=EXISTING_PATH,
+        "--run",
+        required=True,
+        type=EXISTING_PATH,
         help="the run's folder (config.json, metrics.csv, record/)",
-    )  # fmt: skip
+    )
     inspect_trajectory.add_flags(parser)
     return parser
 

@@ -44,26 +44,37 @@ POSITION_KEYS = (ROBOT_POSE,)
 def add_flags(parser: argparse.ArgumentParser) -> None:
     """The trajectory's flags of ``inspect``."""
     parser.add_argument(
-        "--trajectory", type=ANY_INT, default=None, metavar="N",
+        "--trajectory",
+        type=ANY_INT,
+        default=None,
+        metavar="N",
         help="print trajectory N of the run's episode record (0: the first) instead of the "
         "episode table",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--plot", default=None, metavar="FILE.png", type=suffix_type(PLOT_SUFFIXES),
+        "--plot",
+        default=None,
+        metavar="FILE.png",
+        type=suffix_type(PLOT_SUFFIXES),
         help="with --trajectory: draw it (who acted, U_T and U_L, the teacher probability, "
         "violations, the path) to this image",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--video", default=None, metavar="FILE.mp4|.gif", type=suffix_type(VIDEO_SUFFIXES),
+        "--video",
+        default=None,
+        metavar="FILE.mp4|.gif",
+        type=suffix_type(VIDEO_SUFFIXES),
         help="with --trajectory: write its camera frames (a run with pixels) to this video",
-    )  # fmt: skip
+    )
 
 
 def check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """``parser.error`` (exit 2, the flag named) for a file flag without ``--trajectory`` or
     with an unknown suffix."""
-    for flag, value, suffixes in (("--plot", args.plot, PLOT_SUFFIXES),
-                                  ("--video", args.video, VIDEO_SUFFIXES)):  # fmt: skip
+    for flag, value, suffixes in (
+        ("--plot", args.plot, PLOT_SUFFIXES),
+        ("--video", args.video, VIDEO_SUFFIXES),
+    ):
         if value is None:
             continue
         if args.trajectory is None:
@@ -90,9 +101,12 @@ def summary(trajectory: TensorDictBase) -> dict[str, Any]:
     """
     tally = EpisodeTally.over([trajectory])
     out: dict[str, Any] = {"steps": trajectory.shape[0], **tally}
-    for name, key in (("env", keys.RECORD_ENV), ("episode", keys.RECORD_EPISODE),
-                      ("first_step", keys.RECORD_STEP),
-                      ("learner_version", keys.RECORD_LEARNER_VERSION)):  # fmt: skip
+    for name, key in (
+        ("env", keys.RECORD_ENV),
+        ("episode", keys.RECORD_EPISODE),
+        ("first_step", keys.RECORD_STEP),
+        ("learner_version", keys.RECORD_LEARNER_VERSION),
+    ):
         out[name] = int(trajectory.get(key)[0]) if key in trajectory.keys(True, True) else None
     done = keys.next_key(keys.DONE)
     out["done"] = bool(trajectory.get(done)[-1]) if done in trajectory.keys(True, True) else None
@@ -118,11 +132,13 @@ def origin(s: dict[str, Any]) -> str:
 
 def table(counts: dict[str, Any]) -> str:
     """The counts as a one-row Markdown table."""
-    return "\n".join([
-        "| " + " | ".join(h for _, h in COLUMNS) + " |",
-        "|" + "---|" * len(COLUMNS),
-        "| " + " | ".join(cell(counts[c]) for c, _ in COLUMNS) + " |",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "| " + " | ".join(h for _, h in COLUMNS) + " |",
+            "|" + "---|" * len(COLUMNS),
+            "| " + " | ".join(cell(counts[c]) for c, _ in COLUMNS) + " |",
+        ]
+    )
 
 
 def main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -136,12 +152,16 @@ def main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     n = args.trajectory
     if not 0 <= n < len(parts):
         held = f"0..{len(parts) - 1}" if parts else "none"
-        parser.error(f"--trajectory {n} is out of range: the record at {record.path} holds "
-                     f"{len(parts)} trajectories ({held})")  # fmt: skip
+        parser.error(
+            f"--trajectory {n} is out of range: the record at {record.path} holds "
+            f"{len(parts)} trajectories ({held})"
+        )
     pixels = (keys.PIXELS,) if isinstance(keys.PIXELS, str) else tuple(keys.PIXELS)
     if args.video is not None and pixels not in record.observation_keys:
-        parser.error(f"--video {args.video}: the record at {record.path} has no camera frames "
-                     f"({keys.PIXELS!r}); it was a run without pixels")  # fmt: skip
+        parser.error(
+            f"--video {args.video}: the record at {record.path} has no camera frames "
+            f"({keys.PIXELS!r}); it was a run without pixels"
+        )
     trajectory = record.trajectory(parts[n])
     s = summary(trajectory)
     meta = record.meta

@@ -50,9 +50,10 @@ def _recipe(name: str):
 def train(argv: list[str]) -> None:
     """``train RECIPE FLAGS``: one of :data:`RECIPES` with its example's flags."""
     parser = command_parser(
-        f"{PROG} train", __doc__, "Train with a recipe (its flags: torchrl-upms train RECIPE "
-        "--help).",
-    )  # fmt: skip
+        f"{PROG} train",
+        __doc__,
+        "Train with a recipe (its flags: torchrl-upms train RECIPE --help).",
+    )
     parser.add_argument(
         "recipe",
         choices=RECIPES,
@@ -98,16 +99,21 @@ def export(argv: list[str]) -> None:
 
 
 COMMANDS = {
-    "train": train, "teach": teach, "eval": evaluate, "inspect": inspect, "export": export,
-}  # fmt: skip
+    "train": train,
+    "teach": teach,
+    "eval": evaluate,
+    "inspect": inspect,
+    "export": export,
+}
 
 
 def main(argv: list[str] | None = None) -> None:
     """The command line: ``torchrl-upms COMMAND FLAGS`` (``argv``: default ``sys.argv[1:]``)."""
     parser = command_parser(
-        PROG, __doc__, "Train, teach, evaluate, inspect and export safe interactive imitation "
-        "learning.",
-    )  # fmt: skip
+        PROG,
+        __doc__,
+        "Train, teach, evaluate, inspect and export safe interactive imitation learning.",
+    )
     parser.add_argument(
         "--version", action="version", version=f"%(prog)s {torchrl_upms.__version__}"
     )

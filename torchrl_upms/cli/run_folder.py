@@ -246,13 +246,29 @@ def train_recipe(
         The trainer (closed; its learner trained) and the run's rows, one per episode.
     """
     trainer = recipe_trainer(
-        env, teacher, learner, algorithm, args, teaching=teaching, run_dir=run_dir, out=out,
-        prog=prog, ray_options=ray_options, progress=progress, explorer=explorer,
-    )  # fmt: skip
+        env,
+        teacher,
+        learner,
+        algorithm,
+        args,
+        teaching=teaching,
+        run_dir=run_dir,
+        out=out,
+        prog=prog,
+        ray_options=ray_options,
+        progress=progress,
+        explorer=explorer,
+    )
     rows = train_run(
-        run_dir, trainer, teaching, args, learner=learner_spec, env=env_spec,
-        evaluation=evaluation, made=[env] if isinstance(env, EnvBase) else [],
-    )  # fmt: skip
+        run_dir,
+        trainer,
+        teaching,
+        args,
+        learner=learner_spec,
+        env=env_spec,
+        evaluation=evaluation,
+        made=[env] if isinstance(env, EnvBase) else [],
+    )
     return trainer, rows
 
 

@@ -96,9 +96,11 @@ def _record(path: Path, obs_keys: list, key_map: dict) -> Frames:
     frames["action"] = steps.get(keys.ACTION).clone()
     frames["intervention"] = steps.get(keys.MIX_SOURCE).reshape(-1) == keys.SOURCE_TEACHER
     optional = {
-        "queried": keys.TEACHER_QUERIED, "teacher_action": keys.TEACHER_ACTION,
-        "label": keys.LABEL, "aggregated": keys.RECORD_AGGREGATED,
-    }  # fmt: skip
+        "queried": keys.TEACHER_QUERIED,
+        "teacher_action": keys.TEACHER_ACTION,
+        "label": keys.LABEL,
+        "aggregated": keys.RECORD_AGGREGATED,
+    }
     for name, key in optional.items():
         if key in have:
             frames[name] = steps.get(key).clone()
@@ -197,8 +199,7 @@ def _video_frames(path: Path, info: dict, name: str, table) -> torch.Tensor:
         where = (episodes[column + "chunk_index"][i], episodes[column + "file_index"][i])
         start[episode] = (where, round(episodes[column + "from_timestamp"][i] * fps))
     for chunk, file in {w for w, _ in start.values()}:
-        video = path / info["video_path"].format(video_key=name, chunk_index=chunk,
-                                                  file_index=file)  # fmt: skip
+        video = path / info["video_path"].format(video_key=name, chunk_index=chunk, file_index=file)
         reader = imageio_ffmpeg.read_frames(str(video))
         width, height = next(reader)["size"]
         decoded[chunk, file] = np.stack(
@@ -206,14 +207,22 @@ def _video_frames(path: Path, info: dict, name: str, table) -> torch.Tensor:
         )
     episode = table.column("episode_index").to_numpy()
     frame = table.column("frame_index").to_numpy()
-    out = np.stack([decoded[start[e][0]][start[e][1] + f] for e, f in zip(episode, frame,
-                                                                         strict=True)])  # fmt: skip
+    out = np.stack(
+        [decoded[start[e][0]][start[e][1] + f] for e, f in zip(episode, frame, strict=True)]
+    )
     return torch.from_numpy(out)
 
 
 # ------------------------------------------------------------------------------ Minari
-MINARI_INFOS = ("intervention", "queried", "teacher_action", "label", "aggregated", "episode",
-                "record_row")  # fmt: skip
+MINARI_INFOS = (
+    "intervention",
+    "queried",
+    "teacher_action",
+    "label",
+    "aggregated",
+    "episode",
+    "record_row",
+)
 
 
 def _minari(path: Path, obs_keys: list, key_map: dict) -> Frames:

@@ -126,8 +126,9 @@ def load_demonstrations(
     order = torch.argsort(frames["order"], stable=True)
     order = order[keep[order]]
     if len(order) == 0:
-        raise ValueError(f"No demonstration row at {path} with label={label!r}, "
-                         f"episodes={episodes}.")  # fmt: skip
+        raise ValueError(
+            f"No demonstration row at {path} with label={label!r}, episodes={episodes}."
+        )
     rows = TensorDict({k: frames["obs", k][order] for k in obs_keys}, batch_size=[len(order)])
     target = target[order]  # a discrete action keeps its integer encoding
     rows.set(keys.LABEL, target.float() if target.is_floating_point() else target)

@@ -99,9 +99,11 @@ def _stats(array: np.ndarray) -> dict[str, Any]:
     values = array.astype(np.float64).reshape(array.shape[0], -1)
     finite = np.where(np.isfinite(values), values, np.nan)
     out = {
-        "min": np.nanmin(finite, 0), "max": np.nanmax(finite, 0),
-        "mean": np.nanmean(finite, 0), "std": np.nanstd(finite, 0),
-    }  # fmt: skip
+        "min": np.nanmin(finite, 0),
+        "max": np.nanmax(finite, 0),
+        "mean": np.nanmean(finite, 0),
+        "std": np.nanstd(finite, 0),
+    }
     out = {k: np.nan_to_num(v).tolist() for k, v in out.items()}
     return {**out, "count": [int(array.shape[0])]}
 
@@ -146,16 +148,21 @@ def _write_video(frames: torch.Tensor, path: Path, fps: float) -> dict[str, Any]
         quality=None,
         output_params=["-crf", "12", "-g", "1"],
         macro_block_size=1,
-    )  # fmt: skip  (every frame a key frame: exact seeks)
+    )  # every frame a key frame: exact seeks
     writer.send(None)
     for start in range(0, n, 256):
         writer.send(np.ascontiguousarray(frames[start : start + 256].numpy()))
     writer.close()
     return {
-        "video.height": height, "video.width": width, "video.codec": "h264",
-        "video.pix_fmt": "yuv420p", "video.is_depth_map": False, "video.fps": fps,
-        "video.channels": 3, "has_audio": False,
-    }  # fmt: skip
+        "video.height": height,
+        "video.width": width,
+        "video.codec": "h264",
+        "video.pix_fmt": "yuv420p",
+        "video.is_depth_map": False,
+        "video.fps": fps,
+        "video.channels": 3,
+        "has_audio": False,
+    }
 
 
 def write_lerobot(record: Record, out: Path, *, fps: float | None = None, task: str = "") -> int:
@@ -181,20 +188,29 @@ def write_lerobot(record: Record, out: Path, *, fps: float | None = None, task: 
     stats = {k: _stats(v) for k, v in cols.items() if k not in ("index",)}
     ends = np.cumsum(lengths)
     episodes: dict[str, Any] = {
-        "episode_index": list(range(len(lengths))), "tasks": [[task]] * len(lengths),
-        "length": lengths, "data/chunk_index": [0] * len(lengths),
-        "data/file_index": [0] * len(lengths), "dataset_from_index": (ends - lengths).tolist(),
-        "dataset_to_index": ends.tolist(), "meta/episodes/chunk_index": [0] * len(lengths),
+        "episode_index": list(range(len(lengths))),
+        "tasks": [[task]] * len(lengths),
+        "length": lengths,
+        "data/chunk_index": [0] * len(lengths),
+        "data/file_index": [0] * len(lengths),
+        "dataset_from_index": (ends - lengths).tolist(),
+        "dataset_to_index": ends.tolist(),
+        "meta/episodes/chunk_index": [0] * len(lengths),
         "meta/episodes/file_index": [0] * len(lengths),
-    }  # fmt: skip
+    }
     for key in image_keys(record):
         name = "observation.images." + "_".join(key)
         pixels = steps.get(key)
-        info = _write_video(pixels, out / VIDEO_PATH.format(video_key=name, chunk_index=0,
-                                                            file_index=0), fps)  # fmt: skip
+        info = _write_video(
+            pixels, out / VIDEO_PATH.format(video_key=name, chunk_index=0, file_index=0), fps
+        )
         shape = list(pixels.shape[1:])
-        features[name] = {"dtype": "video", "shape": shape, "names": ["height", "width",
-                          "channels"], "info": info}  # fmt: skip
+        features[name] = {
+            "dtype": "video",
+            "shape": shape,
+            "names": ["height", "width", "channels"],
+            "info": info,
+        }
         scaled = pixels.float().div(255).permute(0, 3, 1, 2)  # LeRobot's (c, 1, 1) stats
         stats[name] = {
             "min": scaled.amin((0, 2, 3)).reshape(3, 1, 1).tolist(),
@@ -218,12 +234,20 @@ def write_lerobot(record: Record, out: Path, *, fps: float | None = None, task: 
     tasks.to_parquet(out / "meta/tasks.parquet")
     n = len(order)
     info = {
-        "codebase_version": "v3.0", "robot_type": "torchrl_upms", "total_episodes": len(lengths),
-        "total_frames": n, "total_tasks": 1, "chunks_size": 1000,
-        "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": fps,
-        "splits": {"train": f"0:{len(lengths)}"}, "data_path": DATA_PATH,
-        "video_path": VIDEO_PATH if image_keys(record) else None, "features": features,
-    }  # fmt: skip
+        "codebase_version": "v3.0",
+        "robot_type": "torchrl_upms",
+        "total_episodes": len(lengths),
+        "total_frames": n,
+        "total_tasks": 1,
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200,
+        "fps": fps,
+        "splits": {"train": f"0:{len(lengths)}"},
+        "data_path": DATA_PATH,
+        "video_path": VIDEO_PATH if image_keys(record) else None,
+        "features": features,
+    }
     (out / "meta/info.json").write_text(json.dumps(info, indent=4))
     (out / "meta/stats.json").write_text(json.dumps(stats, indent=4))
     (out / "meta/iil.json").write_text(json.dumps(iil_sidecar(record, steps, lengths), indent=1))
@@ -235,15 +259,20 @@ def iil_sidecar(record: Record, steps: TensorDictBase, lengths: list[int]) -> di
     first = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
     origin = {
         name: steps.get(key).reshape(-1)[torch.as_tensor(first)].tolist()
-        for name, key in (("env", keys.RECORD_ENV), ("episode", keys.RECORD_EPISODE),
-                          ("learner_version", keys.RECORD_LEARNER_VERSION))
-    }  # fmt: skip
+        for name, key in (
+            ("env", keys.RECORD_ENV),
+            ("episode", keys.RECORD_EPISODE),
+            ("learner_version", keys.RECORD_LEARNER_VERSION),
+        )
+    }
     run = {k: record.meta.get(k) for k in ("algorithm", "seed", "horizon", "fps")}
     return {
-        "format": "torchrl_upms interactive imitation learning", "run": run,
+        "format": "torchrl_upms interactive imitation learning",
+        "run": run,
         "source_codes": {"0": "teacher", "1": "learner", "2": "explorer"},
         "intervention": "the teacher was in control of the step (source == 0)",
         "label": "the action the learner was trained to imitate on that row (zeros: none)",
-        "episodes": [dict(zip(origin, values, strict=True)) for values in zip(*origin.values(),
-                                                                               strict=True)],
-    }  # fmt: skip
+        "episodes": [
+            dict(zip(origin, values, strict=True)) for values in zip(*origin.values(), strict=True)
+        ],
+    }

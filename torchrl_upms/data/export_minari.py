@@ -109,8 +109,11 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
             for n, k in zip(names, obs_keys, strict=True)
         }
         size = len(traj)
-        flag = {k: traj.get(keys.next_key(k)).reshape(-1).numpy().astype(bool)
-                for k in (keys.TERMINATED, keys.TRUNCATED) if keys.next_key(k) in have}  # fmt: skip
+        flag = {
+            k: traj.get(keys.next_key(k)).reshape(-1).numpy().astype(bool)
+            for k in (keys.TERMINATED, keys.TRUNCATED)
+            if keys.next_key(k) in have
+        }
         terminated = flag.get(keys.TERMINATED, np.zeros(size, bool))
         truncated = flag.get(keys.TRUNCATED, np.zeros(size, bool)).copy()
         truncated[-1] |= not terminated[-1]
@@ -122,12 +125,15 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
         infos = {n: _with_reset(v.numpy()) for n, v in infos.items()}
         buffers.append(
             EpisodeBuffer(
-                id=i, observations=obs[names[0]] if len(names) == 1 else obs,
+                id=i,
+                observations=obs[names[0]] if len(names) == 1 else obs,
                 actions=actions(traj),
                 rewards=traj.get(keys.next_key(keys.REWARD)).reshape(-1).numpy(),
-                terminations=terminated, truncations=truncated, infos=infos,
+                terminations=terminated,
+                truncations=truncated,
+                infos=infos,
             )
-        )  # fmt: skip
+        )
         total += size
     if not buffers:
         raise ValueError(f"The record at {record.path} has no complete episode to export.")
@@ -135,11 +141,15 @@ def write_minari(record: Record, out: Path, *, dataset_id: str | None = None) ->
     observation_space = spaces_[names[0]] if len(names) == 1 else spaces.Dict(spaces_)
     with datasets_path(out):
         minari.create_dataset_from_buffers(
-            dataset_id=dataset_id, buffer=buffers, observation_space=observation_space,
-            action_space=action_space, data_format="hdf5",
-            algorithm_name=str(record.meta.get("algorithm")), jpeg_encoding=False,
+            dataset_id=dataset_id,
+            buffer=buffers,
+            observation_space=observation_space,
+            action_space=action_space,
+            data_format="hdf5",
+            algorithm_name=str(record.meta.get("algorithm")),
+            jpeg_encoding=False,
             description="Every step of an interactive imitation learning run (torchrl_upms).",
-        )  # fmt: skip
+        )
     return total
 
 

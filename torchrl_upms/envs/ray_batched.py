@@ -57,9 +57,11 @@ class _Robots:
         return os.getpid()
 
     def specs(self):
-        return self.env.full_observation_spec, self.env.full_action_spec, (
-            self.env.full_reward_spec, self.env.full_done_spec
-        )  # fmt: skip
+        return (
+            self.env.full_observation_spec,
+            self.env.full_action_spec,
+            (self.env.full_reward_spec, self.env.full_done_spec),
+        )
 
     def set_seed(self, seed: int) -> None:
         self.env.set_seed(seed)

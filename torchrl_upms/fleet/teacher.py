@@ -210,9 +210,12 @@ class FleetTeacher(TeacherBase):
             step = self.live.step(priority, *carried, reset_left, min_time=self.min_time)
         else:
             step = fleet_step(
-                priority, *carried, reset_left, num_teachers=self.num_teachers,
+                priority,
+                *carried,
+                reset_left,
+                num_teachers=self.num_teachers,
                 min_time=self.min_time,
-            )  # fmt: skip
+            )
         helped = (step.teacher >= 0) & ~step.idle
         kind = self.kind_of[step.teacher.clamp_min(0)]
         u = own[0] if len(self.kinds) == 1 else own.gather(0, kind.unsqueeze(0)).squeeze(0)

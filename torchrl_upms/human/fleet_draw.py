@@ -92,8 +92,18 @@ def format_priority(value: float) -> str:
     return "-inf" if value == float("-inf") else f"{value:.3g}" if math.isfinite(value) else "inf"
 
 
-def draw_robot(pygame, screen, centre, state: int, rank: float, *, attended: bool, person: bool,
-               label: str, font) -> None:  # fmt: skip
+def draw_robot(
+    pygame,
+    screen,
+    centre,
+    state: int,
+    rank: float,
+    *,
+    attended: bool,
+    person: bool,
+    label: str,
+    font,
+) -> None:
     """One robot: a disc in its state's colour, a priority bar above it (as long as its rank),
     a white ring where a teacher attends it, a yellow one where the person does, its number."""
     x, y = int(round(centre[0])), int(round(centre[1]))

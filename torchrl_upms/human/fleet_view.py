@@ -144,8 +144,9 @@ class FleetView(LiveView):
         if frame is not None:
             h, w = frame.shape[:2]
             scale, left, top = self._map = fit((w, h), MAP)
-            surface = self.pygame.image.frombuffer(np.ascontiguousarray(frame).tobytes(), (w, h),
-                                                   "RGB")  # fmt: skip
+            surface = self.pygame.image.frombuffer(
+                np.ascontiguousarray(frame).tobytes(), (w, h), "RGB"
+            )
             size = (max(1, int(w * scale)), max(1, int(h * scale)))
             self.screen.blit(self.pygame.transform.scale(surface, size), (left, top))
         if poses is None:
@@ -156,11 +157,16 @@ class FleetView(LiveView):
         teacher = column(tensordict, keys.FLEET_TEACHER)
         for robot in range(len(poses)):
             draw_robot(
-                self.pygame, self.screen, self.map_position(*poses[robot, :2].tolist()),
-                int(states[robot]), float(ranks[robot]),
+                self.pygame,
+                self.screen,
+                self.map_position(*poses[robot, :2].tolist()),
+                int(states[robot]),
+                float(ranks[robot]),
                 attended=teacher is not None and int(teacher[robot]) >= 0,
-                person=robot == person, label=str(robot), font=self.small,
-            )  # fmt: skip
+                person=robot == person,
+                label=str(robot),
+                font=self.small,
+            )
 
     def _draw_side(self, tensordict: TensorDictBase, person: int | None) -> None:
         x0 = MAP[0]
@@ -177,8 +183,12 @@ class FleetView(LiveView):
         y = SIDE[1] + 6
         self._text("queue (robot, priority):", (x0 + 8, y))
         for i, (robot, value) in enumerate(queue_of(tensordict, self.queue_length)):
-            self._text(f"{i + 1}. robot {robot}   {format_priority(value)}",
-                       (x0 + 16, y + 20 + 18 * i), TEXT, self.small)  # fmt: skip
+            self._text(
+                f"{i + 1}. robot {robot}   {format_priority(value)}",
+                (x0 + 16, y + 20 + 18 * i),
+                TEXT,
+                self.small,
+            )
         for i, state in enumerate(STATE_NAMES):  # the legend
             pos = (x0 + 8 + 78 * i, MAP[1] - 16)
             self.pygame.draw.circle(self.screen, STATE_COLOURS[state], (pos[0] + 5, pos[1] + 6), 5)

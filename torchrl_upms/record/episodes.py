@@ -69,10 +69,14 @@ SKIPPED = ("collector",)
 OUTCOMES = tuple(
     keys.next_key(k)
     for k in (
-        keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED, keys.PENALTY,
+        keys.REWARD,
+        keys.DONE,
+        keys.TERMINATED,
+        keys.TRUNCATED,
+        keys.PENALTY,
         keys.OUT_OF_BOUNDS,
     )
-)  # fmt: skip
+)
 
 
 def _key(key: NestedKey) -> tuple[str, ...]:

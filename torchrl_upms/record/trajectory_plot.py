@@ -68,8 +68,15 @@ def source_runs(source: torch.Tensor) -> list[tuple[int, int, int]]:
 
 
 def _not_recorded(ax, what: str) -> None:
-    ax.text(0.5, 0.5, f"{what}: not recorded", ha="center", va="center",
-            transform=ax.transAxes, color="grey")  # fmt: skip
+    ax.text(
+        0.5,
+        0.5,
+        f"{what}: not recorded",
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+        color="grey",
+    )
 
 
 def _who_acted(ax, trajectory: TensorDictBase, steps: torch.Tensor) -> None:
@@ -97,8 +104,10 @@ def _who_acted(ax, trajectory: TensorDictBase, steps: torch.Tensor) -> None:
 
 def _uncertainties(ax, trajectory: TensorDictBase, steps: torch.Tensor) -> None:
     drawn = False
-    for key, label, colour in ((keys.TEACHER_UNCERTAINTY, "U_T", "tab:blue"),
-                               (keys.LEARNER_UNCERTAINTY, "U_L", "tab:green")):  # fmt: skip
+    for key, label, colour in (
+        (keys.TEACHER_UNCERTAINTY, "U_T", "tab:blue"),
+        (keys.LEARNER_UNCERTAINTY, "U_L", "tab:green"),
+    ):
         value = _values(trajectory, key)
         if value is None:
             continue
@@ -106,9 +115,15 @@ def _uncertainties(ax, trajectory: TensorDictBase, steps: torch.Tensor) -> None:
         finite = value.isfinite()
         ax.plot(steps, torch.where(finite, value, torch.nan), color=colour, label=label)
         if not finite.all():  # inf: not attending, marked on the top edge
-            ax.plot(steps[~finite], [1.0] * int((~finite).sum()), "^", color=colour,
-                    transform=ax.get_xaxis_transform(), clip_on=False,
-                    label=f"{label} = inf")  # fmt: skip
+            ax.plot(
+                steps[~finite],
+                [1.0] * int((~finite).sum()),
+                "^",
+                color=colour,
+                transform=ax.get_xaxis_transform(),
+                clip_on=False,
+                label=f"{label} = inf",
+            )
     if not drawn:
         _not_recorded(ax, "uncertainties")
     else:
@@ -142,8 +157,7 @@ def _path(ax, trajectory: TensorDictBase, position_key: NestedKey) -> None:
         for code, (name, colour) in SOURCES.items():
             mine = source == code
             if mine.any():
-                ax.scatter(acted[mine, 0], acted[mine, 1], s=12, color=colour, label=name,
-                           zorder=2)  # fmt: skip
+                ax.scatter(acted[mine, 0], acted[mine, 1], s=12, color=colour, label=name, zorder=2)
         ax.legend(fontsize=8)
     ax.plot(where[:1, 0], where[:1, 1], "k*", markersize=10)  # the start
     ax.set_aspect("equal", adjustable="datalim")

@@ -84,6 +84,7 @@ def write_trajectory_video(
     from PIL import Image
 
     images = [Image.fromarray(frame.numpy()) for frame in frames]
-    images[0].save(path, save_all=True, append_images=images[1:],
-                   duration=max(1, round(1000 / fps)), loop=0)  # fmt: skip
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=max(1, round(1000 / fps)), loop=0
+    )
     return path

@@ -142,8 +142,13 @@ def check_demonstrations(
         discrete.check(label, (n,), f"the demonstrations' {keys.LABEL!r}")
         out.set(keys.LABEL, label)
         return _with_sources(out, demonstrations, n)
-    label = _fit(repr(keys.LABEL), demonstrations.get(keys.LABEL), action_spec.shape,
-                 torch.float32, "action spec")  # fmt: skip
+    label = _fit(
+        repr(keys.LABEL),
+        demonstrations.get(keys.LABEL),
+        action_spec.shape,
+        torch.float32,
+        "action spec",
+    )
     _check_rows(repr(keys.LABEL), label, torch.isfinite(label), "not finite")
     low, high = _bounds(action_spec)
     if low is not None and high is not None:

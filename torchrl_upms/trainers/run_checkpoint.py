@@ -125,7 +125,7 @@ class RunCheckpoint:
         ...     tempfile.mkdtemp(), "dagger", learner=net,
         ...     optimizer=torch.optim.SGD(net.parameters(), lr=0.1),
         ...     dataset=AggregatedDataset(["observation"], max_size=8),
-        ... )  # fmt: skip
+        ... )
         >>> _ = ckpt.save(3, [{"episode": 3}])
         >>> ckpt.load()
         (3, [{'episode': 3}])

@@ -128,9 +128,19 @@ def train_epochs(
 
 
 def check_trainer_arguments(
-    env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer, eval_env,
-    eval_metrics, demonstrations,
-) -> None:  # fmt: skip
+    env,
+    teacher,
+    learner,
+    algorithm,
+    config,
+    backend,
+    optimizer,
+    logger,
+    explorer,
+    eval_env,
+    eval_metrics,
+    demonstrations,
+) -> None:
     """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
     folder is made)."""
     if not isinstance(env, EnvBase):
@@ -225,9 +235,19 @@ class InteractiveTrainer:
         **overrides: Any,
     ) -> None:
         check_trainer_arguments(
-            env, teacher, learner, algorithm, config, backend, optimizer, logger, explorer,
-            eval_env, eval_metrics, demonstrations,
-        )  # fmt: skip
+            env,
+            teacher,
+            learner,
+            algorithm,
+            config,
+            backend,
+            optimizer,
+            logger,
+            explorer,
+            eval_env,
+            eval_metrics,
+            demonstrations,
+        )
         self.config = config = with_overrides(config, overrides)
         if config.skip_first_episode and demonstrations is None:
             raise ValueError(

@@ -246,9 +246,16 @@ def run(args: argparse.Namespace, prog: str | None) -> None:
                 "metrics": recipe("torchrl_upms.cli.scoring.lane_metrics", map_name=args.map),
             }
             run_rows = train_run(
-                run_dir, trainer, teaching, args, learner=learner_spec, env=env_spec,
-                evaluation=evaluation, resume=args.resume, made=[env, eval_env],
-            )  # fmt: skip
+                run_dir,
+                trainer,
+                teaching,
+                args,
+                learner=learner_spec,
+                env=env_spec,
+                evaluation=evaluation,
+                resume=args.resume,
+                made=[env, eval_env],
+            )
             finish_run(run_dir, run_rows)  # the run's rows (learner.pt: the trainer's)
             rows += run_rows
             if args.video:  # the final learner alone, from the evaluation's held-out starts
