@@ -211,6 +211,9 @@ class PandaPickSignals(gym.Env):
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Starts an episode, the cube drawn from the env's generator (reseeded with ``seed``);
+        the observation with its signals (no violation, success or takeover yet) and gym-hil's
+        info."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         with numpy_global_seed(int(self._rng.integers(2**31))):
@@ -232,6 +235,9 @@ class PandaPickSignals(gym.Env):
         return takeover, np.asarray(info["teleop_action"], np.float32)
 
     def step(self, action):
+        """One gym-hil step of ``action`` (clipped to the action space): the observation with
+        the step's signals (the violation, gym-hil's success, the takeover and the executed
+        action), the reward, terminated, truncated and gym-hil's info."""
         action = np.clip(
             np.asarray(action, np.float32).reshape(ACTION_DIM),
             self.action_space.low,
@@ -246,6 +252,7 @@ class PandaPickSignals(gym.Env):
         return signals, float(reward), bool(terminated), bool(truncated), info
 
     def close(self) -> None:
+        """Closes gym-hil's env (its MuJoCo renderer)."""
         self.env.close()
 
 

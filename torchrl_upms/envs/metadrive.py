@@ -200,6 +200,9 @@ class MetaDriveSignals(gym.Env):
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Starts an episode on ``options["scenario"]`` (one of this env's maps) or on a map
+        drawn by the env's generator (reseeded with ``seed``); the observation with its signals,
+        and MetaDrive's info without a cost (no step yet)."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         chosen = (options or {}).get("scenario")
@@ -226,6 +229,8 @@ class MetaDriveSignals(gym.Env):
         return self._signals(obs, info), info
 
     def step(self, action):
+        """One MetaDrive step of ``action`` (clipped to ``[-1, 1]``): the observation with the
+        step's signals, the reward, terminated, truncated and MetaDrive's info."""
         if self.simulator is None:
             raise RuntimeError("MetaDriveSignals.step() before the first reset().")
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
@@ -245,6 +250,7 @@ class MetaDriveSignals(gym.Env):
         return simulator.render(mode="topdown", window=False, **TOPDOWN)
 
     def close(self) -> None:
+        """Closes MetaDrive's engine, if one was built (one engine a process)."""
         if self.simulator is not None:
             self.simulator.close()
             self.simulator = None
