@@ -52,7 +52,9 @@ def test_block_runs(name, code, tmp_path):
 
 def test_quickstart_test_command_is_the_ci_command():
     ci = (README.parent / ".ci" / "run").read_text()
-    command = 'python -m pytest -m "not slow and not e2e" --doctest-modules tests torchrl_upms'
+    command = (
+        'python -m pytest -n auto -m "not slow and not e2e" --doctest-modules tests torchrl_upms'
+    )
     assert command in README.read_text() and command in ci
     # ... after the same install: the README's test line installs the extras CI's first venv does
     install = re.search(r'pip install --quiet -e "(\.\[[a-z,]+\])"', ci).group(1)

@@ -104,8 +104,8 @@ class TrainerConfig:
     threads: int | None = _flag(
         1,
         "torch threads while the run trains, one by default: on 2 cores a second thread makes "
-        "a run 1.03x faster alone and 1.8x slower beside one busy process (benchmarks/results/"
-        "speed.md, 'Threads'); None, in Python: torch's own setting",
+        "the main job 1.18x faster alone and 2.2x slower beside one busy process "
+        "(benchmarks/results/speed.md, 'Threads'); None, in Python: torch's own setting",
     )
 
     def __post_init__(self) -> None:
