@@ -32,7 +32,11 @@ def table_rows(out: Path) -> dict[str, dict[str, str]]:
 class TestExpertLabelsColumn:
     @pytest.mark.parametrize(
         ("rule", "labels", "takeover"),
-        [("hg-dagger", "14719", "14719"), ("upms-ne", "19606", "11659")],
+        [
+            ("hg-dagger", "14719", "14719"),
+            ("upms-ne", "19606", "11659"),
+            ("hg-dagger@haco", "21107", "21107"),  # a rule under its reference's flags
+        ],
     )
     def test_labels_beside_takeover_steps(self, tmp_path, rule, labels, takeover):
         shutil.copy(STORED / "expert.json", tmp_path / "expert.json")
@@ -54,6 +58,13 @@ class TestExpertLabelsColumn:
         assert row["expert labels"] == labels == str(stored_labels(f"{rule}-seed0"))
         assert row["takeover steps"] == takeover
         assert table_rows(tmp_path)["expert alone (ceiling)"]["expert labels"] == "-"
+
+    def test_an_unknown_variant_exits_2(self, tmp_path):
+        command = [sys.executable, str(BENCHMARKS / "metadrive_table.py"), "--rules"]
+        command += ["hg-dagger@hacoo", "--table-only", "--out", str(tmp_path / "out")]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 2 and "hg-dagger@hacoo" in done.stderr
+        assert not (tmp_path / "out").exists()
 
     def test_stored_table_has_the_column(self):
         rows = table_rows(STORED)
