@@ -13,6 +13,7 @@ from torchrl.data import TensorSpec
 
 from torchrl_upms.checks import check_instance
 from torchrl_upms.modules.categorical_uncertainty import DEFAULT_MEASURE
+from torchrl_upms.modules.reinitialise import reinitialise
 from torchrl_upms.modules.uncertainty import UncertaintyBase
 
 
@@ -82,8 +83,6 @@ class EnsembleUncertainty(UncertaintyBase):
         """New weights for every member, in place: a fresh copy of the members' architecture
         is reinitialised (its layers' own ``reset_parameters``) once per member and copied into
         the stacked parameters (a refit from scratch, :mod:`~torchrl_upms.modules.reinitialise`)."""
-        from torchrl_upms.modules.reinitialise import reinitialise
-
         device = next(iter(self.params.values(True, True))).device
         member = copy.deepcopy(self._base).to_empty(device=device)
         with torch.no_grad():
