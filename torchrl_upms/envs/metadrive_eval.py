@@ -127,8 +127,12 @@ def evaluate_on_maps(
     """:func:`drive_maps` over ``split``'s first ``num_maps`` maps, in ``workers`` processes.
 
     The maps go round-robin to the workers (spawned: no MetaDrive engine of this process is
-    inherited); ``actor`` is pickled to each. The rows come back in map order, the same
-    whatever ``workers`` is (each episode is deterministic). ``env_config``: as in
+    inherited); ``actor`` is pickled to each. The rows come back in map order. A map's episode
+    is not independent of the maps its worker drove before it: MetaDrive's engine carries
+    state across resets (the expert's map 1013 costs 1,289 over 1,500 steps driven first in a
+    fresh process, 51 over 517 right after map 1011), so the rows depend on ``workers`` and
+    are reproducible in their totals, not bit for bit (``benchmarks/results/metadrive.md``,
+    "Same seed, same counts; the test maps are not bit-reproducible"). ``env_config``: as in
     :func:`drive_maps`.
     """
     maps = split_maps(split, num_maps)
