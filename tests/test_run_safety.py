@@ -47,6 +47,13 @@ def refused(capsys, *argv: str) -> str:
     return err
 
 
+def resume_refused(capsys, out: Path, *flags: str) -> str:
+    """``train lane --resume --episodes 3`` into ``out`` (with ``flags``), expected refused:
+    stderr (:func:`refused`)."""
+    argv = ["train", "lane", *LANE, "--out", str(out), "--resume", "--episodes", "3", *flags]
+    return refused(capsys, *argv)
+
+
 def files(root: Path) -> list[Path]:
     return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
 
@@ -173,18 +180,7 @@ class TestTrainKeepsRuns:
     def test_resume_with_another_protocol_is_refused(self, base, tmp_path, capsys, flags, message):
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
-            err = refused(
-                capsys,
-                "train",
-                "lane",
-                *LANE,
-                "--out",
-                str(out),
-                "--resume",
-                "--episodes",
-                "3",
-                *flags,
-            )
+            err = resume_refused(capsys, out, *flags)
             assert message in err and str(run_of(out) / "config.json") in err
             assert_unchanged(before, out)
 
@@ -225,19 +221,7 @@ class TestRefusedResume:
             shutil.rmtree(run_of(out) / swap)
             shutil.copytree(run_of(out, donor) / swap, run_of(out) / swap)
             before = frozen(out, tmp_path)
-            err = refused(
-                capsys,
-                "train",
-                "lane",
-                *LANE,
-                "--out",
-                str(out),
-                "--resume",
-                "--episodes",
-                "3",
-                "--algorithm",
-                "upms",
-            )
+            err = resume_refused(capsys, out, "--algorithm", "upms")
             assert message in err
             assert_unchanged(before, out)
 
@@ -247,19 +231,7 @@ class TestRefusedResume:
             assert any(source.read_bytes())  # episode 1: the learner drove
             source.write_bytes(bytes(source.stat().st_size))  # zeroed, the same size
             before = frozen(out, tmp_path)
-            err = refused(
-                capsys,
-                "train",
-                "lane",
-                *LANE,
-                "--out",
-                str(out),
-                "--resume",
-                "--episodes",
-                "3",
-                "--algorithm",
-                "upms",
-            )
+            err = resume_refused(capsys, out, "--algorithm", "upms")
             assert f"The record file {source} changed" in err
             assert_unchanged(before, out)
 
