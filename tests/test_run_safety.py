@@ -47,11 +47,15 @@ def refused(capsys, *argv: str) -> str:
     return err
 
 
-def resume_refused(capsys, out: Path, *flags: str) -> str:
-    """``train lane --resume --episodes 3`` into ``out`` (with ``flags``), expected refused:
+def train_refused(capsys, out: Path | str, *flags: str) -> str:
+    """``train lane`` into ``out`` with ``flags`` (beside :func:`train`), expected refused:
     stderr (:func:`refused`)."""
-    argv = ["train", "lane", *LANE, "--out", str(out), "--resume", "--episodes", "3", *flags]
-    return refused(capsys, *argv)
+    return refused(capsys, "train", "lane", *LANE, "--out", str(out), *flags)
+
+
+def resume_refused(capsys, out: Path, *flags: str) -> str:
+    """``train lane --resume --episodes 3`` into ``out`` (with ``flags``), expected refused."""
+    return train_refused(capsys, out, "--resume", "--episodes", "3", *flags)
 
 
 def files(root: Path) -> list[Path]:
@@ -120,7 +124,7 @@ class TestTrainKeepsRuns:
     def test_a_second_train_into_the_run_is_refused(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(out))
+            err = train_refused(capsys, out)
             assert f"{run_of(out)} already holds the run upms-seed0" in err
             assert "--resume" in err and "--replace" in err
             assert_unchanged(before, out)
@@ -130,22 +134,18 @@ class TestTrainKeepsRuns:
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
             target = run_of(out) if where == "is" else run_of(out) / "sub"
-            err = refused(capsys, "train", "lane", *LANE, "--out", str(target))
+            err = train_refused(capsys, target)
             assert f"--out {target} {where} the run folder {run_of(out)}" in err
             assert_unchanged(before, out)
 
     def test_an_empty_out_is_refused(self, tmp_path, monkeypatch, capsys):
         monkeypatch.chdir(tmp_path)
-        assert "--out must name a folder, got ''" in refused(
-            capsys, "train", "lane", *LANE, "--out", ""
-        )
+        assert "--out must name a folder, got ''" in train_refused(capsys, "")
         assert not any(tmp_path.iterdir())
 
     def test_resume_and_replace_together_are_refused(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
-            err = refused(
-                capsys, "train", "lane", *LANE, "--out", str(out), "--resume", "--replace"
-            )
+            err = train_refused(capsys, out, "--resume", "--replace")
             assert "--resume continues a run and --replace removes it" in err
 
     def test_replace_removes_the_old_run_whole(self, base, tmp_path, capsys):
@@ -189,17 +189,7 @@ class TestTrainKeepsRuns:
         with copy_of(base, tmp_path) as out:
             before = frozen(out, tmp_path)
             with held_by_another_process(run_of(out)) as pid:
-                err = refused(
-                    capsys,
-                    "train",
-                    "lane",
-                    *LANE,
-                    "--out",
-                    str(out),
-                    "--replace",
-                    "--algorithm",
-                    "upms",
-                )
+                err = train_refused(capsys, out, "--replace", "--algorithm", "upms")
                 lock = lock_file(os.path.abspath(run_of(out)))
                 assert f"is being written by process {pid} (lock {lock})" in err
             assert_unchanged(before, out)  # --replace removed nothing: refused first
@@ -428,18 +418,7 @@ class TestDemonstrationsCheckedWhole:
     ):
         demos = lerobot_demos(base, tmp_path, lambda t: with_value(t, column, 5, value))
         out = tmp_path / "new"
-        err = refused(
-            capsys,
-            "train",
-            "lane",
-            *LANE,
-            "--out",
-            str(out),
-            "--demos",
-            str(demos),
-            "--demos-label",
-            "executed",
-        )
+        err = train_refused(capsys, out, "--demos", str(demos), "--demos-label", "executed")
         assert f"--demos {demos}: The demonstrations' {message}" in err
         if "bounds" in message:
             assert "at row 5 (of 16 rows): [50.0" in err
@@ -447,24 +426,13 @@ class TestDemonstrationsCheckedWhole:
 
     def test_an_empty_dataset_is_refused(self, base, tmp_path, capsys):
         demos = lerobot_demos(base, tmp_path, lambda t: t.slice(0, 0))
-        err = refused(
-            capsys, "train", "lane", *LANE, "--out", str(tmp_path / "new"), "--demos", str(demos)
-        )
+        err = train_refused(capsys, tmp_path / "new", "--demos", str(demos))
         assert f"The LeRobot dataset at {demos} holds no frame (an empty dataset)" in err
 
     def test_another_run_s_record_is_refused(self, base, tmp_path, capsys):
         with copy_of(base, tmp_path) as out:
             message = damage(run_of(out), "swapped", run_of(out, "upms-seed1"))
-            err = refused(
-                capsys,
-                "train",
-                "lane",
-                *LANE,
-                "--out",
-                str(tmp_path / "new"),
-                "--demos",
-                str(run_of(out)),
-            )
+            err = train_refused(capsys, tmp_path / "new", "--demos", str(run_of(out)))
             assert message in err
 
 
@@ -507,7 +475,7 @@ class TestSmallCases:
     )
     def test_a_flag_that_does_not_apply_is_refused(self, tmp_path, capsys, flags, message):
         out = tmp_path / "out"
-        assert message in refused(capsys, "train", "lane", *LANE, "--out", str(out), *flags)
+        assert message in train_refused(capsys, out, *flags)
         assert not out.exists()
 
     def test_export_to_an_empty_out_is_refused(self, base, tmp_path, monkeypatch, capsys):
