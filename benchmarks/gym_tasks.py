@@ -29,8 +29,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from torchrl_upms import keys
-from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.trainers.algorithms import REGISTRY, make_algorithm, register
 
 TASKS = {  # name: (recipe module, recipe flags)
@@ -65,20 +63,10 @@ def register_variants() -> None:
 def teacher_alone(task: str) -> dict:
     """The teacher on the recipe's held-out evaluation (its seeds and horizon)."""
     module, flags = TASKS[task]
-    recipe = importlib.import_module(module).TASK
-    gym_task = importlib.import_module("torchrl_upms.cli.recipes.gym_task")
-    parser = gym_task.make_parser(recipe, None, None)
-    args = parser.parse_args(flags)
-    kwargs = {dest: getattr(args, dest) for _, dest, _ in recipe.env_flags}
-    env = recipe.make_env(num_envs=args.eval_envs, **kwargs)
-    teacher = recipe.teacher_factory(env.action_spec_unbatched, always=True)
-    return evaluate(
-        teacher,
-        env,
-        horizon=args.eval_horizon or args.horizon,
-        seed=gym_task.EVAL_SEED,
-        action_key=keys.TEACHER_ACTION,
-    )
+    recipe = importlib.import_module(module).RECIPE
+    training_recipe = importlib.import_module("torchrl_upms.cli.training_recipe")
+    args = training_recipe.make_parser(recipe, None, None).parse_args(flags)
+    return recipe.teacher_alone(args)
 
 
 def run_seed(task: str, rules: str, seed: int, out: Path) -> Path:

@@ -16,7 +16,6 @@ run's teacher is a :class:`~torchrl_upms.fleet.teacher.FleetTeacher` over
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from tensordict import NestedKey
@@ -24,88 +23,72 @@ from torchrl.envs import EnvBase
 
 from torchrl_upms.cli.teaching import Teaching
 from torchrl_upms.fleet import FleetTeacher, with_fleet_state
+from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.fleet_session import FleetTeachingSession
 from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.human.pacing import env_frame_rate
 from torchrl_upms.human.simulated import SimulatedHuman
+from torchrl_upms.trainers.run_spec import RunSpec
 
 PERSON_SLOT = 0  # the person is teacher 0 (fleet_utilisation_teacher0 is theirs)
 
 
 class FleetTeaching(Teaching):
-    """What ``--teacher`` and ``--fleet-*`` ask for, for every run (module docstring).
+    """Who teaches each run of a fleet, as its spec's teacher and fleet say (module docstring).
 
     Args:
-        args: the parsed flags (``check_fleet_flags`` has set ``fleet_params``).
         out: the output folder.
         pose_key: the env's key of every robot's pose (the fleet view draws them there).
     """
 
-    def __init__(self, args: argparse.Namespace, out: Path, *, pose_key: NestedKey) -> None:
-        super().__init__(args, out)
+    def __init__(self, out: Path, *, pose_key: NestedKey) -> None:
+        super().__init__(out)
         self.pose_key = pose_key
 
-    def _slots(
-        self,
-        env: EnvBase,
-        script,
-        mapping: CommandMapping,
-        run: str,
-        seed: int,
-        horizon: int | None,
-    ) -> list:
-        m = self.args.fleet_teachers
-        if self.kind == "script":
+    def _slots(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None) -> list:
+        teacher, fleet = spec.teacher, spec.fleet
+        assert teacher is not None and fleet is not None
+        m = fleet.teachers
+        if teacher.kind == "script":
             return [script] * m
-        if self.kind == "simulated-human":
+        if teacher.kind == "simulated-human":
             rate = env_frame_rate(env)
             if rate is None:
                 name = type(env).__name__
                 raise ValueError(f"{name} tells no frame rate for the simulated human's delays.")
             person = SimulatedHuman.from_flaws(
                 script,
-                self.flaws,
+                HumanFlaws(**teacher.flaws),
                 frame_rate=rate,
                 action_spec=env.action_spec_unbatched,
-                seed=seed,
+                seed=spec.trainer.seed,
             )
             return [person] * m
-        self.session = FleetTeachingSession(
-            self._device(run),
+        options = self._session(
+            teacher,
             mapping,
+            spec.name,
+            spec.trainer.horizon,
             live_slot=PERSON_SLOT,
             pose_key=self.pose_key,
-            record_to=None if self.args.input == "replay" else self.recording(run),
-            takeover=self.args.takeover,
-            view=self.live and not self.args.no_view,
-            pace=self.live,
-            horizon=horizon,
-            screenshot=self.args.screenshot,
         )
+        self.session = FleetTeachingSession(options.pop("device"), **options)
         return [self.session.teacher] + [script] * (m - 1)
 
-    def setup(
-        self,
-        env: EnvBase,
-        script,
-        mapping: CommandMapping,
-        *,
-        run: str,
-        seed: int = 0,
-        horizon: int | None = None,
-    ):
-        """The env (with the fleet's state, and the person's view) and the fleet of one run."""
-        args = self.args
+    def setup(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None):
+        """The env (with the fleet's state, and the person's view) and the fleet of the run."""
+        fleet_spec, teacher = spec.fleet, spec.teacher
+        assert fleet_spec is not None and teacher is not None
         fleet = FleetTeacher(
-            self._slots(env, script, mapping, run, seed, horizon),
-            num_robots=args.fleet_robots,
-            priority=args.fleet_priority,
-            priority_params=args.fleet_params,
-            min_time=args.fleet_min_time,
-            reset_time=args.fleet_reset_time,
+            self._slots(spec, env, script, mapping),
+            num_robots=fleet_spec.robots,
+            priority=fleet_spec.priority,
+            priority_params=fleet_spec.params,
+            min_time=fleet_spec.min_time,
+            reset_time=fleet_spec.reset_time,
             action_spec=env.action_spec_unbatched,
-            seed=seed,
-            live_slots=[PERSON_SLOT] if self.kind == "human" else [],
+            seed=spec.trainer.seed,
+            live_slots=[PERSON_SLOT] if teacher.kind == "human" else [],
         )
         env = with_fleet_state(env, fleet)
         if isinstance(self.session, FleetTeachingSession):  # the only kind made here

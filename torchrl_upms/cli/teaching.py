@@ -3,9 +3,10 @@
     parser = argparse.ArgumentParser()
     add_teacher_flags(parser)
     args = parser.parse_args()
-    teaching = Teaching(args, out)
-    env, teacher = teaching.setup(env, script_teacher, CommandMapping.lane(), run="upms-seed0")
-    trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=teaching.backend())
+    spec = RunSpec(..., teacher=teacher_spec(args, script_recipe, mapping="lane"))
+    teaching = Teaching(out)
+    env, teacher = teaching.setup(spec, env, script_teacher, CommandMapping.lane())
+    trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=spec.backend)
     teaching.attach(trainer)
     trainer.train(resume=args.resume)
     teaching.finish_run()
@@ -34,7 +35,6 @@ from torchrl_upms.cli.flags import (
     from_flags,
 )
 from torchrl_upms.cli.run_checks import add_run_flags
-from torchrl_upms.config import BackendConfig
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.input import InputDevice, ScriptedInput
 from torchrl_upms.human.mapping import CommandMapping
@@ -42,6 +42,7 @@ from torchrl_upms.human.pacing import env_frame_rate
 from torchrl_upms.human.session import INPUTS, TeachingSession, make_input
 from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import TAKEOVER_MODES
+from torchrl_upms.trainers.run_spec import Recipe, RunSpec, TeacherSpec
 
 TEACHERS = ("script", "human", "simulated-human")
 
@@ -159,75 +160,96 @@ def check_display(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
         parser.error(str(err))
 
 
+def teacher_spec(
+    args: argparse.Namespace,
+    script: Recipe,
+    *,
+    mapping: str | None = None,
+    person_env: dict | None = None,
+) -> TeacherSpec:
+    """The run spec's teacher from the ``--teacher`` flags: the scripted teacher ``script``,
+    or a person (steering through ``mapping``, on the env with ``person_env`` replacing
+    arguments) or a simulated person (the ``HumanFlaws`` flags) in its place."""
+    simulated = args.teacher == "simulated-human"
+    return TeacherSpec(
+        script,
+        kind=args.teacher,
+        input=args.input,
+        replay=args.replay,
+        takeover=args.takeover,
+        view=not args.no_view,
+        screenshot=args.screenshot,
+        flaws=dataclasses.asdict(from_flags(HumanFlaws, args)) if simulated else {},
+        mapping=mapping,
+        person_env=person_env or {},
+    )
+
+
 class Teaching:
-    """What ``--teacher`` asks for, for every run of an example.
+    """Who teaches each run of a recipe, as its spec's teacher says
+    (:class:`~torchrl_upms.trainers.run_spec.TeacherSpec`): one input device (and one window)
+    for every run, a recording of each run's inputs in ``out / "inputs"``.
 
     Args:
-        args: the parsed flags (:func:`add_teacher_flags`).
-        out: the example's output folder (recordings go to ``out / "inputs"``).
+        out: the recipe's output folder.
     """
 
-    def __init__(self, args: argparse.Namespace, out: Path) -> None:
-        self.args, self.out = args, Path(out)
-        self.kind = args.teacher
-        self.flaws = from_flags(HumanFlaws, args)
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
         self.device: InputDevice | None = None
         self.session: TeachingSession | None = None
         self.stopped = False
-        self.live = self.kind == "human" and args.input != "replay"
 
     def recording(self, run: str) -> Path:
         """Where the run's input stream is recorded."""
         return self.out / "inputs" / f"{run}.jsonl"
 
-    def _device(self, run: str) -> InputDevice:
-        if self.args.input == "replay":
-            source = Path(self.args.replay)
+    def _device(self, teacher: TeacherSpec, run: str) -> InputDevice:
+        if teacher.input == "replay":
+            source = Path(str(teacher.replay))
             return ScriptedInput.from_file(source / f"{run}.jsonl" if source.is_dir() else source)
         if self.device is None:  # one keyboard or gamepad (and one window) for every run
-            self.device = make_input(self.args.input)
+            self.device = make_input(teacher.input)
         return self.device
 
-    def setup(
-        self,
-        env: EnvBase,
-        script,
-        mapping: CommandMapping,
-        *,
-        run: str,
-        seed: int = 0,
-        horizon: int | None = None,
-    ):
-        """The env (with what the teacher needs appended) and the teacher of one run."""
-        if self.kind == "script":
+    def _session(self, teacher: TeacherSpec, mapping, run: str, horizon: int, **extra):
+        live = teacher.input != "replay"
+        return dict(
+            device=self._device(teacher, run),
+            mapping=mapping,
+            record_to=None if not live else self.recording(run),
+            takeover=teacher.takeover,
+            view=live and teacher.view,
+            pace=live,
+            horizon=horizon,
+            screenshot=teacher.screenshot,
+            **extra,
+        )
+
+    def setup(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None):
+        """The env (with what the teacher needs appended) and the teacher of the run ``spec``."""
+        teacher = spec.teacher
+        assert teacher is not None
+        if teacher.kind == "script":
             return env, script
-        if self.kind == "simulated-human":
+        if teacher.kind == "simulated-human":
             rate = env_frame_rate(env)
             if rate is None:
                 raise ValueError(
                     f"{type(env).__name__} tells no frame rate for the human's delays."
                 )
-            teacher = SimulatedHuman.from_flaws(
-                script, self.flaws, frame_rate=rate, action_spec=env.action_spec, seed=seed
+            person = SimulatedHuman.from_flaws(
+                script,
+                HumanFlaws(**teacher.flaws),
+                frame_rate=rate,
+                action_spec=env.action_spec,
+                seed=spec.trainer.seed,
             )
-            env.append_transform(teacher.make_tensordict_primer())
-            return env, teacher
-        view = self.live and not self.args.no_view
-        self.session = TeachingSession(
-            self._device(run),
-            mapping,
-            record_to=None if self.args.input == "replay" else self.recording(run),
-            takeover=self.args.takeover,
-            view=view,
-            pace=self.live,
-            horizon=horizon,
-            screenshot=self.args.screenshot,
-        )
+            env.append_transform(person.make_tensordict_primer())
+            return env, person
+        options = self._session(teacher, mapping, spec.name, spec.trainer.horizon)
+        self.session = TeachingSession(options.pop("device"), **options)
         return self.session.attach_env(env), self.session.teacher
-
-    def backend(self) -> BackendConfig | None:
-        """A person's runs step one env per batch, so ESC ends the episode at that step."""
-        return BackendConfig(max_frames_per_batch=1) if self.kind == "human" else None
 
     def attach(self, trainer) -> None:
         if self.session is not None:

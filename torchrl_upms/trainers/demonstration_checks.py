@@ -43,6 +43,15 @@ from torchrl_upms.checks import check_instance
 from torchrl_upms.modules.discrete_actions import DiscreteActions
 
 
+class DemonstrationsError(ValueError, KeyError):
+    """Demonstrations that do not fit this run: a key the learner reads is missing (a
+    ``KeyError``), or a shape, dtype or value does not fit the env's specs (a ``ValueError``);
+    the reason in the message, unquoted."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
 def _shape(value: torch.Size | Sequence[int]) -> list[int]:
     return [int(d) for d in value]
 

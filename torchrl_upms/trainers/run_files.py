@@ -58,6 +58,7 @@ import torch
 from torch import nn
 
 from torchrl_upms.checks import check_instance
+from torchrl_upms.trainers.run_spec import RunSpec, algorithm_settings
 
 RUN_ID = "run_id"
 
@@ -106,7 +107,7 @@ def check_same_run(ids: Mapping[str, str | None]) -> str | None:
 
 CONFIG_FILE = "config.json"
 LEARNER_FILE = "learner.pt"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 1: written before the run spec (no teacher, optimizer, fleet, ...)
 # The packages a run's config.json names the versions of: import name -> distribution name.
 DISTRIBUTIONS = {
     "torch": "torch",
@@ -146,48 +147,47 @@ def _settings(value: Any) -> Any:
     return None if value is None else dataclasses.asdict(value)
 
 
-def algorithm_settings(algorithm: Any) -> dict[str, Any]:
-    """An :class:`~torchrl_upms.trainers.algorithms.Algorithm` as JSON data."""
-    cls = algorithm.policy_cls
-    return {
-        "name": algorithm.name,
-        "policy": f"{cls.__module__}.{cls.__qualname__}",
-        "params": dict(algorithm.params),
-        "labels": dataclasses.asdict(algorithm.labels),
-        "explorer": algorithm.explorer,
-        "description": algorithm.description,
-    }
-
-
 def run_config(
     *,
     algorithm: Any,
-    config: Any,
+    config: Any = None,
     backend: Any = None,
     learner: Mapping[str, Any] | None = None,
     env: Mapping[str, Any] | None = None,
     evaluation: Mapping[str, Any] | None = None,
+    spec: RunSpec | None = None,
     **extra: Any,
 ) -> dict[str, Any]:
-    """Everything a run's ``config.json`` holds.
+    """Everything a run's ``config.json`` holds: the run spec's JSON
+    (:class:`~torchrl_upms.trainers.run_spec.RunSpec`), the versions and the commit.
 
     Args:
-        algorithm: the run's :class:`~torchrl_upms.trainers.algorithms.Algorithm`.
-        config, backend: its ``TrainerConfig`` and ``BackendConfig`` (every field).
+        algorithm: the run's :class:`~torchrl_upms.trainers.algorithms.Algorithm` (the
+            object: a rule of your own need not be registered).
+        config, backend: its ``TrainerConfig`` and ``BackendConfig`` (every field); with
+            ``spec``, the spec's.
         learner: the learner's recipe (needed by ``load_learner``).
         env: the training env's recipe.
         evaluation: how the learner is scored: ``{"env": recipe, "horizon": int,
             "seeds": [int, ...], "metrics": recipe or None}``.
+        spec: the whole run spec (its every part; the arguments above are then not given).
         extra: more JSON values (e.g. the command line's flags).
     """
+    if spec is not None:
+        body = spec.to_json()
+    else:
+        body = {
+            "trainer": _settings(config),
+            "backend": _settings(backend),
+            "learner": None if learner is None else dict(learner),
+            "env": None if env is None else dict(env),
+            "evaluation": None if evaluation is None else dict(evaluation),
+        }
+    body.pop("algorithm", None)  # the object's: the spec's name may be a rule of your own
     return {
         "format_version": FORMAT_VERSION,
         "algorithm": algorithm_settings(algorithm),
-        "trainer": _settings(config),
-        "backend": _settings(backend),
-        "learner": None if learner is None else dict(learner),
-        "env": None if env is None else dict(env),
-        "evaluation": None if evaluation is None else dict(evaluation),
+        **body,
         "versions": versions(),
         "git_commit": git_commit(),
         **extra,
@@ -216,6 +216,17 @@ def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
         return json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ValueError(f"{path} is not valid JSON: {err}") from None
+
+
+def read_run_spec(run_dir: str | os.PathLike) -> RunSpec:
+    """The :class:`~torchrl_upms.trainers.run_spec.RunSpec` of the run in ``run_dir`` (its
+    ``config.json``); a missing file, bad JSON or a bad field is named (the field by its path
+    in the tree, e.g. ``trainer: TrainerConfig.horizon ...``)."""
+    settings = read_run_config(run_dir)
+    try:
+        return RunSpec.from_json(settings)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{Path(run_dir) / CONFIG_FILE}: {err}") from None
 
 
 def save_learner(run_dir: str | os.PathLike, learner: nn.Module) -> Path:

@@ -80,7 +80,7 @@ from torchrl_upms.record.episodes import EpisodeRecord
 from torchrl_upms.record.loggers import log_row, make_logger
 from torchrl_upms.trainers.aggregation import AggregatedDataset, keep_given_labels
 from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
-from torchrl_upms.trainers.demonstration_checks import check_demonstrations
+from torchrl_upms.trainers.demonstration_checks import DemonstrationsError, check_demonstrations
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
 from torchrl_upms.trainers.run_files import (
@@ -300,12 +300,16 @@ class InteractiveTrainer:
         # Demonstrations: checked against the env's specs now, added before episode 0.
         self.demonstrations = None
         if demonstrations is not None:
-            self.demonstrations = check_demonstrations(
-                demonstrations,
-                learner.in_keys,
-                self.env.observation_spec_unbatched,
-                self.env.full_action_spec_unbatched[self.env.action_key],
-            )
+            try:
+                self.demonstrations = check_demonstrations(
+                    demonstrations,
+                    learner.in_keys,
+                    self.env.observation_spec_unbatched,
+                    self.env.full_action_spec_unbatched[self.env.action_key],
+                )
+            except (KeyError, ValueError) as err:  # the reason, as one line
+                reason = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
+                raise DemonstrationsError(reason) from err
         rows = config.episodes * config.horizon * self.num_envs
         seeded = 0 if self.demonstrations is None else len(self.demonstrations)
         self.dataset = AggregatedDataset.from_config(

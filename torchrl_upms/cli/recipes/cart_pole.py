@@ -11,14 +11,14 @@ queries, the falls during training and the learner's return alone on 10 held-out
 
 from __future__ import annotations
 
-from torchrl_upms.cli.recipes import gym_task
-from torchrl_upms.envs.cart_pole import make_cart_pole_teacher
+from torchrl_upms.cli.recipes.gym_task import GymTask
+from torchrl_upms.cli.training_recipe import entry_points
 
-TASK = gym_task.GymTask(
+RECIPE = GymTask(
     name="cart-pole",
     doc=__doc__ or "",
     env_factory="torchrl_upms.envs.cart_pole.make_cart_pole_env",
-    teacher_factory=make_cart_pole_teacher,
+    teacher_factory="torchrl_upms.envs.cart_pole.make_cart_pole_teacher",
     defaults={"episodes": 10, "horizon": 500, "eval_horizon": 500, "batch_size": 64},
     env_flags=(
         (
@@ -30,7 +30,7 @@ TASK = gym_task.GymTask(
 )
 
 
-make_parser, main = gym_task.entry_points(TASK)
+make_parser, main = entry_points(RECIPE)
 
 if __name__ == "__main__":  # process workers re-import this file: run only as a script
     main()

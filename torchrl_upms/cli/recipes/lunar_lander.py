@@ -16,14 +16,14 @@ learner's return per episode alone on 10 held-out seeds beside the heuristic's o
 
 from __future__ import annotations
 
-from torchrl_upms.cli.recipes import gym_task
-from torchrl_upms.envs.lunar_lander import make_lunar_lander_teacher
+from torchrl_upms.cli.recipes.gym_task import GymTask
+from torchrl_upms.cli.training_recipe import entry_points
 
-TASK = gym_task.GymTask(
+RECIPE = GymTask(
     name="lunar-lander",
     doc=__doc__ or "",
     env_factory="torchrl_upms.envs.lunar_lander.make_lunar_lander_env",
-    teacher_factory=make_lunar_lander_teacher,
+    teacher_factory="torchrl_upms.envs.lunar_lander.make_lunar_lander_teacher",
     defaults={"episodes": 10, "horizon": 1000, "eval_horizon": 1000, "batch_size": 64},
     env_flags=(
         ("--continuous", "continuous", {"action": "store_true", "help": "2 throttles in [-1, 1]"}),
@@ -36,7 +36,7 @@ TASK = gym_task.GymTask(
 )
 
 
-make_parser, main = gym_task.entry_points(TASK)
+make_parser, main = entry_points(RECIPE)
 
 if __name__ == "__main__":  # process workers re-import this file: run only as a script
     main()
