@@ -21,7 +21,7 @@ from torchrl_upms.cli.flag_types import ANY_INT, EXISTING_PATH, JSON_OBJECT, MAP
 from torchrl_upms.cli.flags import command_parser
 from torchrl_upms.cli.scoring import score
 from torchrl_upms.data.learner_io import load_learner
-from torchrl_upms.trainers.run_files import read_run_config
+from torchrl_upms.trainers.run_files import read_run_spec
 
 
 def make_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -84,11 +84,12 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     try:  # a folder that is not a finished run: exit 2, the missing file named
         learner = load_learner(args.run)
-        evaluation = read_run_config(args.run).get("evaluation")
+        recorded = read_run_spec(args.run).evaluation
     except (FileNotFoundError, ValueError) as err:
         parser.error(str(err))
-    if not evaluation:
+    if recorded is None:
         parser.error(f"{args.run}/config.json records no evaluation ('evaluation').")
+    evaluation = recorded.to_json()
     if args.threads:
         torch.set_num_threads(args.threads)
     evaluation = with_changes(evaluation, args, parser)

@@ -21,7 +21,7 @@ from torchrl_upms.cli.flags import command_parser
 from torchrl_upms.data.record import load_record, record_dir
 from torchrl_upms.data.run_check import check_run
 from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
-from torchrl_upms.trainers.run_files import read_run_config
+from torchrl_upms.trainers.run_files import read_run_config, read_run_spec
 
 # (metrics.csv column, table header); the steps of who drove first.
 COLUMNS = (
@@ -116,13 +116,17 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
         return
     run_dir = Path(args.run)
     try:  # not a run's folder: exit 2, the missing file named
-        settings, rows = read_run_config(run_dir), read_rows(run_dir)
+        spec, rows = read_run_spec(run_dir), read_rows(run_dir)
+        settings = read_run_config(run_dir)  # the spec, and how the run was made
     except (FileNotFoundError, ValueError) as err:
         parser.error(str(err))
-    algorithm, trainer = settings["algorithm"], settings["trainer"]
-    env = settings.get("env") or {"factory": "?", "kwargs": {}}
-    print(f"{run_dir}: {algorithm['name']} ({algorithm['description']}), seed {trainer['seed']}")
-    print(f"env {env['factory'].rpartition('.')[2]}({env['kwargs']})")
-    print(f"{len(rows)} of {trainer['episodes']} episodes x {trainer['horizon']} steps")
+    trainer, env = spec.trainer, spec.env
+    description = settings["algorithm"].get("description", "")
+    print(f"{run_dir}: {spec.algorithm.name} ({description}), seed {trainer.seed}")
+    if env is not None:
+        print(f"env {env.factory.rpartition('.')[2]}({env.kwargs})")
+    else:
+        print("env ?({})")
+    print(f"{len(rows)} of {trainer.episodes} episodes x {trainer.horizon} steps")
     print(f"torchrl_upms {settings['versions']['torchrl_upms']}, commit {settings['git_commit']}\n")
     print(table(rows))

@@ -43,7 +43,7 @@ from torch import nn
 
 from torchrl_upms.checks import check_instance
 from torchrl_upms.data.recipes import build
-from torchrl_upms.trainers.run_files import LEARNER_FILE, read_run_config
+from torchrl_upms.trainers.run_files import LEARNER_FILE, read_run_spec
 
 # The built-in learner factories a run's config.json may name.
 LEARNER_FACTORIES = (
@@ -78,9 +78,8 @@ def load_learner(
     check_instance("learner", learner, nn.Module, optional=True)
     weights = Path(run_dir) / LEARNER_FILE
     if learner is None:
-        settings = read_run_config(run_dir)
-        spec: Any = settings.get("learner")  # a recipe mapping, or missing
-        if not spec:
+        recipe = read_run_spec(run_dir).learner  # the run spec's learner, or None
+        if recipe is None:
             raise ValueError(
                 f"{Path(run_dir) / 'config.json'} has no learner recipe ('learner'): the run "
                 "was made without one; give the net with load_learner(run_dir, learner=...)."
@@ -90,6 +89,7 @@ def load_learner(
             f"No {LEARNER_FILE} in {run_dir}: the run did not finish (expected {weights})."
         )
     if learner is None:
+        spec: Any = recipe.to_json()
         made = f"the recipe {spec.get('factory')}({_kwargs(spec)})"
         learner = build(spec, LEARNER_FACTORIES, factories)
     else:

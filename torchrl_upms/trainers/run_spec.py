@@ -467,3 +467,60 @@ class RunSpec:
             fleet=node("fleet", FleetSpec.from_json),
         )
         return spec
+
+
+# What a resumed run may change: how it is shown, how fast it runs, how long it goes on; and
+# the backend (the same rows from workers or from this process). The rest is its protocol.
+NOT_PROTOCOL = {
+    "trainer": frozenset({"episodes", "threads", "progress", "checkpoint_dir", "log_dir"}),
+    "teacher": frozenset({"view", "screenshot"}),
+}
+READ_BACK = ("name", "params")  # the algorithm's fields read back (the others describe it)
+PROTOCOL = (
+    "algorithm",
+    "env",
+    "learner",
+    "teacher",
+    "trainer",
+    "optimizer",
+    "explorer",
+    "evaluation",
+    "demonstrations",
+    "fleet",
+)
+
+
+def _leaves(value: Any, path: str):
+    if isinstance(value, Mapping) and value:
+        for key in value:
+            yield from _leaves(value[key], f"{path}.{key}")
+    else:
+        yield path, value
+
+
+def protocol_differences(saved: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """Where the run spec ``new`` (its JSON: a ``config.json``) changes the protocol of the
+    run ``saved`` was made with: one line per field, its path, the run's value and the new one.
+    A node the saved file lacks (written before the node existed) is not compared; the fields
+    of :data:`NOT_PROTOCOL` may change.
+
+    Examples:
+        >>> saved = {"trainer": {"horizon": 8, "episodes": 2}, "env": {"kwargs": {"map": "a"}}}
+        >>> protocol_differences(saved, {"trainer": {"horizon": 16, "episodes": 5},
+        ...                              "env": {"kwargs": {"map": "a"}}})
+        ['trainer.horizon: 8 -> 16']
+    """
+    out = []
+    for node in PROTOCOL:
+        if node not in saved:
+            continue
+        free = NOT_PROTOCOL.get(node, frozenset())
+        old = dict(_leaves(saved[node], node))
+        now = dict(_leaves(new.get(node), node))
+        for path in sorted(old.keys() | now.keys()):
+            field_name = path.split(".")[1] if "." in path else ""
+            if field_name in free or (node == "algorithm" and field_name not in READ_BACK):
+                continue
+            if old.get(path) != now.get(path):
+                out.append(f"{path}: {old.get(path)!r} -> {now.get(path)!r}")
+    return out

@@ -84,12 +84,16 @@ from torchrl_upms.trainers.demonstration_checks import DemonstrationsError, chec
 from torchrl_upms.trainers.losses import ImitationLoss
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
 from torchrl_upms.trainers.run_files import (
+    CONFIG_FILE,
     RUN_ID,
+    RunMismatchError,
     new_run_id,
+    read_run_config,
     run_config,
     save_learner,
     write_run_config,
 )
+from torchrl_upms.trainers.run_spec import protocol_differences
 from torchrl_upms.trainers.tally import EpisodeTally
 
 
@@ -398,7 +402,8 @@ class InteractiveTrainer:
             )
         start = 0
         if resume and self.checkpoint is not None and self.checkpoint.exists():
-            start = self.load_checkpoint() + 1
+            start = self.load_checkpoint() + 1  # its own checks first: another run's files
+            self._check_same_protocol()
         if self.config.checkpoint_dir is not None:  # every check passed: how the run was made
             self._bind_run()
         for episode in episode_range(self.config, start, self.algorithm.name):
@@ -494,6 +499,22 @@ class InteractiveTrainer:
         if self.record is not None:
             self.record.info[RUN_ID] = self.run_id
         write_run_config(self.config.checkpoint_dir, {**self.run_settings, RUN_ID: self.run_id})
+
+    def _check_same_protocol(self) -> None:
+        """A resumed run keeps the protocol its ``config.json`` says it was made with
+        (:func:`~torchrl_upms.trainers.run_spec.protocol_differences`): a change is a
+        :class:`~torchrl_upms.trainers.run_files.RunMismatchError` naming every field, before
+        anything is written."""
+        assert self.config.checkpoint_dir is not None
+        path = Path(self.config.checkpoint_dir) / CONFIG_FILE
+        if not path.is_file():
+            return  # a run stopped before it started: nothing to compare
+        changed = protocol_differences(read_run_config(path.parent), self.run_settings)
+        if changed:
+            raise RunMismatchError(
+                f"{path}: a resumed run keeps the protocol it was made with; this run changes "
+                f"{'; '.join(changed)} (train it anew in another folder)"
+            )
 
     def save_checkpoint(self, episode: int) -> Path:
         """Writes the state after ``episode`` atomically (learner, optimizer, rows, RNGs)."""
