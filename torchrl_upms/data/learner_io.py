@@ -77,6 +77,7 @@ def load_learner(
     """
     check_instance("learner", learner, nn.Module, optional=True)
     weights = Path(run_dir) / LEARNER_FILE
+    spec: Any = None
     if learner is None:
         recipe = read_run_spec(run_dir).learner  # the run spec's learner, or None
         if recipe is None:
@@ -84,12 +85,12 @@ def load_learner(
                 f"{Path(run_dir) / 'config.json'} has no learner recipe ('learner'): the run "
                 "was made without one; give the net with load_learner(run_dir, learner=...)."
             )
+        spec = recipe.to_json()
     if not weights.is_file():
         raise FileNotFoundError(
             f"No {LEARNER_FILE} in {run_dir}: the run did not finish (expected {weights})."
         )
     if learner is None:
-        spec: Any = recipe.to_json()
         made = f"the recipe {spec.get('factory')}({_kwargs(spec)})"
         learner = build(spec, LEARNER_FACTORIES, factories)
     else:
