@@ -34,7 +34,13 @@ from collections.abc import Sequence
 from typing import Any
 
 
-def _range(low, high, low_open: bool, high_open: bool) -> str:
+def describe_range(low, high, low_open: bool = False, high_open: bool = False) -> str:
+    """What a range allows, as the errors say it: ``" >= 1"``, ``" in [0, 1)"`` (empty: any).
+
+    Examples:
+        >>> describe_range(0, 1, high_open=True), describe_range(1, None)
+        (' in [0, 1)', ' >= 1')
+    """
     if low is not None and high is not None:
         return f" in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
     if low is not None:
@@ -44,12 +50,16 @@ def _range(low, high, low_open: bool, high_open: bool) -> str:
     return ""
 
 
+_range = describe_range
+
+
 def _type_error(name: str, value: Any, what: str, optional: bool) -> TypeError:
     none = " (or None)" if optional else ""
     return TypeError(f"{name} must be {what}{none}, got {value!r} ({type(value).__name__}).")
 
 
-def _in_range(x, low, high, low_open: bool, high_open: bool) -> bool:
+def in_range(x, low, high, low_open: bool = False, high_open: bool = False) -> bool:
+    """Whether ``x`` lies in the range (:func:`describe_range`)."""
     if low is not None and (x <= low if low_open else x < low):
         return False
     return not (high is not None and (x >= high if high_open else x > high))
@@ -77,7 +87,7 @@ def check_real(
     x = float(value)
     if math.isnan(x) or (finite and math.isinf(x)):
         raise ValueError(f"{name} must be {what}, got {value!r}.")
-    if not _in_range(x, low, high, low_open, high_open):
+    if not in_range(x, low, high, low_open, high_open):
         raise ValueError(f"{name} must be{_range(low, high, low_open, high_open)}, got {value!r}.")
     return value
 
@@ -107,7 +117,7 @@ def check_int(
     what = "an int" + _range(low, high, False, False)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise _type_error(name, value, what, optional)
-    if not _in_range(int(value), low, high, False, False):
+    if not in_range(int(value), low, high, False, False):
         raise ValueError(f"{name} must be{_range(low, high, False, False)}, got {value!r}.")
     return value
 

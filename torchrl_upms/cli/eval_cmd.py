@@ -79,9 +79,6 @@ def with_changes(evaluation: dict, args: argparse.Namespace, parser) -> dict:
 
 def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
     args, parser = parse_args(argv, prog)
-    for name in ("num_envs", "horizon", "threads"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     try:  # a folder that is not a finished run: exit 2, the missing file named
         learner = load_learner(args.run)
         recorded = read_run_spec(args.run).evaluation

@@ -31,6 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from torchrl_upms.checks import describe_range, in_range
+
 
 class Number:
     """An ``int`` or a finite ``float`` flag, at least ``low`` (above it with ``low_open``) and,
@@ -66,36 +68,20 @@ class Number:
         self.high, self.high_open = high, high_open
         self.__name__ = kind.__name__
 
-    def _bound(self) -> str:
-        """What is allowed, e.g. ``">= 1"`` or ``"in [0, 1)"`` (empty: any number)."""
-        if self.high is None:
-            return "" if self.low is None else f"{'>' if self.low_open else '>='} {self.low:g}"
-        if self.low is None:
-            return f"{'<' if self.high_open else '<='} {self.high:g}"
-        left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
-        return f"in {left}{self.low:g}, {self.high:g}{right}"
-
-    def _inside(self, value: float) -> bool:
-        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
-            return False
-        if self.high is not None and (value >= self.high if self.high_open else value > self.high):
-            return False
-        return True
-
     def __call__(self, text: str) -> int | float:
-        """``text`` as a number in range, else ``ArgumentTypeError`` saying what is allowed."""
-        bound = self._bound()
-        spaced = f" {bound}" if bound else ""
+        """``text`` as a number in range, else ``ArgumentTypeError`` saying what is allowed
+        (the range as :mod:`~torchrl_upms.checks` words it, for the constructors and configs)."""
+        bound = describe_range(self.low, self.high, self.low_open, self.high_open)
         try:
             value = self.kind(text)
         except ValueError:
             what = "an integer" if self.kind is int else "a number"
-            raise argparse.ArgumentTypeError(f"must be {what}{spaced}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"must be {what}{bound}, got {text!r}") from None
         if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be a finite number{spaced}, got {text!r}")
-        if not self._inside(value):
-            finite = "a finite number " if self.kind is float else ""
-            raise argparse.ArgumentTypeError(f"must be {finite}{bound}, got {value}")
+            raise argparse.ArgumentTypeError(f"must be a finite number{bound}, got {text!r}")
+        if not in_range(value, self.low, self.high, self.low_open, self.high_open):
+            finite = " a finite number" if self.kind is float else ""
+            raise argparse.ArgumentTypeError(f"must be{finite}{bound}, got {value}")
         return value
 
 

@@ -97,15 +97,6 @@ def add_flags(parser: argparse.ArgumentParser, config_cls: type, skip: tuple = (
         )
 
 
-def require_positive(parser: argparse.ArgumentParser, args: argparse.Namespace, *names) -> None:
-    """``parser.error`` (exit 2, the flag and value named) for a flag among ``names`` below 1
-    (None, an unset optional flag, passes)."""
-    for name in names:
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-
-
 def from_flags(config_cls: type, args: argparse.Namespace, **fixed) -> Any:
     """``config_cls`` from the parsed flags :func:`add_flags` added (and ``fixed`` values)."""
     names = {f.name for f in dataclasses.fields(config_cls)}

@@ -18,7 +18,6 @@ import argparse
 from typing import Any
 
 from torchrl_upms.cli.flag_types import NON_NEGATIVE_INT, PARAMS, POSITIVE_INT, parse_params
-from torchrl_upms.cli.flags import require_positive
 
 # The priorities' parameters the lane rules can give (none of them has a safety critic).
 FLEET_PRIORITY_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -70,10 +69,6 @@ def check_fleet_flags(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 parser.error(f"--fleet-{name.replace('_', '-')} is read with --fleet-robots only")
         args.num_envs = 1 if args.num_envs is None else args.num_envs
         return
-    require_positive(parser, args, "fleet_robots", "fleet_teachers")
-    for name in ("fleet_min_time", "fleet_reset_time"):
-        if getattr(args, name) < 0:
-            parser.error(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     n, m = args.fleet_robots, args.fleet_teachers
     if m > n:
         parser.error(f"--fleet-teachers (M = {m}) must be <= --fleet-robots (N = {n})")

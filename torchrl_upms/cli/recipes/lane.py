@@ -22,7 +22,6 @@ from tqdm.auto import tqdm
 
 from torchrl_upms.cli import training_recipe
 from torchrl_upms.cli.flag_types import MAP, POSITIVE_INT
-from torchrl_upms.cli.flags import require_positive
 from torchrl_upms.cli.fleet_flags import add_fleet_flags, check_fleet_flags
 from torchrl_upms.cli.fleet_teaching import FleetTeaching
 from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
@@ -96,7 +95,6 @@ class Lane(TrainingRecipe):
 
     def check(self, parser, args) -> None:
         check_fleet_flags(parser, args)  # sets num_envs (1, or the fleet's N)
-        require_positive(parser, args, "seeds", "num_envs", "eval_envs")
         super().check(parser, args)  # the teacher's flags
         if args.compile_signals and args.env != "lane":
             parser.error("--compile-signals is an option of the built-in env (--env lane)")
