@@ -19,8 +19,8 @@ import torch
 
 from torchrl_upms.cli.flag_types import ANY_INT, EXISTING_PATH, JSON_OBJECT, MAP, POSITIVE_INT
 from torchrl_upms.cli.flags import command_parser
-from torchrl_upms.cli.scoring import score
 from torchrl_upms.data.learner_io import load_learner
+from torchrl_upms.data.scoring import score
 from torchrl_upms.trainers.run_files import read_run_spec
 
 

@@ -21,11 +21,10 @@ from pathlib import Path
 from tensordict import NestedKey
 from torchrl.envs import EnvBase
 
-from torchrl_upms.cli.teaching import Teaching
+from torchrl_upms.cli.teaching import Teaching, person_mapping
 from torchrl_upms.fleet import FleetTeacher, with_fleet_state
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.fleet_session import FleetTeachingSession
-from torchrl_upms.human.mapping import CommandMapping
 from torchrl_upms.human.pacing import env_frame_rate
 from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.trainers.run_spec import RunSpec
@@ -45,7 +44,7 @@ class FleetTeaching(Teaching):
         super().__init__(out)
         self.pose_key = pose_key
 
-    def _slots(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None) -> list:
+    def _slots(self, spec: RunSpec, env: EnvBase, script) -> list:
         teacher, fleet = spec.teacher, spec.fleet
         assert teacher is not None and fleet is not None
         m = fleet.teachers
@@ -66,7 +65,7 @@ class FleetTeaching(Teaching):
             return [person] * m
         options = self._session(
             teacher,
-            mapping,
+            person_mapping(teacher.mapping, env, script),
             spec.name,
             spec.trainer.horizon,
             live_slot=PERSON_SLOT,
@@ -75,12 +74,12 @@ class FleetTeaching(Teaching):
         self.session = FleetTeachingSession(options.pop("device"), **options)
         return [self.session.teacher] + [script] * (m - 1)
 
-    def setup(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None):
+    def setup(self, spec: RunSpec, env: EnvBase, script):
         """The env (with the fleet's state, and the person's view) and the fleet of the run."""
         fleet_spec, teacher = spec.fleet, spec.teacher
         assert fleet_spec is not None and teacher is not None
         fleet = FleetTeacher(
-            self._slots(spec, env, script, mapping),
+            self._slots(spec, env, script),
             num_robots=fleet_spec.robots,
             priority=fleet_spec.priority,
             priority_params=fleet_spec.params,

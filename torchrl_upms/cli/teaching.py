@@ -5,7 +5,7 @@
     args = parser.parse_args()
     spec = RunSpec(..., teacher=teacher_spec(args, script_recipe, mapping="lane"))
     teaching = Teaching(out)
-    env, teacher = teaching.setup(spec, env, script_teacher, CommandMapping.lane())
+    env, teacher = teaching.setup(spec, env, script_teacher)
     trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=spec.backend)
     teaching.attach(trainer)
     trainer.train(resume=args.resume)
@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from torchrl.envs import EnvBase
 
@@ -185,6 +186,18 @@ def teacher_spec(
     )
 
 
+def person_mapping(name: str | None, env: EnvBase, script: Any) -> CommandMapping:
+    """A person's command mapping: the lane's (no key: the script's cruise speed), a box
+    action's, CarRacing's or MetaDrive's."""
+    if name == "lane":
+        return CommandMapping.lane(cruise=script.speed)
+    if name == "car-racing":
+        return CommandMapping.car_racing()  # steer: left / right; up: gas; down: brake
+    if name == "metadrive":
+        return CommandMapping.metadrive()  # left / right: steer; up: throttle; down: brake
+    return CommandMapping.for_box(env.action_spec)  # right: a positive action
+
+
 class Teaching:
     """Who teaches each run of a recipe, as its spec's teacher says
     (:class:`~torchrl_upms.trainers.run_spec.TeacherSpec`): one input device (and one window)
@@ -226,8 +239,9 @@ class Teaching:
             **extra,
         )
 
-    def setup(self, spec: RunSpec, env: EnvBase, script, mapping: CommandMapping | None):
-        """The env (with what the teacher needs appended) and the teacher of the run ``spec``."""
+    def setup(self, spec: RunSpec, env: EnvBase, script):
+        """The env (with what the teacher needs appended) and the teacher of the run ``spec``
+        (a person steers through the mapping its teacher names, :func:`person_mapping`)."""
         teacher = spec.teacher
         assert teacher is not None
         if teacher.kind == "script":
@@ -247,6 +261,7 @@ class Teaching:
             )
             env.append_transform(person.make_tensordict_primer())
             return env, person
+        mapping = person_mapping(teacher.mapping, env, script)
         options = self._session(teacher, mapping, spec.name, spec.trainer.horizon)
         self.session = TeachingSession(options.pop("device"), **options)
         return self.session.attach_env(env), self.session.teacher

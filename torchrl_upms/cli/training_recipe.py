@@ -68,6 +68,8 @@ class TrainingRecipe:
         progress: whether it shows a progress bar (``--no-progress``).
         lr: its ``--lr`` default (Adam's learning rate); None: no flag, the paper's AdaGrad.
         out: its ``--out`` default (None: ``runs/NAME``).
+        explorers: the env's own explorers beside the generic ones
+            (:func:`~torchrl_upms.modules.explorers.make_explorer`'s ``registry``).
     """
 
     name = ""
@@ -77,6 +79,7 @@ class TrainingRecipe:
     progress = False
     lr: float | None = 1e-3
     out: str | None = None
+    explorers: dict | None = None  # an env's own explorers, by name (the lane's)
 
     # ------------------------------------------------------------------ flags
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
@@ -243,7 +246,7 @@ def main(
 
 def run(recipe: TrainingRecipe, args: argparse.Namespace, prog: str | None) -> list[dict]:
     """Every (algorithm, seed) run of the parsed flags, then the summary; the rows."""
-    from torchrl_upms.cli.run_builder import build_trainer
+    from torchrl_upms.data.run_builder import build_trainer
     from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
 
     keep_freed_memory()  # reuse freed activations (no page faults per step)
@@ -260,7 +263,13 @@ def run(recipe: TrainingRecipe, args: argparse.Namespace, prog: str | None) -> l
         for seed in recipe.seeds(args):
             spec = recipe.spec(args, name, seed, out)
             try:
-                built = build_trainer(spec, teaching=teaching, flags=vars(args), command=command)
+                built = build_trainer(
+                    spec,
+                    teaching=teaching,
+                    explorers=recipe.explorers,
+                    flags=vars(args),
+                    command=command,
+                )
             except DemonstrationsError as err:  # the source does not fit: one line, exit 2
                 where = prog or Path(sys.argv[0]).name
                 sys.stderr.write(f"{where}: error: --demos {args.demos}: {err}\n")

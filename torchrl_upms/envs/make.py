@@ -18,6 +18,8 @@ from __future__ import annotations
 from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_upms.envs.lane.env import LaneFollowingEnv
+from torchrl_upms.envs.lane.maps import load_map
+from torchrl_upms.envs.lane.signals import LaneEvalMetrics
 from torchrl_upms.envs.lane.teacher import PurePursuitTeacher
 from torchrl_upms.modules.teachers import with_teacher_state
 
@@ -66,6 +68,11 @@ def make_env(
     if max_steps is not None:
         env.append_transform(StepCounter(max_steps))
     return env
+
+
+def make_lane_metrics(map_name: str = "udem1") -> LaneEvalMetrics:
+    """The lane envs' evaluation extras (laps, lane error) on the map ``map_name``."""
+    return LaneEvalMetrics(load_map(map_name))
 
 
 def make_teacher(kind: str = "lane", map_name: str = "udem1") -> PurePursuitTeacher:

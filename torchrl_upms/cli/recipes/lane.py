@@ -46,6 +46,7 @@ ENV = "torchrl_upms.envs.make.make_env"
 
 class Lane(TrainingRecipe):
     name, doc, progress, backend_flags, lr = "lane", __doc__ or "", True, False, None
+    explorers = LANE_EXPLORERS  # the authors' lane explorer beside the generic ones
     out = "runs/lane_following"
 
     def add_flags(self, parser) -> None:
@@ -131,7 +132,7 @@ class Lane(TrainingRecipe):
             self.env(args, args.eval_envs, seed + 10_000),
             args.eval_horizon or args.horizon,
             [args.start_pose_seed + 100_000],  # TrainerConfig.eval_seed
-            Recipe("torchrl_upms.cli.scoring.lane_metrics", {"map_name": args.map}),
+            Recipe("torchrl_upms.envs.make.make_lane_metrics", {"map_name": args.map}),
             during_run=True,
         )
         return self.common(

@@ -5,10 +5,11 @@ first: its initial weights), the training env (a factory for worker backends, ea
 making and seeding its own; else an instance here, seeded with the run's seed unless its
 recipe takes a ``seed`` of its own; a person's with the teacher spec's ``person_env``), the
 scripted teacher (its factory given the env's ``action_spec`` where it takes one), the
-evaluation env and its metrics when the spec evaluates during the run, a person or a simulated
-person in the script's place (the teaching session), the explorer, the demonstrations' rows
-and the optimizer; then the :class:`~torchrl_upms.trainers.trainer.InteractiveTrainer` over
-them, whose ``config.json`` is the spec's (written once, when the run starts). Every factory
+evaluation env and its metrics when the spec evaluates during the run, a person, a simulated
+person or a fleet in the script's place (the command line's teaching session), the explorer,
+the demonstrations' rows and the optimizer; then the
+:class:`~torchrl_upms.trainers.trainer.InteractiveTrainer` over them, whose ``config.json`` is
+the spec's (written once, when the run starts). Every factory
 is one of the allowed dotted names (:data:`ENV_FACTORIES`, :data:`TEACHER_FACTORIES`,
 :data:`~torchrl_upms.data.learner_io.LEARNER_FACTORIES`, or ``factories=``).
 
@@ -47,9 +48,9 @@ from typing import Any
 import torch
 from torchrl.envs import EnvBase
 
-from torchrl_upms.cli.scoring import ENV_FACTORIES, METRICS_FACTORIES
 from torchrl_upms.data.learner_io import LEARNER_FACTORIES
 from torchrl_upms.data.recipes import build, resolve
+from torchrl_upms.data.scoring import ENV_FACTORIES, METRICS_FACTORIES, moved
 from torchrl_upms.modules.explorers import EXPLORERS, make_explorer
 from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
 from torchrl_upms.trainers.run_files import run_config
@@ -84,12 +85,6 @@ class BuiltRun:
         for env in self.made:
             if not env.is_closed:
                 env.close()
-
-
-def _env_explorers() -> dict[str, Callable]:
-    from torchrl_upms.envs import LANE_EXPLORERS  # an env's own explorers (the lane's)
-
-    return dict(LANE_EXPLORERS)
 
 
 def _takes(factory: Callable, name: str) -> bool:
@@ -136,24 +131,11 @@ def make_script(recipe: Recipe, env: Any, factories: Mapping[str, Callable] | No
         probe.close()
 
 
-def person_mapping(name: str | None, env: EnvBase, script: Any):
-    """A person's command mapping: the lane's (no key: the script's cruise speed), a box
-    action's, CarRacing's or MetaDrive's."""
-    from torchrl_upms.human.mapping import CommandMapping
-
-    if name == "lane":
-        return CommandMapping.lane(cruise=script.speed)
-    if name == "car-racing":
-        return CommandMapping.car_racing()  # steer: left / right; up: gas; down: brake
-    if name == "metadrive":
-        return CommandMapping.metadrive()  # left / right: steer; up: throttle; down: brake
-    return CommandMapping.for_box(env.action_spec)  # right: a positive action
-
-
 def build_trainer(
     spec: RunSpec,
     *,
     teaching: Any = None,
+    explorers: Mapping[str, Callable] | None = None,
     factories: Mapping[str, Callable] | None = None,
     **extra: Any,
 ) -> BuiltRun:
@@ -162,7 +144,10 @@ def build_trainer(
     Args:
         spec: the run.
         teaching: the command line's teaching session (a person or a simulated person in the
-            script's place; :class:`~torchrl_upms.cli.teaching.Teaching`), None: the script.
+            script's place, a fleet; :class:`~torchrl_upms.cli.teaching.Teaching`), None: the
+            script.
+        explorers: an env's own explorers by name, beside the generic ones (the lane's
+            ``LANE_EXPLORERS``), made for the env here.
         factories: factories of your own, by the dotted names the spec gives.
         extra: more JSON values for ``config.json`` (e.g. the command line's flags).
     """
@@ -184,13 +169,13 @@ def build_trainer(
         eval_env = build(evaluation.env.to_json(), ENV_FACTORIES, factories)
         made.append(eval_env)
         if evaluation.metrics is not None:
-            eval_metrics = build(evaluation.metrics.to_json(), METRICS_FACTORIES, factories)
+            metrics = moved(evaluation.metrics.to_json())
+            eval_metrics = build(metrics, METRICS_FACTORIES, factories)
     teacher = script
     if spec.fleet is not None and teaching is None:
         raise ValueError("A fleet's spec needs its teaching (FleetTeaching) to build its teachers.")
     if teaching is not None:
-        mapping = person_mapping(spec.teacher.mapping, env, script) if kind == "human" else None
-        env, teacher = teaching.setup(spec, env, script, mapping)
+        env, teacher = teaching.setup(spec, env, script)
     explorer: Any = spec.explorer
     if explorer not in EXPLORERS:  # an env's own (the lane's): made for the env here
         if not isinstance(env, EnvBase):
@@ -198,7 +183,7 @@ def build_trainer(
                 f"RunSpec.explorer {explorer!r} is an env's own: it is made for the env in this "
                 "process (backend 'direct')."
             )
-        explorer = make_explorer(explorer, env.action_spec, _env_explorers())
+        explorer = make_explorer(explorer, env.action_spec, explorers)
     trainer = InteractiveTrainer(
         env,
         teacher,

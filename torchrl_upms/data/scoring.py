@@ -4,7 +4,9 @@ The recorded evaluation is ``{"env": recipe, "horizon": int, "seeds": [int, ...]
 "metrics": recipe or None}``: the learner alone is scored from each seed's held-out starts
 (:class:`~torchrl_upms.collectors.evaluation.Evaluation`: start poses drawn with the seed, or
 ``env.set_seed(seed)``) and the scores are averaged over the seeds. Env and metrics factories
-are restricted to :data:`ENV_FACTORIES` and :data:`METRICS_FACTORIES` (or ``factories=``).
+are restricted to :data:`ENV_FACTORIES` and :data:`METRICS_FACTORIES` (or ``factories=``); a
+run written before the lane's metrics factory moved to the envs names it by its old path
+(:data:`MOVED`), read as the new one.
 
 Examples:
     >>> from torchrl_upms.data.recipes import recipe
@@ -13,7 +15,7 @@ Examples:
     ...     "env": recipe("torchrl_upms.envs.make.make_env", kind="lane", map_name="loop_empty",
     ...                   num_envs=2, obs="state", seed=0),
     ...     "horizon": 8, "seeds": [100_000],
-    ...     "metrics": recipe("torchrl_upms.cli.scoring.lane_metrics", map_name="loop_empty")}
+    ...     "metrics": recipe("torchrl_upms.envs.make.make_lane_metrics", map_name="loop_empty")}
     >>> scores = score(make_state_learner(7).eval(), evaluation)
     >>> sorted(scores)[:3]
     ['eval_laps', 'eval_mean_abs_dist', 'eval_out_of_bounds']
@@ -28,8 +30,6 @@ from torch import nn
 
 from torchrl_upms.collectors.evaluation import Evaluation
 from torchrl_upms.data.recipes import build
-from torchrl_upms.envs.lane.maps import load_map
-from torchrl_upms.envs.lane.signals import LaneEvalMetrics
 from torchrl_upms.record.reports import EPISODE_COLUMNS, ended_episodes
 
 ENV_FACTORIES = (
@@ -39,12 +39,14 @@ ENV_FACTORIES = (
     "torchrl_upms.envs.lunar_lander.make_lunar_lander_env",
     "torchrl_upms.envs.cart_pole.make_cart_pole_env",
 )
-METRICS_FACTORIES = ("torchrl_upms.cli.scoring.lane_metrics",)
+METRICS_FACTORIES = ("torchrl_upms.envs.make.make_lane_metrics",)
+# Factories that moved, by their old dotted names (runs written before name them so).
+MOVED = {"torchrl_upms.cli.scoring.lane_metrics": "torchrl_upms.envs.make.make_lane_metrics"}
 
 
-def lane_metrics(map_name: str) -> LaneEvalMetrics:
-    """The lane envs' evaluation extras (laps, lane error) on the map ``map_name``."""
-    return LaneEvalMetrics(load_map(map_name))
+def moved(recipe: Mapping[str, Any]) -> dict[str, Any]:
+    """``recipe`` with a moved factory's new name (:data:`MOVED`)."""
+    return {**recipe, "factory": MOVED.get(recipe["factory"], recipe["factory"])}
 
 
 def _mean(values: list[float | None]) -> float | None:
@@ -77,7 +79,7 @@ def score(
         raise ValueError(f"The evaluation {dict(evaluation)} lacks {sorted(missing)}.")
     env = build(evaluation["env"], ENV_FACTORIES, factories, **env_overrides)
     spec = evaluation.get("metrics")
-    metrics = None if spec is None else build(spec, METRICS_FACTORIES, factories)
+    metrics = None if spec is None else build(moved(spec), METRICS_FACTORIES, factories)
     horizon = evaluation["horizon"] if horizon is None else horizon
     seeds = list(evaluation["seeds"] if seeds is None else seeds)
     if not seeds:
