@@ -164,12 +164,6 @@ class Evaluation:
         self.env, self.horizon, self.seed, self.every = env, horizon, seed, every
         self.metrics = metrics
 
-    @classmethod
-    def from_config(cls, env: EnvBase, config, metrics: EvalMetricsFn | None = None):
-        """The schedule a :class:`~torchrl_upms.config.TrainerConfig` asks for."""
-        horizon = config.eval_horizon or config.horizon
-        return cls(env, horizon, config.eval_seed, config.eval_every, metrics)
-
     def due(self, episode: int, last: bool) -> bool:
         """Whether to evaluate after ``episode``."""
         return last or (episode + 1) % self.every == 0

@@ -7,7 +7,9 @@ recipe takes a ``seed`` of its own; a person's with the teacher spec's ``person_
 scripted teacher (its factory given the env's ``action_spec`` where it takes one), the
 evaluation env and its metrics when the spec evaluates during the run, a person, a simulated
 person or a fleet in the script's place (the command line's teaching session), the explorer,
-the demonstrations' rows and the optimizer; then the
+the demonstrations' rows and the optimizer; then the run's parts
+(:func:`~torchrl_upms.trainers.trainer_parts.make_parts`: the policy, the fleet's wrapper, the
+dataset, the loss, the logger, the evaluation, the record, the checkpoint) and the
 :class:`~torchrl_upms.trainers.trainer.InteractiveTrainer` over them, whose ``config.json`` is
 the spec's (written once, when the run starts). Every factory
 is one of the allowed dotted names (:data:`ENV_FACTORIES`, :data:`TEACHER_FACTORIES`,
@@ -56,6 +58,7 @@ from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
 from torchrl_upms.trainers.run_files import run_config
 from torchrl_upms.trainers.run_spec import Recipe, RunSpec
 from torchrl_upms.trainers.trainer import InteractiveTrainer
+from torchrl_upms.trainers.trainer_parts import make_parts
 
 # The built-in teacher factories a run spec may name.
 TEACHER_FACTORIES = (
@@ -184,11 +187,11 @@ def build_trainer(
                 "process (backend 'direct')."
             )
         explorer = make_explorer(explorer, env.action_spec, explorers)
-    trainer = InteractiveTrainer(
+    parts = make_parts(
         env,
         teacher,
         learner,
-        spec.algorithm.name if not spec.algorithm.params else spec.algorithm.make(),
+        spec.algorithm.make(),
         spec.trainer,
         backend=spec.backend,
         optimizer=spec.optimizer.make(learner.parameters()),
@@ -197,7 +200,8 @@ def build_trainer(
         eval_metrics=eval_metrics,
         demonstrations=load_rows(spec, learner),
     )
-    trainer.run_settings = run_config(algorithm=trainer.algorithm, spec=spec, **extra)
+    parts.run_settings = run_config(algorithm=parts.algorithm, spec=spec, **extra)  # config.json
+    trainer = InteractiveTrainer.from_parts(parts)
     return BuiltRun(spec, trainer, made)
 
 

@@ -156,18 +156,6 @@ class AggregatedDataset:
             generator=self.generator,
         )
 
-    @classmethod
-    def from_config(
-        cls, obs_keys, max_size: int, algorithm, config, device: str | torch.device = "cpu"
-    ) -> AggregatedDataset:
-        """The dataset of a run: ``algorithm``'s label rule, ``config``'s storage and seed
-        (a memmap storage lives under the checkpoint or log directory), minibatches on
-        ``device``."""
-        memmap = config.storage == "memmap"
-        scratch = f"{config.checkpoint_dir or config.log_dir}/memmap" if memmap else None
-        options = {"label_rule": algorithm.labels, "storage": config.storage, "seed": config.seed}
-        return cls(obs_keys, max_size, scratch_dir=scratch, device=device, **options)
-
     def __len__(self) -> int:
         return len(self.buffer)
 

@@ -52,6 +52,7 @@ Examples:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -65,23 +66,16 @@ from torchrl.objectives import LossModule
 from torchrl.record.loggers import Logger
 
 from torchrl_upms._utils.locks import hold_lock
-from torchrl_upms.checks import check_callable, check_instance
-from torchrl_upms.collectors.evaluation import Evaluation
-from torchrl_upms.collectors.interactive import InteractiveCollector, check_env_for_backend
-from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range, with_overrides
+from torchrl_upms.checks import check_instance
+from torchrl_upms.collectors.interactive import InteractiveCollector
+from torchrl_upms.config import BackendConfig, TrainerConfig, episode_range
 from torchrl_upms.contracts import EvalMetricsFn, draw_start_poses
-from torchrl_upms.fleet import FleetPolicy, FleetTeacher
 from torchrl_upms.fleet.metrics import FleetTally, run_totals
-from torchrl_upms.mixing.episode_models import episode_models, module_device
-from torchrl_upms.modules.discrete_actions import DiscreteActions
-from torchrl_upms.modules.explorers import make_explorer
-from torchrl_upms.modules.reinitialise import check_reinitialisable, reinitialise
-from torchrl_upms.record.episodes import EpisodeRecord
-from torchrl_upms.record.loggers import log_row, make_logger
-from torchrl_upms.trainers.aggregation import AggregatedDataset, keep_given_labels
-from torchrl_upms.trainers.algorithms import Algorithm, make_algorithm
-from torchrl_upms.trainers.demonstration_checks import DemonstrationsError, check_demonstrations
-from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.mixing.episode_models import module_device
+from torchrl_upms.modules.reinitialise import reinitialise
+from torchrl_upms.record.loggers import log_row
+from torchrl_upms.trainers.aggregation import keep_given_labels
+from torchrl_upms.trainers.algorithms import Algorithm
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
 from torchrl_upms.trainers.run_files import (
     CONFIG_FILE,
@@ -89,12 +83,12 @@ from torchrl_upms.trainers.run_files import (
     RunMismatchError,
     new_run_id,
     read_run_config,
-    run_config,
     save_learner,
     write_run_config,
 )
 from torchrl_upms.trainers.run_spec import protocol_differences
 from torchrl_upms.trainers.tally import EpisodeTally
+from torchrl_upms.trainers.trainer_parts import TrainerParts, make_parts
 
 
 def train_epochs(
@@ -129,51 +123,6 @@ def train_epochs(
         for hook in hooks:
             hook(done, phase)
     return total / count if count else None
-
-
-def check_trainer_arguments(
-    env,
-    teacher,
-    learner,
-    algorithm,
-    config,
-    backend,
-    optimizer,
-    logger,
-    explorer,
-    eval_env,
-    eval_metrics,
-    demonstrations,
-) -> None:
-    """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
-    folder is made)."""
-    if not isinstance(env, EnvBase):
-        check_callable("env (an EnvBase or a factory)", env)
-    check_instance("teacher", teacher, nn.Module)
-    check_instance("learner", learner, nn.Module)
-    check_instance("algorithm", algorithm, (str, Algorithm))
-    check_instance("config", config, TrainerConfig, optional=True)
-    check_instance("backend", backend, BackendConfig, optional=True)
-    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
-    check_instance("logger", logger, Logger, optional=True)
-    check_instance("explorer", explorer, (str, nn.Module))
-    check_instance("eval_env", eval_env, EnvBase, optional=True)
-    check_callable("eval_metrics", eval_metrics, optional=True)
-    check_instance("demonstrations", demonstrations, TensorDictBase, optional=True)
-
-
-def make_record(env: EnvBase, algorithm: Algorithm, config: TrainerConfig, rows: int):
-    """The run's :class:`~torchrl_upms.record.episodes.EpisodeRecord` in
-    ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate,
-    and a discrete action spec: ``DiscreteActions.to_json()``)."""
-    base = getattr(env, "base_env", env)
-    info = {"algorithm": algorithm.name, "seed": config.seed, "horizon": config.horizon}
-    rate = getattr(base, "frame_rate", None)
-    info["fps"] = float(rate) if isinstance(rate, (int, float)) else None
-    discrete = DiscreteActions.from_spec(env.full_action_spec_unbatched[env.action_key])
-    info["action_spec"] = None if discrete is None else discrete.to_json()  # for the exports
-    path = f"{config.checkpoint_dir}/record"
-    return EpisodeRecord(path, rows, label_rule=algorithm.labels, info=info)
 
 
 class InteractiveTrainer:
@@ -221,6 +170,31 @@ class InteractiveTrainer:
         64
     """
 
+    # The run's parts (:class:`~torchrl_upms.trainers.trainer_parts.TrainerParts`), each an
+    # attribute of the trainer (replaceable before train()).
+    config: TrainerConfig
+    backend: BackendConfig
+    env: EnvBase
+    env_factory: Callable[[], EnvBase] | None
+    owns_env: bool
+    teacher: TensorDictModuleBase
+    learner: TensorDictModuleBase
+    algorithm: Algorithm
+    explorer: nn.Module
+    policy: Any
+    fleet: Any
+    models: Any
+    optimizer: torch.optim.Optimizer
+    loss: Any
+    logger: Logger
+    evaluation: Any
+    dataset: Any
+    demonstrations: TensorDictBase | None
+    record: Any
+    checkpoint: RunCheckpoint | None
+    num_envs: int
+    run_settings: dict[str, Any]
+
     def __init__(
         self,
         env: EnvBase | Callable[[], EnvBase],
@@ -238,107 +212,42 @@ class InteractiveTrainer:
         demonstrations: TensorDictBase | None = None,
         **overrides: Any,
     ) -> None:
-        check_trainer_arguments(
-            env,
-            teacher,
-            learner,
-            algorithm,
-            config,
-            backend,
-            optimizer,
-            logger,
-            explorer,
-            eval_env,
-            eval_metrics,
-            demonstrations,
-        )
-        self.config = config = with_overrides(config, overrides)
-        if config.skip_first_episode and demonstrations is None:
-            raise ValueError(
-                "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
+        self._adopt(
+            make_parts(
+                env,
+                teacher,
+                learner,
+                algorithm,
+                config,
+                backend=backend,
+                optimizer=optimizer,
+                logger=logger,
+                explorer=explorer,
+                eval_env=eval_env,
+                eval_metrics=eval_metrics,
+                demonstrations=demonstrations,
+                **overrides,
             )
-        if config.refit == "scratch":  # every weight must be drawable anew
-            check_reinitialisable(learner)
-        self.backend = backend = backend or BackendConfig()
-        check_env_for_backend(env, backend)
-        self.algorithm = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
-        self._env_factory = env if backend.remote else None
-        self.env = env if isinstance(env, EnvBase) else env()
-        self._owns_env = not isinstance(env, EnvBase)  # made here: closed by close()
-        if not isinstance(env, EnvBase) and not backend.remote:  # as the workers' envs are
-            self.env.set_seed(config.seed)
-        self.teacher, self.learner = teacher, learner
-        self.evaluation = None
-        if eval_env is not None:
-            self.evaluation = Evaluation.from_config(eval_env, config, eval_metrics)
-        self.optimizer = optimizer or torch.optim.Adagrad(learner.parameters(), lr=1e-3)
-        self.loss = ImitationLoss(learner)
-        spec = self.env.full_action_spec_unbatched[self.env.action_key]  # one row's action
-        self.explorer = make_explorer(explorer, spec) if isinstance(explorer, str) else explorer
-        # A longer warm start (config.teacher_episodes) is the rule's teacher-only schedule.
-        warm = (
-            {}
-            if config.teacher_episodes == 1
-            else {"teacher_first_episode": config.teacher_episodes}
         )
-        self.policy = self.algorithm.make_policy(
-            teacher,
-            learner,
-            self.explorer,
-            observation_spec=self.env.observation_spec_unbatched,
-            action_spec=spec,
-            **warm,
-        )
-        # The logger (its folder) once the rule and its parameters are built: a refused
-        # parameter leaves nothing behind.
-        name = f"{self.algorithm.name}-seed{config.seed}"
-        self.logger = logger or make_logger(config.logger, config.log_dir, name)
-        # A fleet of teachers (M for the env's N robots): its rules hold after the rule's.
-        self.fleet = teacher if isinstance(teacher, FleetTeacher) else None
-        if self.fleet is not None:
-            self.policy = FleetPolicy(self.policy)
-        # The rule's own models (a classifier, a critic, a calibration): fitted after the
-        # learner every episode, checkpointed with it.
-        self.models = episode_models(self.policy)
-        self.num_envs = max(1, self.env.batch_size.numel()) * backend.workers
-        # Demonstrations: checked against the env's specs now, added before episode 0.
-        self.demonstrations = None
-        if demonstrations is not None:
-            try:
-                self.demonstrations = check_demonstrations(
-                    demonstrations,
-                    learner.in_keys,
-                    self.env.observation_spec_unbatched,
-                    self.env.full_action_spec_unbatched[self.env.action_key],
-                )
-            except (KeyError, ValueError) as err:  # the reason, as one line
-                reason = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-                raise DemonstrationsError(reason) from err
-        rows = config.episodes * config.horizon * self.num_envs
-        seeded = 0 if self.demonstrations is None else len(self.demonstrations)
-        self.dataset = AggregatedDataset.from_config(
-            learner.in_keys, rows + seeded, self.algorithm, config, device=module_device(learner)
-        )
+
+    @classmethod
+    def from_parts(cls, parts: TrainerParts) -> InteractiveTrainer:
+        """The trainer over built parts (:func:`~torchrl_upms.trainers.trainer_parts.make_parts`,
+        or the run builder's), as TorchRL's ``Trainer`` takes its collector, loss and
+        optimizer; a part may be replaced before (another logger, another evaluation)."""
+        check_instance("parts", parts, TrainerParts)
+        self = cls.__new__(cls)
+        self._adopt(parts)
+        return self
+
+    def _adopt(self, parts: TrainerParts) -> None:
+        """The parts as the trainer's attributes (``trainer.policy``, ``trainer.dataset``...),
+        and the protocol's state."""
+        self.parts = parts
+        for part in dataclasses.fields(parts):
+            setattr(self, part.name, getattr(parts, part.name))
         self.metrics: list[dict[str, Any]] = []
-        self.checkpoint = self.record = None
-        if config.checkpoint_dir is not None and config.record:  # every step, beside it
-            self.record = make_record(self.env, self.algorithm, config, rows)
-        # How the run was made: config.json, written by train() once the resume is checked.
-        self.run_settings: dict[str, Any] = {}
         self.run_id = new_run_id()  # a resumed run takes its checkpoint's
-        if config.checkpoint_dir is not None:
-            self.run_settings = run_config(algorithm=self.algorithm, config=config, backend=backend)
-            self.checkpoint = RunCheckpoint(
-                config.checkpoint_dir,
-                self.algorithm.name,
-                learner=learner,
-                optimizer=self.optimizer,
-                dataset=self.dataset,
-                teacher=teacher,
-                models=self.models,
-                envs=[None if backend.remote else self.env, eval_env],  # workers keep theirs
-                record=self.record,
-            )
         # Observers of the protocol (the trainer's register_*_hook) and its state.
         self.episode_hooks: list[Callable[[dict], None]] = []
         self.training_hooks: list[Callable[[int, int], None]] = []
@@ -393,7 +302,7 @@ class InteractiveTrainer:
         if self._collector is None:  # workers make their envs and are seeded from config.seed
             remote = self.backend.remote
             self._collector = InteractiveCollector(
-                self._env_factory if remote else self.env,
+                self.env_factory if remote else self.env,
                 self.policy,
                 horizon=self.config.horizon,
                 backend=self.backend,
@@ -537,5 +446,5 @@ class InteractiveTrainer:
         if self._collector is not None:
             self._collector.shutdown()
             self._collector = None
-        if self._owns_env and not self.env.is_closed:
+        if self.owns_env and not self.env.is_closed:
             self.env.close()
