@@ -22,7 +22,6 @@ import argparse
 import contextlib
 import dataclasses
 import logging
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -166,35 +165,3 @@ def check_demonstration_flags(parser: argparse.ArgumentParser, args: argparse.Na
             args.demos_episodes = [int(e) for e in str(args.demos_episodes).split(",")]
         except ValueError:
             parser.error(f"--demos-episodes must be integers, got {args.demos_episodes!r}")
-
-
-def demonstrations_from_flags(args: argparse.Namespace, learner: Any, env: Any, prog: str | None):
-    """The ``--demos`` rows for ``learner`` on ``env`` (an env or a factory; None without
-    ``--demos``), checked against the env's specs; a source that does not fit exits 2 with one
-    line naming it."""
-    if args.demos is None:
-        return None
-    from torchrl_upms.data.demonstrations import load_demonstrations
-    from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
-    from torchrl_upms.trainers.demonstration_checks import check_demonstrations
-
-    try:
-        rows = load_demonstrations(
-            args.demos, learner.in_keys, label=args.demos_label, episodes=args.demos_episodes
-        )
-        made = not hasattr(env, "observation_spec_unbatched")  # a factory: one env, its specs
-        spec_env = env() if made else env
-        try:
-            action_spec = spec_env.full_action_spec_unbatched[spec_env.action_key]
-            return check_demonstrations(
-                rows, learner.in_keys, spec_env.observation_spec_unbatched, action_spec
-            )
-        finally:
-            if made:
-                spec_env.close()
-    except (FileNotFoundError, KeyError, ValueError, CorruptCheckpointError) as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        sys.stderr.write(
-            f"{prog or Path(sys.argv[0]).name}: error: --demos {args.demos}: {message}\n"
-        )
-        raise SystemExit(2) from None

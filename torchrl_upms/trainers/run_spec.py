@@ -44,7 +44,7 @@ import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from torchrl_upms.checks import check_bool, check_choice, check_instance, check_int, check_positive
 from torchrl_upms.config import BackendConfig, TrainerConfig
@@ -91,8 +91,23 @@ def _at(where: str, build, *args) -> Any:
         raise type(err)(f"{where}: {message}") from None
 
 
+class SpecNode:
+    """A node of the run spec (a dataclass): its fields as JSON values and back."""
+
+    def to_json(self) -> dict[str, Any]:
+        """The node's fields as JSON values (a nested node as its own)."""
+        return dataclasses.asdict(cast(Any, self))
+
+    @classmethod
+    def from_json(cls, data: Any, where: str | None = None) -> Any:
+        """The node from JSON values (a mapping of its fields); a bad or unknown field is
+        named with ``where``, the node's path in the tree."""
+        where = where or cls.__name__
+        return _at(where, lambda: cls(**_fields(cls, data, where)))
+
+
 @dataclass
-class Recipe:
+class Recipe(SpecNode):
     """How a part is rebuilt: ``factory(**kwargs)``, the factory by its dotted name and its
     keyword arguments as JSON values (tuples are kept as lists, as JSON reads them back).
 
@@ -119,13 +134,6 @@ class Recipe:
     def with_kwargs(self, **kwargs: Any) -> Recipe:
         """This recipe with some keyword arguments replaced."""
         return Recipe(self.factory, {**self.kwargs, **kwargs})
-
-    def to_json(self) -> dict[str, Any]:
-        return {"factory": self.factory, "kwargs": dict(self.kwargs)}
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "recipe") -> Recipe:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
 
 
 def _recipe(value: Any, where: str) -> Recipe:
@@ -174,16 +182,18 @@ class AlgorithmSpec:
         return make_algorithm(self.name, **self.params)
 
     def to_json(self) -> dict[str, Any]:
+        """The resolved rule as JSON (:func:`algorithm_settings`)."""
         return algorithm_settings(self.make())
 
     @classmethod
     def from_json(cls, data: Any, where: str = "algorithm") -> AlgorithmSpec:
+        """The name and parameters of a rule's JSON (its other fields describe it)."""
         check_instance(where, data, Mapping)
         return _at(where, lambda: cls(data.get("name"), data.get("params") or {}))
 
 
 @dataclass
-class EvaluationSpec:
+class EvaluationSpec(SpecNode):
     """How the learner alone is scored: ``horizon`` steps of the env ``env`` from the
     held-out starts of each of ``seeds``, the env's extras from ``metrics`` (a recipe of an
     :class:`~torchrl_upms.contracts.EvalMetricsFn`); with ``during_run`` the trainer scores
@@ -208,22 +218,9 @@ class EvaluationSpec:
         self.seeds = [int(s) for s in self.seeds]
         check_bool("EvaluationSpec.during_run", self.during_run)
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "env": self.env.to_json(),
-            "horizon": self.horizon,
-            "seeds": list(self.seeds),
-            "metrics": None if self.metrics is None else self.metrics.to_json(),
-            "during_run": self.during_run,
-        }
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "evaluation") -> EvaluationSpec:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
-
 
 @dataclass
-class TeacherSpec:
+class TeacherSpec(SpecNode):
     """Who teaches: the scripted teacher ``script`` (a recipe; its factory may take the env's
     ``action_spec``, given when it is built) alone, or a person (``"human"``) or a simulated
     person (``"simulated-human"``, with the :class:`~torchrl_upms.human.flaws.HumanFlaws`
@@ -255,16 +252,9 @@ class TeacherSpec:
         self.flaws = _json_object("TeacherSpec.flaws", self.flaws)
         self.person_env = _json_object("TeacherSpec.person_env", self.person_env)
 
-    def to_json(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "script": self.script.to_json()}
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "teacher") -> TeacherSpec:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
-
 
 @dataclass
-class DemonstrationsSpec:
+class DemonstrationsSpec(SpecNode):
     """Labelled rows that seed the aggregated set before episode 0: a LeRobot v3.0 folder, a
     Minari dataset or a run's folder at ``path``, what becomes the label (``label``), and only
     the rows of the source episodes ``episodes`` (None: all)
@@ -284,16 +274,9 @@ class DemonstrationsSpec:
                 check_int(f"DemonstrationsSpec.episodes[{i}]", episode)
             self.episodes = [int(e) for e in self.episodes]
 
-    def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "demonstrations") -> DemonstrationsSpec:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
-
 
 @dataclass
-class FleetSpec:
+class FleetSpec(SpecNode):
     """A fleet: ``teachers`` teachers (M) for the env's ``robots`` robots (N), attended first
     by the priority ``priority`` with ``params``; a teacher stays ``min_time`` steps (t_T) and a
     hard reset takes ``reset_time`` attended steps (t_R)
@@ -314,16 +297,9 @@ class FleetSpec:
         check_int("FleetSpec.min_time", self.min_time, 0)
         check_int("FleetSpec.reset_time", self.reset_time, 0)
 
-    def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "fleet") -> FleetSpec:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
-
 
 @dataclass
-class OptimizerSpec:
+class OptimizerSpec(SpecNode):
     """The learner's optimizer: ``"adagrad"`` (the paper's, at 1e-3) or ``"adam"``, at ``lr``."""
 
     name: str = "adagrad"
@@ -339,13 +315,6 @@ class OptimizerSpec:
 
         cls = torch.optim.Adam if self.name == "adam" else torch.optim.Adagrad
         return cls(parameters, lr=self.lr)
-
-    def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_json(cls, data: Any, where: str = "optimizer") -> OptimizerSpec:
-        return _at(where, lambda: cls(**_fields(cls, data, where)))
 
 
 def _config(cls: type, value: Any, where: str):
