@@ -52,7 +52,6 @@ Examples:
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -60,7 +59,6 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule
 from torchrl.record.loggers import Logger
@@ -170,31 +168,6 @@ class InteractiveTrainer:
         64
     """
 
-    # The run's parts (:class:`~torchrl_upms.trainers.trainer_parts.TrainerParts`), each an
-    # attribute of the trainer (replaceable before train()).
-    config: TrainerConfig
-    backend: BackendConfig
-    env: EnvBase
-    env_factory: Callable[[], EnvBase] | None
-    owns_env: bool
-    teacher: TensorDictModuleBase
-    learner: TensorDictModuleBase
-    algorithm: Algorithm
-    explorer: nn.Module
-    policy: Any
-    fleet: Any
-    models: Any
-    optimizer: torch.optim.Optimizer
-    loss: Any
-    logger: Logger
-    evaluation: Any
-    dataset: Any
-    demonstrations: TensorDictBase | None
-    record: Any
-    checkpoint: RunCheckpoint | None
-    num_envs: int
-    run_settings: dict[str, Any]
-
     def __init__(
         self,
         env: EnvBase | Callable[[], EnvBase],
@@ -241,11 +214,8 @@ class InteractiveTrainer:
         return self
 
     def _adopt(self, parts: TrainerParts) -> None:
-        """The parts as the trainer's attributes (``trainer.policy``, ``trainer.dataset``...),
-        and the protocol's state."""
+        """The run's parts, and the protocol's state."""
         self.parts = parts
-        for part in dataclasses.fields(parts):
-            setattr(self, part.name, getattr(parts, part.name))
         self.metrics: list[dict[str, Any]] = []
         self.run_id = new_run_id()  # a resumed run takes its checkpoint's
         # Observers of the protocol (the trainer's register_*_hook) and its state.
@@ -253,6 +223,15 @@ class InteractiveTrainer:
         self.training_hooks: list[Callable[[int, int], None]] = []
         self.stop_requested = False
         self._collector: InteractiveCollector | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        """A part of the run (``trainer.policy``, ``trainer.dataset``, ...: the fields of
+        :class:`~torchrl_upms.trainers.trainer_parts.TrainerParts`), unless one of the same
+        name was set on the trainer since."""
+        parts = self.__dict__.get("parts")
+        if parts is None or name.startswith("__") or not hasattr(parts, name):
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return getattr(parts, name)
 
     def register_episode_hook(self, hook: Callable[[dict], None]) -> None:
         """Calls ``hook(row)`` with every episode's metrics (e.g. to print a table)."""

@@ -105,37 +105,6 @@ class TrainerParts:
     run_settings: dict[str, Any]
 
 
-def check_trainer_arguments(
-    env,
-    teacher,
-    learner,
-    algorithm,
-    config,
-    backend,
-    optimizer,
-    logger,
-    explorer,
-    eval_env,
-    eval_metrics,
-    demonstrations,
-) -> None:
-    """:class:`InteractiveTrainer`'s arguments, each named when of the wrong kind (before any
-    folder is made)."""
-    if not isinstance(env, EnvBase):
-        check_callable("env (an EnvBase or a factory)", env)
-    check_instance("teacher", teacher, nn.Module)
-    check_instance("learner", learner, nn.Module)
-    check_instance("algorithm", algorithm, (str, Algorithm))
-    check_instance("config", config, TrainerConfig, optional=True)
-    check_instance("backend", backend, BackendConfig, optional=True)
-    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
-    check_instance("logger", logger, Logger, optional=True)
-    check_instance("explorer", explorer, (str, nn.Module))
-    check_instance("eval_env", eval_env, EnvBase, optional=True)
-    check_callable("eval_metrics", eval_metrics, optional=True)
-    check_instance("demonstrations", demonstrations, TensorDictBase, optional=True)
-
-
 def make_record(env: EnvBase, algorithm: Algorithm, config: TrainerConfig, rows: int):
     """The run's :class:`~torchrl_upms.record.episodes.EpisodeRecord` in
     ``<checkpoint_dir>/record`` (its ``meta.json`` names the algorithm, seed and frame rate,
@@ -168,20 +137,20 @@ def make_parts(
 ) -> TrainerParts:
     """The parts of a run from :class:`~torchrl_upms.trainers.trainer.InteractiveTrainer`'s
     arguments (see there); every argument checked first, nothing made before."""
-    check_trainer_arguments(
-        env,
-        teacher,
-        learner,
-        algorithm,
-        config,
-        backend,
-        optimizer,
-        logger,
-        explorer,
-        eval_env,
-        eval_metrics,
-        demonstrations,
-    )
+    # Every argument of the right kind, each named, before anything is made.
+    if not isinstance(env, EnvBase):
+        check_callable("env (an EnvBase or a factory)", env)
+    check_instance("teacher", teacher, nn.Module)
+    check_instance("learner", learner, nn.Module)
+    check_instance("algorithm", algorithm, (str, Algorithm))
+    check_instance("config", config, TrainerConfig, optional=True)
+    check_instance("backend", backend, BackendConfig, optional=True)
+    check_instance("optimizer", optimizer, torch.optim.Optimizer, optional=True)
+    check_instance("logger", logger, Logger, optional=True)
+    check_instance("explorer", explorer, (str, nn.Module))
+    check_instance("eval_env", eval_env, EnvBase, optional=True)
+    check_callable("eval_metrics", eval_metrics, optional=True)
+    check_instance("demonstrations", demonstrations, TensorDictBase, optional=True)
     config = with_overrides(config, overrides)
     if config.skip_first_episode and demonstrations is None:
         raise ValueError(
