@@ -130,6 +130,14 @@ class TrainerConfig:
         check_bool("TrainerConfig.progress", self.progress)
         check_bool("TrainerConfig.record", self.record)
 
+    def check_demonstrations(self, given: bool) -> None:
+        """``skip_first_episode`` needs demonstrations (``given``) to stand in for episode 0:
+        a ``ValueError`` otherwise (the spec and the trainer's parts check it alike)."""
+        if self.skip_first_episode and not given:
+            raise ValueError(
+                "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
+            )
+
     def fit_due(self, episode: int) -> bool:
         """Whether the learner trains after ``episode``: after the warm start's last episode
         (``teacher_episodes - 1``), then after every ``fit_every``-th episode and after the

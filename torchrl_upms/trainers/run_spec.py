@@ -372,10 +372,7 @@ class RunSpec:
 
     def check(self) -> None:
         """The checks across parts (each single field is checked by its node)."""
-        if self.trainer.skip_first_episode and self.demonstrations is None:
-            raise ValueError(
-                "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
-            )
+        self.trainer.check_demonstrations(self.demonstrations is not None)
         kind = None if self.teacher is None else self.teacher.kind
         if kind == "human" and self.backend.backend != "direct":
             raise ValueError("RunSpec.teacher: a person teaches in this process: backend 'direct'.")

@@ -152,10 +152,7 @@ def make_parts(
     check_callable("eval_metrics", eval_metrics, optional=True)
     check_instance("demonstrations", demonstrations, TensorDictBase, optional=True)
     config = with_overrides(config, overrides)
-    if config.skip_first_episode and demonstrations is None:
-        raise ValueError(
-            "TrainerConfig.skip_first_episode needs demonstrations to stand in for episode 0."
-        )
+    config.check_demonstrations(demonstrations is not None)
     if config.refit == "scratch":  # every weight must be drawable anew
         check_reinitialisable(learner)
     backend = backend or BackendConfig()
