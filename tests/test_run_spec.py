@@ -3,6 +3,7 @@ back (load_learner, eval, inspect, --resume); the builder that turns it into the
 parts; the trainer over built parts."""
 
 import ast
+import copy
 import csv
 import json
 from pathlib import Path
@@ -35,7 +36,9 @@ PENDULUM = ["--episodes", "1", "--horizon", "16", "--epochs", "1", "--num-envs",
 
 
 def spec_of(recipe, flags, out, algorithm="upms", seed=0):
-    """The spec a recipe makes from its flags (its probe of the env's specs where it has one)."""
+    """The spec a recipe makes from its flags (its probe of the env's specs where it has one),
+    on a copy of the recipe (a command's state is its own)."""
+    recipe = copy.copy(recipe)
     args = make_parser(recipe, "train", None).parse_args(flags)
     args.algorithms = [algorithm]
     if hasattr(recipe, "specs"):  # a gym task reads the env's specs first
