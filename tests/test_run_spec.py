@@ -22,6 +22,7 @@ from torchrl_upms.record.loggers import make_logger
 from torchrl_upms.trainers.run_files import RunMismatchError, read_run_spec
 from torchrl_upms.trainers.run_spec import (
     AlgorithmSpec,
+    EvaluationSpec,
     FleetSpec,
     Recipe,
     RunSpec,
@@ -41,8 +42,6 @@ def spec_of(recipe, flags, out, algorithm="upms", seed=0):
     recipe = copy.copy(recipe)
     args = make_parser(recipe, "train", None).parse_args(flags)
     args.algorithms = [algorithm]
-    if hasattr(recipe, "specs"):  # a gym task reads the env's specs first
-        recipe.probe = recipe.specs(args)
     return recipe.spec(args, algorithm, seed, Path(out))
 
 
@@ -336,3 +335,35 @@ class TestOverBuiltParts:
             return [(r["interventions"], r["loss"]) for r in out]
 
         assert rows(True) == rows(False)
+
+
+class TestTheCommandChecksItsSpecs:
+    class Probe(pendulum.Pendulum):
+        """Pendulum whose evaluation horizon is a flag no type checks: only its spec does."""
+
+        def add_flags(self, parser) -> None:
+            super().add_flags(parser)
+            parser.add_argument("--score-steps", type=int, default=8)
+
+        def spec(self, args, algorithm, seed, out):
+            spec = super().spec(args, algorithm, seed, out)
+            evaluation = EvaluationSpec(spec.env, args.score_steps, [100_000])
+            return RunSpec(**{**vars(spec), "evaluation": evaluation})
+
+    @pytest.mark.parametrize("steps, ok", [("8", True), ("0", False)])
+    def test_a_value_only_the_spec_refuses_exits_2_before_any_work(
+        self, tmp_path, capsys, steps, ok
+    ):
+        from torchrl_upms.cli.training_recipe import parse_args
+
+        out = tmp_path / "out"
+        flags = ["--score-steps", steps, "--out", str(out), "--algorithm", "dagger,upms"]
+        if ok:
+            assert parse_args(self.Probe(), flags).score_steps == 8
+            return
+        with pytest.raises(SystemExit) as exit_:
+            parse_args(self.Probe(), flags)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert "the run dagger-seed0: EvaluationSpec.horizon must be >= 1, got 0." in err
+        assert not out.exists()

@@ -219,13 +219,21 @@ def parse_args(
     defaults: dict | None = None,
 ) -> argparse.Namespace:
     """The recipe's flags (``argv``: default ``sys.argv[1:]``), every value and combination
-    checked (exit 2, the flag named) before any work; ``args.algorithms`` the runs' rules."""
+    checked (exit 2, the flag named) before any work, the last check every run's spec made from
+    them (its nodes' checks, the constructors' and configs'); ``args.algorithms`` the runs'
+    rules."""
     parser = make_parser(recipe, prog, defaults)
     args = parser.parse_args(argv)
     check_demonstration_flags(parser, args)
     recipe.check(parser, args)
     args.algorithms = algorithms_flag(parser, args.algorithm)  # unknown or empty: exit 2
     check_run_folders(parser, args, args.algorithms, recipe.seeds(args))
+    for name in args.algorithms:
+        for seed in recipe.seeds(args):
+            try:
+                recipe.spec(args, name, seed, Path(args.out))
+            except (TypeError, ValueError) as err:  # a combination the spec refuses
+                parser.error(f"the run {name}-seed{seed}: {err}")
     return args
 
 

@@ -46,6 +46,8 @@ class GymTask(TrainingRecipe):
         hidden: the learner's hidden layers.
     """
 
+    probe: dict | None = None  # the env's specs, once a command reads them
+
     def __init__(
         self,
         name: str,
@@ -110,17 +112,24 @@ class GymTask(TrainingRecipe):
         action_spec = self.specs(args)["action_spec"]
         return self.score_of(factory(action_spec, always=True), args, keys.TEACHER_ACTION)
 
+    def probe_of(self, args) -> dict:
+        """:meth:`specs`, read once per command (this recipe's copy keeps them)."""
+        if self.probe is None:
+            self.probe = self.specs(args)
+        return self.probe
+
     def begin(self, args, out) -> None:
         super().begin(args, out)
-        self.probe = self.specs(args)
+        self.probe_of(args)
         self.teacher_score = self.teacher_alone(args)
         self.summary: list[tuple] = []
 
     def spec(self, args, algorithm, seed, out):
-        discrete, spec = self.probe["discrete"], self.probe["action_spec"]
+        probe = self.probe_of(args)
+        discrete, spec = probe["discrete"], probe["action_spec"]
         env = Recipe(self.env_factory, {"num_envs": args.num_envs, **self.env_kwargs(args)})
         learner = {
-            "obs_dim": self.probe["obs_dim"],
+            "obs_dim": probe["obs_dim"],
             "hidden": list(self.hidden),
             "action_spec": None if discrete is None else discrete.to_json(),
             "action_dim": None if discrete is not None else int(spec.shape[-1]),
