@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +58,15 @@ from torchrl_upms.trainers.run_spec import (
 )
 
 
+@dataclasses.dataclass(frozen=True)
+class Column:
+    """One column of a recipe's summary table: its header and a run's cell (from the run's
+    totals, :meth:`TrainingRecipe.totals`)."""
+
+    header: str
+    cell: Callable[[dict[str, Any]], str]
+
+
 class TrainingRecipe:
     """What a recipe adds to the shared runner (the module's docstring); a subclass sets the
     attributes and overrides :meth:`spec` and, where it has them, the other hooks.
@@ -70,6 +81,7 @@ class TrainingRecipe:
         out: its ``--out`` default (None: ``runs/NAME``).
         explorers: the env's own explorers beside the generic ones
             (:func:`~torchrl_upms.modules.explorers.make_explorer`'s ``registry``).
+        columns: its summary table's columns after the algorithm's.
     """
 
     name = ""
@@ -80,6 +92,7 @@ class TrainingRecipe:
     lr: float | None = 1e-3
     out: str | None = None
     explorers: dict | None = None  # an env's own explorers, by name (the lane's)
+    columns: tuple[Column, ...] = ()
 
     # ------------------------------------------------------------------ flags
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
@@ -163,12 +176,51 @@ class TrainingRecipe:
         """The learner alone once its run ends (added to the run's last row)."""
         return {}
 
+    def totals(self, args: argparse.Namespace, rows: list[dict], scores: dict) -> dict:
+        """A run's numbers for its line and its row of the summary: the expert queries, the
+        steps the teacher executed, the frames, the safety violations and the scores."""
+        return {
+            "queries": sum(r["interventions"] for r in rows),
+            "teacher_steps": sum(r["teacher_steps"] for r in rows),
+            "frames": sum(r["frames"] for r in rows),
+            "violations": sum(r["safety_violations"] or 0 for r in rows),
+            **scores,
+        }
+
+    def line(self, args: argparse.Namespace, name: str, totals: dict) -> str | None:
+        """The line printed once a run is scored (None: none)."""
+        return None
+
     def report(self, args: argparse.Namespace, built: Any, rows: list[dict], scores) -> None:
-        """One run's line, once it is scored."""
+        """One run, once it is scored: its totals kept for the summary, its line printed."""
+        name = built.spec.algorithm.name
+        totals = self.totals(args, rows, scores)
+        self.summary = [*getattr(self, "summary", []), (name, totals)]
+        line = self.line(args, name, totals)
+        if line is not None:
+            print(line)
+
+    def caption(self, args: argparse.Namespace, seconds: float) -> str:
+        """The summary's first line (the protocol, the evaluation, the time)."""
+        return f"{self.name}; {seconds:.0f} s"
+
+    def extra_rows(self, args: argparse.Namespace) -> list[tuple[str, dict]]:
+        """Rows after the runs' (e.g. the teacher alone), each a name and its totals."""
+        return []
+
+    def written(self, out: Path) -> str:
+        """What the recipe wrote, for the last line."""
+        return str(out / "metrics.csv")
 
     def finish(self, args: argparse.Namespace, out: Path, rows: list[dict], seconds: float):
-        """After every run: ``OUT/metrics.csv`` and the summary."""
+        """After every run: ``OUT/metrics.csv`` and the summary table (:attr:`columns`)."""
         write_metrics_csv(rows, out / "metrics.csv")
+        print(f"\n{self.caption(args, seconds)}\n")
+        print(table_row(["algorithm", *(c.header for c in self.columns)]))
+        print("|" + "---|" * (1 + len(self.columns)))
+        for name, totals in [*getattr(self, "summary", []), *self.extra_rows(args)]:
+            print(table_row([name, *(c.cell(totals) for c in self.columns)]))
+        print(f"\nwrote {self.written(out)}")
 
     def end(self, args: argparse.Namespace) -> None:
         """Last of all: the local Ray cluster stopped."""
@@ -317,6 +369,11 @@ def entry_points(recipe: TrainingRecipe):
         main(recipe, argv, prog=prog, defaults=defaults)
 
     return recipe_parser, recipe_main
+
+
+def table_row(cells: list[str]) -> str:
+    """A Markdown table row (an empty cell as ``| |``)."""
+    return "|" + "|".join(f" {cell} " if cell else " " for cell in cells) + "|"
 
 
 def text(value: float | None) -> str:

@@ -22,7 +22,7 @@ from typing import cast
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
 from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
@@ -78,7 +78,6 @@ class CarRacing(TrainingRecipe):
         self.eval_env = make_car_racing_env(tuple(args.image_size), max_episode_steps=args.horizon)
         teacher = make_car_racing_teacher(always=True, sticky=False)
         self.teacher_score = self.score_of(teacher, args, keys.TEACHER_ACTION)
-        self.summary: list[tuple] = []
 
     def score_of(self, actor, args, action_key=keys.LEARNER_ACTION) -> dict[str, float]:
         """Mean return and leave-the-road events over the fixed evaluation tracks."""
@@ -91,38 +90,34 @@ class CarRacing(TrainingRecipe):
     def score(self, args, spec, learner) -> dict:
         return self.score_of(learner, args)
 
-    def report(self, args, built, rows, scores) -> None:
-        spec = built.spec
-        name, queries = spec.algorithm.name, sum(r["interventions"] for r in rows)
-        executed, frames = sum(r["teacher_steps"] for r in rows), sum(r["frames"] for r in rows)
-        violations = sum(r["safety_violations"] for r in rows)
-        self.summary.append((name, queries, executed, frames, violations, scores))
-        print(
-            f"{name:>16}: {queries:6d} expert queries, teacher executed {executed:6d} of "
-            f"{frames} steps, {violations} safety violations; learner alone "
-            f"{scores['eval_return']:7.1f} vs teacher {self.teacher_score['eval_return']:7.1f}"
+    def totals(self, args, rows, scores) -> dict:
+        teacher = {f"teacher_{name}": value for name, value in self.teacher_score.items()}
+        return {**super().totals(args, rows, scores), **teacher}
+
+    def line(self, args, name, t) -> str:
+        return (
+            f"{name:>16}: {t['queries']:6d} expert queries, teacher executed "
+            f"{t['teacher_steps']:6d} of {t['frames']} steps, {t['violations']} safety "
+            f"violations; learner alone {t['eval_return']:7.1f} vs teacher "
+            f"{t['teacher_eval_return']:7.1f}"
         )
 
-    def finish(self, args, out, rows, seconds) -> None:
-        super().finish(args, out, rows, seconds)
-        print(
-            f"\nCarRacing-v3, {args.episodes} x {args.horizon} steps, frames "
+    columns = (
+        Column("expert queries", lambda t: f"{t['queries']}"),
+        Column("teacher steps", lambda t: f"{t['teacher_steps']} / {t['frames']}"),
+        Column("safety violations", lambda t: f"{t['violations']}"),
+        Column("learner return", lambda t: f"{t['eval_return']:.1f}"),
+        Column("learner off-road", lambda t: f"{t['eval_out_of_bounds']:.2f}"),
+        Column("teacher return", lambda t: f"{t['teacher_eval_return']:.1f}"),
+        Column("teacher off-road", lambda t: f"{t['teacher_eval_out_of_bounds']:.2f}"),
+    )
+
+    def caption(self, args, seconds) -> str:
+        return (
+            f"CarRacing-v3, {args.episodes} x {args.horizon} steps, frames "
             f"{tuple(args.image_size)} ({args.backend}); {args.eval_episodes} fixed evaluation "
-            f"tracks; {seconds:.0f} s\n"
+            f"tracks; {seconds:.0f} s"
         )
-        print(
-            "| algorithm | expert queries | teacher steps | safety violations | learner return "
-            "| learner off-road | teacher return | teacher off-road |"
-        )
-        print("|---|---|---|---|---|---|---|---|")
-        t_ret, t_off = (self.teacher_score[name] for name in SCORES)
-        for name, queries, executed, frames, violations, s in self.summary:
-            print(
-                f"| {name} | {queries} | {executed} / {frames} | {violations} | "
-                f"{s['eval_return']:.1f} | {s['eval_out_of_bounds']:.2f} | {t_ret:.1f} | "
-                f"{t_off:.2f} |"
-            )
-        print(f"\nwrote {out / 'metrics.csv'}")
 
 
 RECIPE = CarRacing()

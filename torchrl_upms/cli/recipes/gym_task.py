@@ -22,7 +22,7 @@ from typing import Any
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import TrainingRecipe, text
+from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, text
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.data.recipes import resolve
 from torchrl_upms.modules.discrete_actions import DiscreteActions
@@ -122,7 +122,6 @@ class GymTask(TrainingRecipe):
         super().begin(args, out)
         self.probe_of(args)
         self.teacher_score = self.teacher_alone(args)
-        self.summary: list[tuple] = []
 
     def spec(self, args, algorithm, seed, out):
         probe = self.probe_of(args)
@@ -153,36 +152,27 @@ class GymTask(TrainingRecipe):
     def score(self, args, spec, learner) -> dict:
         return self.score_of(learner, args)
 
-    def report(self, args, built, rows, scores) -> None:
-        spec = built.spec
-        name = spec.algorithm.name
-        queries = sum(r["interventions"] for r in rows)
-        crashes = sum(r["safety_violations"] or 0 for r in rows)
-        self.summary.append((name, queries, crashes, scores))
-        print(
-            f"{name:>18}: {queries:6d} expert queries, {crashes:3d} training crashes; learner "
-            f"alone {text(scores['eval_episode_return'])} per episode "
-            f"(success {text(scores['eval_success_rate'])}) vs teacher "
+    def line(self, args, name, t) -> str:
+        return (
+            f"{name:>18}: {t['queries']:6d} expert queries, {t['violations']:3d} training "
+            f"crashes; learner alone {text(t['eval_episode_return'])} per episode (success "
+            f"{text(t['eval_success_rate'])}) vs teacher "
             f"{text(self.teacher_score['eval_episode_return'])}"
         )
 
-    def finish(self, args, out, rows, seconds) -> None:
-        super().finish(args, out, rows, seconds)
-        print(
-            f"\n{self.name}, {args.episodes} x {args.horizon} steps x {args.num_envs} envs; the "
+    columns = (
+        Column("expert queries", lambda t: f"{t.get('queries', '')}"),
+        Column("training crashes", lambda t: f"{t.get('violations', '')}"),
+        Column("learner return", lambda t: text(t["eval_episode_return"])),
+        Column("learner success", lambda t: text(t["eval_success_rate"])),
+    )
+
+    def extra_rows(self, args) -> list:
+        return [("teacher alone", self.teacher_score)]
+
+    def caption(self, args, seconds) -> str:
+        return (
+            f"{self.name}, {args.episodes} x {args.horizon} steps x {args.num_envs} envs; the "
             f"env's own episodes on {args.eval_envs} held-out seeds, "
-            f"{args.eval_horizon or args.horizon} steps each; {seconds:.0f} s\n"
+            f"{args.eval_horizon or args.horizon} steps each; {seconds:.0f} s"
         )
-        print(
-            "| algorithm | expert queries | training crashes | learner return | learner success |"
-        )
-        print("|---|---|---|---|---|")
-        for name, queries, crashes, s in self.summary:
-            row = f"| {name} | {queries} | {crashes} | {text(s['eval_episode_return'])} "
-            print(row + f"| {text(s['eval_success_rate'])} |")
-        score, success = (
-            self.teacher_score["eval_episode_return"],
-            self.teacher_score["eval_success_rate"],
-        )
-        print(f"| teacher alone | | | {text(score)} | {text(success)} |")
-        print(f"\nwrote {out / 'metrics.csv'}")

@@ -33,14 +33,13 @@ import time
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT, Number
-from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
 from torchrl_upms.envs.metadrive import OUT_OF_ROAD_RULES, SPLITS, STATIC_TRAFFIC_OBJECT
 from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.envs.metadrive_expert import FREE_LEVEL, OBS_DIM, make_metadrive_teacher
 from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.metadrive.make_metadrive_env"
-TEST_NUMBERS = ("success_rate", "episodic_cost", "route_completion")
 FREE_LEVEL_FLAG = Number(float, low=0, high=1, high_open=True)  # EGPO's level, in [0, 1)
 MEMBERS_FLAG = Number(int, low=2)  # an ensemble has two members at least
 LEARNERS = {  # --learner: the factory of the run's learner recipe (config.json)
@@ -57,6 +56,12 @@ def simulator_semantics(args) -> dict:
     return dict(
         static_traffic_object=args.static_traffic_object == "true", out_of_road=args.out_of_road
     )
+
+
+def test_column(header: str, number: str) -> Column:
+    """A column of the protocol's test numbers (``test_<number>``; ``-`` where none)."""
+    key = f"test_{number}"
+    return Column(header, lambda t: f"{t[key]:.2f}" if key in t else "-")
 
 
 class MetaDrive(TrainingRecipe):
@@ -165,7 +170,7 @@ class MetaDrive(TrainingRecipe):
         super().begin(args, out)
         self.expert: dict = {}
         self.per_map: dict[str, list[dict]] = {}  # each test episode: OUT/test_maps.json "maps"
-        self.summary: list[tuple[str, dict]] = []
+        self.summary: list[tuple[str, dict]] = []  # each run's totals: test_maps.json "runs"
         if args.test_maps > 0 and not args.no_expert_test:  # the ceiling: the expert alone
             expert = make_metadrive_teacher(always=True)
             self.expert = self.test_score(expert, args, "expert", keys.TEACHER_ACTION)
@@ -176,10 +181,8 @@ class MetaDrive(TrainingRecipe):
         name = spec.algorithm.name
         return self.test_score(learner, args, name) if args.test_maps > 0 else {}
 
-    def report(self, args, built, rows, scores) -> None:
-        spec = built.spec
-        frames = sum(r["frames"] for r in rows)
-        taken = sum(r["teacher_steps"] for r in rows)
+    def totals(self, args, rows, scores) -> dict:
+        frames, taken = sum(r["frames"] for r in rows), sum(r["teacher_steps"] for r in rows)
         totals = dict(
             frames=frames,
             takeover_steps=taken,
@@ -188,46 +191,51 @@ class MetaDrive(TrainingRecipe):
             train_wall_s=self.wall,
             **scores,
         )
-        self.summary.append((spec.algorithm.name, totals))
-        test = (
-            f"; test success {scores['test_success_rate']:.2f}, cost "
-            f"{scores['test_episodic_cost']:.2f}"
-            if scores
-            else ""
+        self.clock = time.time()  # the next run's training starts
+        return totals
+
+    def line(self, args, name, t) -> str:
+        test = ""
+        if "test_success_rate" in t:
+            test = (
+                f"; test success {t['test_success_rate']:.2f}, cost {t['test_episodic_cost']:.2f}"
+            )
+        return (
+            f"{name:>16}: {t['takeover_steps']:6d} takeover steps of {t['frames']} "
+            f"({100 * t['takeover_rate']:.1f}%), training cost {t['training_cost']}{test}"
         )
-        print(
-            f"{spec.algorithm.name:>16}: {taken:6d} takeover steps of {frames} "
-            f"({100 * totals['takeover_rate']:.1f}%), training cost {totals['training_cost']}{test}"
+
+    columns = (
+        Column(
+            "takeover steps",
+            lambda t: f"{t['takeover_steps']} / {t['frames']}" if "frames" in t else "-",
+        ),
+        Column("takeover rate", lambda t: f"{t['takeover_rate']:.3f}" if "frames" in t else "-"),
+        Column("training cost", lambda t: f"{t['training_cost']}" if "frames" in t else "-"),
+        test_column("test success", "success_rate"),
+        test_column("test cost", "episodic_cost"),
+        test_column("route completion", "route_completion"),
+        Column(
+            "train wall (s)", lambda t: f"{t['train_wall_s']:.0f}" if "train_wall_s" in t else "-"
+        ),
+    )
+
+    def extra_rows(self, args) -> list:
+        return [("expert (ceiling)", self.expert)] if self.expert else []
+
+    def caption(self, args, seconds) -> str:
+        return (
+            f"SafeMetaDriveEnv, {args.episodes} x {args.horizon} steps x {args.num_envs} envs, "
+            f"seed {args.seed}; {args.test_maps} test maps"
         )
-        self.clock = time.time()
+
+    def written(self, out) -> str:
+        return f"{out / 'metrics.csv'} and {out / 'test_maps.json'}"
 
     def finish(self, args, out, rows, seconds) -> None:
-        super().finish(args, out, rows, seconds)
         maps = {"expert": self.expert, "runs": dict(self.summary), "maps": self.per_map}
         (out / "test_maps.json").write_text(json.dumps(maps, indent=1) + "\n")
-        print(
-            f"\nSafeMetaDriveEnv, {args.episodes} x {args.horizon} steps x {args.num_envs} envs, "
-            f"seed {args.seed}; {args.test_maps} test maps\n"
-        )
-        print(
-            "| algorithm | takeover steps | takeover rate | training cost | test success "
-            "| test cost | route completion | train wall (s) |"
-        )
-        print("|---|---|---|---|---|---|---|---|")
-        lines = [*self.summary, *([("expert (ceiling)", self.expert)] if self.expert else [])]
-        for name, t in lines:
-            test = " | ".join(
-                f"{t[f'test_{n}']:.2f}" if f"test_{n}" in t else "-" for n in TEST_NUMBERS
-            )
-            head = (
-                f"{t['takeover_steps']} / {t['frames']} | {t['takeover_rate']:.3f} | "
-                f"{t['training_cost']}"
-                if "frames" in t
-                else "- | - | -"
-            )
-            seconds_text = f"{t['train_wall_s']:.0f}" if "train_wall_s" in t else "-"
-            print(f"| {name} | {head} | {test} | {seconds_text} |")
-        print(f"\nwrote {out / 'metrics.csv'} and {out / 'test_maps.json'}")
+        super().finish(args, out, rows, seconds)
 
 
 RECIPE = MetaDrive()

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
 from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
@@ -69,7 +69,6 @@ class Pendulum(TrainingRecipe):
         super().begin(args, out)
         self.eval_env = make_pendulum_env(num_envs=args.eval_envs)
         self.teacher_score = self.evaluate(make_pendulum_teacher(), args, keys.TEACHER_ACTION)
-        self.summary: list[tuple] = []
 
     def evaluate(self, actor, args, action_key=keys.LEARNER_ACTION) -> float | None:
         """The return of ``actor`` alone on the evaluation seeds."""
@@ -80,29 +79,28 @@ class Pendulum(TrainingRecipe):
     def score(self, args, spec, learner) -> dict:
         return {"eval_return": self.evaluate(learner, args)}
 
-    def report(self, args, built, rows, scores) -> None:
-        spec = built.spec
-        name, queries = spec.algorithm.name, sum(r["interventions"] for r in rows)
-        executed, frames = sum(r["teacher_steps"] for r in rows), sum(r["frames"] for r in rows)
-        score = scores["eval_return"]
-        self.summary.append((name, queries, executed, frames, score))
-        print(
-            f"{name:>16}: {queries:5d} expert queries, teacher executed {executed:5d} of "
-            f"{frames} steps; learner alone {score:8.1f} vs teacher {self.teacher_score:8.1f}"
+    def totals(self, args, rows, scores) -> dict:
+        return {**super().totals(args, rows, scores), "teacher_return": self.teacher_score}
+
+    def line(self, args, name, t) -> str:
+        return (
+            f"{name:>16}: {t['queries']:5d} expert queries, teacher executed "
+            f"{t['teacher_steps']:5d} of {t['frames']} steps; learner alone "
+            f"{t['eval_return']:8.1f} vs teacher {t['teacher_return']:8.1f}"
         )
 
-    def finish(self, args, out, rows, seconds) -> None:
-        super().finish(args, out, rows, seconds)
-        print(
-            f"\nPendulum-v1, {args.episodes} x {args.horizon} steps x {args.num_envs} envs "
-            f"({args.backend}); return on {args.eval_envs} fixed seeds; {seconds:.0f} s\n"
+    columns = (
+        Column("expert queries", lambda t: f"{t['queries']}"),
+        Column("teacher steps", lambda t: f"{t['teacher_steps']} / {t['frames']}"),
+        Column("learner return", lambda t: f"{t['eval_return']:.1f}"),
+        Column("teacher return", lambda t: f"{t['teacher_return']:.1f}"),
+    )
+
+    def caption(self, args, seconds) -> str:
+        return (
+            f"Pendulum-v1, {args.episodes} x {args.horizon} steps x {args.num_envs} envs "
+            f"({args.backend}); return on {args.eval_envs} fixed seeds; {seconds:.0f} s"
         )
-        print("| algorithm | expert queries | teacher steps | learner return | teacher return |")
-        print("|---|---|---|---|---|")
-        teacher = self.teacher_score
-        for name, queries, executed, frames, score in self.summary:
-            print(f"| {name} | {queries} | {executed} / {frames} | {score:.1f} | {teacher:.1f} |")
-        print(f"\nwrote {out / 'metrics.csv'}")
 
 
 RECIPE = Pendulum()
