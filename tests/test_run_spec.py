@@ -19,8 +19,7 @@ from torchrl_upms.data.scoring import score
 from torchrl_upms.envs import make_env, make_teacher
 from torchrl_upms.modules.models import make_state_learner
 from torchrl_upms.record.loggers import make_logger
-from torchrl_upms.trainers.run_files import RunMismatchError, read_run_spec
-from torchrl_upms.trainers.run_spec import (
+from torchrl_upms.run_spec import (
     AlgorithmSpec,
     EvaluationSpec,
     FleetSpec,
@@ -29,6 +28,7 @@ from torchrl_upms.trainers.run_spec import (
     TeacherSpec,
     protocol_differences,
 )
+from torchrl_upms.trainers.run_files import RunMismatchError, read_run_spec
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 from torchrl_upms.trainers.trainer_parts import TrainerParts, make_parts
 

@@ -59,6 +59,7 @@ LAYERS = {
     "contracts": 1,
     "config": 1,
     "checks": 1,
+    "run_spec": 1,
     "modules": 2,
     "mixing": 3,
     "fleet": 4,

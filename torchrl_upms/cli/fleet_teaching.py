@@ -1,6 +1,6 @@
 """The lane recipe's fleet (``--fleet-robots N``): M teachers for the env's N robots.
 
-:class:`FleetTeaching` is the recipe's :class:`~torchrl_upms.cli.teaching.Teaching` when the
+:class:`FleetTeaching` is the recipe's :class:`~torchrl_upms.human.teaching.Teaching` when the
 ``--fleet-*`` flags (:func:`~torchrl_upms.cli.fleet_flags.add_fleet_flags`) ask for a fleet: every
 run's teacher is a :class:`~torchrl_upms.fleet.teacher.FleetTeacher` over
 
@@ -21,13 +21,13 @@ from pathlib import Path
 from tensordict import NestedKey
 from torchrl.envs import EnvBase
 
-from torchrl_upms.cli.teaching import Teaching, person_mapping
 from torchrl_upms.fleet import FleetTeacher, with_fleet_state
 from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.fleet_session import FleetTeachingSession
 from torchrl_upms.human.pacing import env_frame_rate
 from torchrl_upms.human.simulated import SimulatedHuman
-from torchrl_upms.trainers.run_spec import RunSpec
+from torchrl_upms.human.teaching import Teaching, person_mapping
+from torchrl_upms.run_spec import RunSpec
 
 PERSON_SLOT = 0  # the person is teacher 0 (fleet_utilisation_teacher0 is theirs)
 

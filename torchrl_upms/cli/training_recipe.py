@@ -2,7 +2,7 @@
 runner every recipe shares, and the summary the recipe prints.
 
 A :class:`TrainingRecipe` says what is particular to an env: its own flags and their checks,
-:meth:`~TrainingRecipe.spec` (the :class:`~torchrl_upms.trainers.run_spec.RunSpec` of one run,
+:meth:`~TrainingRecipe.spec` (the :class:`~torchrl_upms.run_spec.RunSpec` of one run,
 the parts every recipe shares from :meth:`~TrainingRecipe.common`), how a learner is scored
 once its run ends and the lines it prints. :func:`main` parses the flags (the shared ones: the
 algorithms, ``--out``, the :class:`~torchrl_upms.config.TrainerConfig` and
@@ -46,10 +46,11 @@ from torchrl_upms.cli.flags import (
 )
 from torchrl_upms.cli.run_checks import check_run_folders
 from torchrl_upms.cli.run_folder import finish_run, run_folder, train_run
-from torchrl_upms.cli.teaching import Teaching, add_recipe_flags, check_teacher_flags, teacher_spec
+from torchrl_upms.cli.teacher_flags import add_recipe_flags, check_teacher_flags, teacher_spec
 from torchrl_upms.config import BackendConfig, TrainerConfig
+from torchrl_upms.human.teaching import Teaching
 from torchrl_upms.record.reports import write_metrics_csv
-from torchrl_upms.trainers.run_spec import (
+from torchrl_upms.run_spec import (
     AlgorithmSpec,
     DemonstrationsSpec,
     OptimizerSpec,
@@ -151,7 +152,7 @@ class TrainingRecipe:
 
     def teacher(self, args: argparse.Namespace, script: Recipe, **person: Any):
         """The spec's teacher from the ``--teacher`` flags
-        (:func:`~torchrl_upms.cli.teaching.teacher_spec`)."""
+        (:func:`~torchrl_upms.cli.teacher_flags.teacher_spec`)."""
         return teacher_spec(args, script, **person)
 
     # ------------------------------------------------------------------ the runs

@@ -1,4 +1,4 @@
-"""The one builder: a :class:`~torchrl_upms.trainers.run_spec.RunSpec` turned into a trainer.
+"""The one builder: a :class:`~torchrl_upms.run_spec.RunSpec` turned into a trainer.
 
 :func:`build_trainer` makes, in this order, the learner (torch seeded with the run's seed
 first: its initial weights), the training env (a factory for worker backends, each worker
@@ -18,7 +18,7 @@ is one of the allowed dotted names (:data:`ENV_FACTORIES`, :data:`TEACHER_FACTOR
 Examples:
     >>> import tempfile
     >>> from torchrl_upms.config import TrainerConfig
-    >>> from torchrl_upms.trainers.run_spec import AlgorithmSpec, Recipe, RunSpec, TeacherSpec
+    >>> from torchrl_upms.run_spec import AlgorithmSpec, Recipe, RunSpec, TeacherSpec
     >>> spec = RunSpec(
     ...     algorithm=AlgorithmSpec("upms"),
     ...     env=Recipe("torchrl_upms.envs.pendulum.make_pendulum_env", {"num_envs": 2}),
@@ -54,9 +54,10 @@ from torchrl_upms.data.learner_io import LEARNER_FACTORIES
 from torchrl_upms.data.recipes import build, resolve
 from torchrl_upms.data.scoring import ENV_FACTORIES, METRICS_FACTORIES, moved
 from torchrl_upms.modules.explorers import EXPLORERS, make_explorer
+from torchrl_upms.run_spec import Recipe, RunSpec
+from torchrl_upms.trainers.algorithms import make_algorithm
 from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
 from torchrl_upms.trainers.run_files import run_config
-from torchrl_upms.trainers.run_spec import Recipe, RunSpec
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 from torchrl_upms.trainers.trainer_parts import make_parts
 
@@ -147,7 +148,7 @@ def build_trainer(
     Args:
         spec: the run.
         teaching: the command line's teaching session (a person or a simulated person in the
-            script's place, a fleet; :class:`~torchrl_upms.cli.teaching.Teaching`), None: the
+            script's place, a fleet; :class:`~torchrl_upms.human.teaching.Teaching`), None: the
             script.
         explorers: an env's own explorers by name, beside the generic ones (the lane's
             ``LANE_EXPLORERS``), made for the env here.
@@ -191,7 +192,7 @@ def build_trainer(
         env,
         teacher,
         learner,
-        spec.algorithm.make(),
+        make_algorithm(spec.algorithm.name, **spec.algorithm.params),
         spec.trainer,
         backend=spec.backend,
         optimizer=spec.optimizer.make(learner.parameters()),

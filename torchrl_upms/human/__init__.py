@@ -9,6 +9,7 @@
 * :class:`~torchrl_upms.human.view.LiveView` (the window) and :class:`RealTimePacing`
   (transforms), wired into a run by :class:`TeachingSession`.
 * :class:`SimulatedHuman`: a scripted teacher with a person's flaws (:class:`HumanFlaws`).
+* :class:`Teaching`: who teaches each run of a command, as its run spec's teacher says.
 
 pygame is imported when a window or a device is opened, so this package imports without it.
 """
@@ -20,6 +21,7 @@ from torchrl_upms.human.pacing import RealTimePacing, env_frame_rate
 from torchrl_upms.human.session import TeachingSession
 from torchrl_upms.human.simulated import SimulatedHuman
 from torchrl_upms.human.teacher import HumanTeacher
+from torchrl_upms.human.teaching import Teaching, person_mapping
 
 __all__ = [
     "AxisBinding",
@@ -32,7 +34,9 @@ __all__ = [
     "RealTimePacing",
     "ScriptedInput",
     "SimulatedHuman",
+    "Teaching",
     "TeachingSession",
     "delay_in_steps",
     "env_frame_rate",
+    "person_mapping",
 ]

@@ -7,11 +7,7 @@ Examples:
     True
 """
 
-from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
-from torchrl_upms.trainers.algorithms import Algorithm, algorithm_names, make_algorithm, register
-from torchrl_upms.trainers.losses import ImitationLoss
-from torchrl_upms.trainers.run_files import read_run_spec
-from torchrl_upms.trainers.run_spec import (
+from torchrl_upms.run_spec import (
     AlgorithmSpec,
     DemonstrationsSpec,
     EvaluationSpec,
@@ -21,6 +17,10 @@ from torchrl_upms.trainers.run_spec import (
     RunSpec,
     TeacherSpec,
 )
+from torchrl_upms.trainers.aggregation import AggregatedDataset, LabelRule
+from torchrl_upms.trainers.algorithms import Algorithm, algorithm_names, make_algorithm, register
+from torchrl_upms.trainers.losses import ImitationLoss
+from torchrl_upms.trainers.run_files import read_run_spec
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 from torchrl_upms.trainers.trainer_parts import TrainerParts, make_parts
 

@@ -58,7 +58,7 @@ import torch
 from torch import nn
 
 from torchrl_upms.checks import check_instance
-from torchrl_upms.trainers.run_spec import RunSpec, algorithm_settings
+from torchrl_upms.run_spec import RunSpec, algorithm_settings
 
 RUN_ID = "run_id"
 
@@ -159,7 +159,7 @@ def run_config(
     **extra: Any,
 ) -> dict[str, Any]:
     """Everything a run's ``config.json`` holds: the run spec's JSON
-    (:class:`~torchrl_upms.trainers.run_spec.RunSpec`), the versions and the commit.
+    (:class:`~torchrl_upms.run_spec.RunSpec`), the versions and the commit.
 
     Args:
         algorithm: the run's :class:`~torchrl_upms.trainers.algorithms.Algorithm` (the
@@ -219,7 +219,7 @@ def read_run_config(run_dir: str | os.PathLike) -> dict[str, Any]:
 
 
 def read_run_spec(run_dir: str | os.PathLike) -> RunSpec:
-    """The :class:`~torchrl_upms.trainers.run_spec.RunSpec` of the run in ``run_dir`` (its
+    """The :class:`~torchrl_upms.run_spec.RunSpec` of the run in ``run_dir`` (its
     ``config.json``); a missing file, bad JSON or a bad field is named (the field by its path
     in the tree, e.g. ``trainer: TrainerConfig.horizon ...``)."""
     settings = read_run_config(run_dir)

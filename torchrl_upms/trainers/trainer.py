@@ -72,6 +72,7 @@ from torchrl_upms.fleet.metrics import FleetTally, run_totals
 from torchrl_upms.mixing.episode_models import module_device
 from torchrl_upms.modules.reinitialise import reinitialise
 from torchrl_upms.record.loggers import log_row
+from torchrl_upms.run_spec import protocol_differences
 from torchrl_upms.trainers.aggregation import keep_given_labels
 from torchrl_upms.trainers.algorithms import Algorithm
 from torchrl_upms.trainers.run_checkpoint import RunCheckpoint
@@ -84,7 +85,6 @@ from torchrl_upms.trainers.run_files import (
     save_learner,
     write_run_config,
 )
-from torchrl_upms.trainers.run_spec import protocol_differences
 from torchrl_upms.trainers.tally import EpisodeTally
 from torchrl_upms.trainers.trainer_parts import TrainerParts, make_parts
 
@@ -390,7 +390,7 @@ class InteractiveTrainer:
 
     def _check_same_protocol(self) -> None:
         """A resumed run keeps the protocol its ``config.json`` says it was made with
-        (:func:`~torchrl_upms.trainers.run_spec.protocol_differences`): a change is a
+        (:func:`~torchrl_upms.run_spec.protocol_differences`): a change is a
         :class:`~torchrl_upms.trainers.run_files.RunMismatchError` naming every field, before
         anything is written."""
         assert self.config.checkpoint_dir is not None

@@ -25,7 +25,7 @@ from torchrl_upms.cli.flag_types import POSITIVE_INT
 from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
-from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
+from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.car_racing.make_car_racing_env"
 SCORES = ("eval_return", "eval_out_of_bounds")

@@ -26,7 +26,7 @@ from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, text
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.data.recipes import resolve
 from torchrl_upms.modules.discrete_actions import DiscreteActions
-from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
+from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 EVAL_SEED = 100_000  # the held-out evaluation starts, far from the training seeds
 

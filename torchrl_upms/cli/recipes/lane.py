@@ -39,7 +39,7 @@ from torchrl_upms.record.reports import (
     write_metrics_csv,
 )
 from torchrl_upms.record.video import record_evaluation
-from torchrl_upms.trainers.run_spec import EvaluationSpec, FleetSpec, Recipe
+from torchrl_upms.run_spec import EvaluationSpec, FleetSpec, Recipe
 
 ENV = "torchrl_upms.envs.make.make_env"
 

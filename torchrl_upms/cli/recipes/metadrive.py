@@ -37,7 +37,7 @@ from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_point
 from torchrl_upms.envs.metadrive import OUT_OF_ROAD_RULES, SPLITS, STATIC_TRAFFIC_OBJECT
 from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.envs.metadrive_expert import FREE_LEVEL, OBS_DIM, make_metadrive_teacher
-from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
+from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.metadrive.make_metadrive_env"
 FREE_LEVEL_FLAG = Number(float, low=0, high=1, high_open=True)  # EGPO's level, in [0, 1)

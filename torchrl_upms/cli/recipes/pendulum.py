@@ -23,7 +23,7 @@ from torchrl_upms.cli.flag_types import POSITIVE_INT
 from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
-from torchrl_upms.trainers.run_spec import EvaluationSpec, Recipe
+from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.pendulum.make_pendulum_env"
 EVAL_SEED = 100_000  # fixed starts, far from the training seeds

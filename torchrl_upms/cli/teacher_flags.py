@@ -1,15 +1,11 @@
-"""The examples' ``--teacher`` flags: a script, a person, or a simulated person.
+"""The recipes' ``--teacher`` flags: a script, a person, or a simulated person, read into the
+run spec's teacher (:func:`teacher_spec`; :class:`~torchrl_upms.human.teaching.Teaching` puts
+the person in the script's place).
 
     parser = argparse.ArgumentParser()
     add_teacher_flags(parser)
     args = parser.parse_args()
     spec = RunSpec(..., teacher=teacher_spec(args, script_recipe, mapping="lane"))
-    teaching = Teaching(out)
-    env, teacher = teaching.setup(spec, env, script_teacher)
-    trainer = InteractiveTrainer(env, teacher, learner, "upms", backend=spec.backend)
-    teaching.attach(trainer)
-    trainer.train(resume=args.resume)
-    teaching.finish_run()
 
 ``--teacher human`` reads ``--input keyboard|gamepad|replay`` (``--replay`` the recording, or
 the ``inputs/`` folder of a run), takes over in ``--takeover hold|toggle`` mode and records
@@ -23,10 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from pathlib import Path
-from typing import Any
-
-from torchrl.envs import EnvBase
 
 from torchrl_upms.cli.flag_types import EXISTING_PATH
 from torchrl_upms.cli.flags import (
@@ -37,13 +29,9 @@ from torchrl_upms.cli.flags import (
 )
 from torchrl_upms.cli.run_checks import add_run_flags
 from torchrl_upms.human.flaws import HumanFlaws
-from torchrl_upms.human.input import InputDevice, ScriptedInput
-from torchrl_upms.human.mapping import CommandMapping
-from torchrl_upms.human.pacing import env_frame_rate
-from torchrl_upms.human.session import INPUTS, TeachingSession, make_input
-from torchrl_upms.human.simulated import SimulatedHuman
+from torchrl_upms.human.session import INPUTS
 from torchrl_upms.human.teacher import TAKEOVER_MODES
-from torchrl_upms.trainers.run_spec import Recipe, RunSpec, TeacherSpec
+from torchrl_upms.run_spec import Recipe, TeacherSpec
 
 TEACHERS = ("script", "human", "simulated-human")
 
@@ -184,108 +172,3 @@ def teacher_spec(
         mapping=mapping,
         person_env=person_env or {},
     )
-
-
-def person_mapping(name: str | None, env: EnvBase, script: Any) -> CommandMapping:
-    """A person's command mapping: the lane's (no key: the script's cruise speed), a box
-    action's, CarRacing's or MetaDrive's."""
-    if name == "lane":
-        return CommandMapping.lane(cruise=script.speed)
-    if name == "car-racing":
-        return CommandMapping.car_racing()  # steer: left / right; up: gas; down: brake
-    if name == "metadrive":
-        return CommandMapping.metadrive()  # left / right: steer; up: throttle; down: brake
-    return CommandMapping.for_box(env.action_spec)  # right: a positive action
-
-
-class Teaching:
-    """Who teaches each run of a recipe, as its spec's teacher says
-    (:class:`~torchrl_upms.trainers.run_spec.TeacherSpec`): one input device (and one window)
-    for every run, a recording of each run's inputs in ``out / "inputs"``.
-
-    Args:
-        out: the recipe's output folder.
-    """
-
-    def __init__(self, out: Path) -> None:
-        self.out = Path(out)
-        self.device: InputDevice | None = None
-        self.session: TeachingSession | None = None
-        self.stopped = False
-
-    def recording(self, run: str) -> Path:
-        """Where the run's input stream is recorded."""
-        return self.out / "inputs" / f"{run}.jsonl"
-
-    def _device(self, teacher: TeacherSpec, run: str) -> InputDevice:
-        if teacher.input == "replay":
-            source = Path(str(teacher.replay))
-            return ScriptedInput.from_file(source / f"{run}.jsonl" if source.is_dir() else source)
-        if self.device is None:  # one keyboard or gamepad (and one window) for every run
-            self.device = make_input(teacher.input)
-        return self.device
-
-    def _session(self, teacher: TeacherSpec, mapping, run: str, horizon: int, **extra):
-        live = teacher.input != "replay"
-        return dict(
-            device=self._device(teacher, run),
-            mapping=mapping,
-            record_to=None if not live else self.recording(run),
-            takeover=teacher.takeover,
-            view=live and teacher.view,
-            pace=live,
-            horizon=horizon,
-            screenshot=teacher.screenshot,
-            **extra,
-        )
-
-    def setup(self, spec: RunSpec, env: EnvBase, script):
-        """The env (with what the teacher needs appended) and the teacher of the run ``spec``
-        (a person steers through the mapping its teacher names, :func:`person_mapping`)."""
-        teacher = spec.teacher
-        assert teacher is not None
-        if teacher.kind == "script":
-            return env, script
-        if teacher.kind == "simulated-human":
-            rate = env_frame_rate(env)
-            if rate is None:
-                raise ValueError(
-                    f"{type(env).__name__} tells no frame rate for the human's delays."
-                )
-            person = SimulatedHuman.from_flaws(
-                script,
-                HumanFlaws(**teacher.flaws),
-                frame_rate=rate,
-                action_spec=env.action_spec,
-                seed=spec.trainer.seed,
-            )
-            env.append_transform(person.make_tensordict_primer())
-            return env, person
-        mapping = person_mapping(teacher.mapping, env, script)
-        options = self._session(teacher, mapping, spec.name, spec.trainer.horizon)
-        self.session = TeachingSession(options.pop("device"), **options)
-        return self.session.attach_env(env), self.session.teacher
-
-    def attach(self, trainer) -> None:
-        if self.session is not None:
-            self.session.attach_trainer(trainer)
-
-    def finish_run(self) -> None:
-        """After a run: closes its recording; :attr:`stopped` tells if the person quit."""
-        if self.session is not None:
-            self.stopped = self.session.teacher.quit_requested
-            self.session.close()
-            if self.session.pacing is not None and self.session.pacing.periods:
-                drift = self.session.pacing.drift()
-                print(
-                    f"real time: {drift['steps']} steps, mean period "
-                    f"{1000 * drift['mean_period_s']:.1f} ms (target "
-                    f"{1000 * drift['target_period_s']:.1f}), {100 * drift['late_share']:.0f}% late"
-                )
-
-    def close(self) -> None:
-        """Closes the window (saving the screenshot) and the device."""
-        if self.session is not None and self.session.view is not None:
-            self.session.view.close_window()
-        if self.device is not None:
-            self.device.close()

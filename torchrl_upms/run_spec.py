@@ -1,6 +1,7 @@
 """The run spec: one typed, JSON-serialisable tree that says how a run is made.
 
-A :class:`RunSpec` names every part of a run as data: the algorithm and its parameters, the env,
+A :class:`RunSpec` (the ground floor, beside :mod:`~torchrl_upms.config`: every package may read
+it) names every part of a run as data: the algorithm and its parameters, the env,
 learner and scripted teacher as recipes (a factory's dotted name and its JSON keyword
 arguments, :mod:`~torchrl_upms.data.recipes`), who teaches (:class:`TeacherSpec`: the script, a
 person or a simulated person), the protocol (:class:`~torchrl_upms.config.TrainerConfig`), where
@@ -161,11 +162,12 @@ def algorithm_settings(algorithm: Any) -> dict[str, Any]:
 
 
 @dataclass
-class AlgorithmSpec:
+class AlgorithmSpec(SpecNode):
     """The algorithm: a registered name and the parameters that replace its defaults
-    (:func:`~torchrl_upms.trainers.algorithms.make_algorithm`). In ``config.json`` the
-    resolved rule is written beside them (its policy class, label rule, explorer and
-    description), for a reader; only ``name`` and ``params`` are read back."""
+    (``make_algorithm(name, **params)``, :func:`~torchrl_upms.trainers.algorithms.make_algorithm`).
+    In ``config.json`` the resolved rule is written instead (:func:`algorithm_settings`: its
+    parameters, policy class, label rule, explorer and description); only ``name`` and
+    ``params`` are read back."""
 
     name: str
     params: dict = field(default_factory=dict)
@@ -174,20 +176,10 @@ class AlgorithmSpec:
         check_instance("AlgorithmSpec.name", self.name, str)
         self.params = _json_object("AlgorithmSpec.params", self.params)
 
-    def make(self):
-        """The :class:`~torchrl_upms.trainers.algorithms.Algorithm` (an unknown name: the known
-        ones listed)."""
-        from torchrl_upms.trainers.algorithms import make_algorithm
-
-        return make_algorithm(self.name, **self.params)
-
-    def to_json(self) -> dict[str, Any]:
-        """The resolved rule as JSON (:func:`algorithm_settings`)."""
-        return algorithm_settings(self.make())
-
     @classmethod
-    def from_json(cls, data: Any, where: str = "algorithm") -> AlgorithmSpec:
+    def from_json(cls, data: Any, where: str | None = "algorithm") -> AlgorithmSpec:
         """The name and parameters of a rule's JSON (its other fields describe it)."""
+        where = where or "algorithm"
         check_instance(where, data, Mapping)
         return _at(where, lambda: cls(data.get("name"), data.get("params") or {}))
 
