@@ -8,7 +8,7 @@ once its run ends and the lines it prints. :func:`main` parses the flags (the sh
 algorithms, ``--out``, the :class:`~torchrl_upms.config.TrainerConfig` and
 :class:`~torchrl_upms.config.BackendConfig` fields, who teaches, ``--demos``, ``--replace``),
 checks every value and combination (exit 2, the flag named, nothing written), then runs each
-spec: built by :func:`~torchrl_upms.cli.run_builder.build_trainer`, trained in its run folder
+spec: built by :func:`~torchrl_upms.data.run_builder.build_trainer`, trained in its run folder
 ``OUT/checkpoints/<algorithm>-seed<seed>/`` (:func:`~torchrl_upms.cli.run_folder.train_run`),
 scored, its ``metrics.csv`` written; then the recipe's summary and ``OUT/metrics.csv``.
 

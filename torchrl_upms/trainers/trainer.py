@@ -27,12 +27,16 @@ An :class:`~torchrl_upms.contracts.IntermittentTeacher` (a person) labels only t
 it gave its command: elsewhere ``("teacher", "queried")`` is cleared before the batch is
 tallied and aggregated (:func:`~torchrl_upms.trainers.aggregation.keep_given_labels`).
 
-The trainer builds the run's parts from its arguments: the env (made from a factory and seeded
-where it runs here), the algorithm and its mixing policy, the explorer, the rule's own models,
-the aggregated dataset, the optimizer and loss, the logger, the evaluation schedule and the
-checkpoint, every argument checked first, each named when of the wrong kind, before any folder
-is made. :func:`train_epochs` is the training phase of an episode (epochs of minibatches over
-every row).
+The trainer runs over the run's built parts
+(:class:`~torchrl_upms.trainers.trainer_parts.TrainerParts`: the env, the algorithm and its
+mixing policy, the explorer, the rule's own models, the aggregated dataset, the optimizer and
+loss, the logger, the evaluation schedule, the record and the checkpoint):
+:meth:`InteractiveTrainer.from_parts` takes them as built
+(:func:`~torchrl_upms.trainers.trainer_parts.make_parts`, or the run builder from a run spec),
+and its convenience signature is a thin front that makes them from its arguments, every
+argument checked first, each named when of the wrong kind, before any folder is made.
+:func:`train_epochs` is the training phase of an episode (epochs of minibatches over every
+row).
 
 Examples:
     >>> import torch
@@ -150,8 +154,10 @@ class InteractiveTrainer:
             against the env's specs here.
 
     The parts (env, policy, models, dataset, optimizer, logger, evaluation, checkpoint) are
-    built here, every argument checked first (each named when of the wrong kind, before any
-    folder is made); the protocol runs over them. With workers, each worker's env draws its own
+    made from these arguments by :func:`~torchrl_upms.trainers.trainer_parts.make_parts`, every
+    argument checked first (each named when of the wrong kind, before any folder is made), and
+    read as the trainer's attributes (``trainer.policy``); the protocol runs over them
+    (:meth:`from_parts` takes parts already built). With workers, each worker's env draws its own
     start poses, and a resumed run restores every aggregated row but not the workers' env RNGs
     (no data lost, not bit-identical).
 
