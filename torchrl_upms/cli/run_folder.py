@@ -44,7 +44,7 @@ def run_folder(out: str | Path, run: str) -> Path:
 def train_run(
     run_dir: Path, built: Any, teaching: Any, *, replace: bool = False, resume: bool = False
 ) -> list[dict]:
-    """Runs a built trainer (:func:`~torchrl_upms.cli.run_builder.build_trainer`) as a recipe
+    """Runs a built trainer (:func:`~torchrl_upms.data.run_builder.build_trainer`) as a recipe
     does: under the run folder's lock, the old run removed whole first with ``replace``, the
     teaching session attached (a person's ESC stops the run; training shows in the view), the
     trainer, the session and the envs made for the run closed whatever happens; the run's
