@@ -367,3 +367,24 @@ class TestTheCommandChecksItsSpecs:
         err = capsys.readouterr().err
         assert "the run dagger-seed0: EvaluationSpec.horizon must be >= 1, got 0." in err
         assert not out.exists()
+
+
+class TestABuildThatFails:
+    def test_the_envs_it_made_are_closed(self, tmp_path):
+        """A spec that fails after its envs were made (demonstrations that cannot be read)
+        leaves none of them open."""
+        from torchrl_upms.run_spec import DemonstrationsSpec
+        from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
+
+        made = []
+
+        def my_env(**kwargs):
+            made.append(make_env(**kwargs))
+            return made[-1]
+
+        data = dict(vars(small_spec(tmp_path)))
+        data["env"] = Recipe("tests.my_env", small_spec(tmp_path).env.kwargs)
+        data["demonstrations"] = DemonstrationsSpec(str(tmp_path / "no-such-dataset"))
+        with pytest.raises(DemonstrationsError, match="no-such-dataset"):
+            build_trainer(RunSpec(**data), factories={"tests.my_env": my_env})
+        assert len(made) == 1 and made[0].is_closed

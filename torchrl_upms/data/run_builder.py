@@ -157,10 +157,31 @@ def build_trainer(
     """
     if spec.env is None or spec.learner is None or spec.teacher is None:
         raise ValueError("build_trainer needs a spec with env, learner and teacher recipes.")
-    seed, kind = spec.trainer.seed, spec.teacher.kind
-    torch.manual_seed(seed)  # the learner's initial weights
+    torch.manual_seed(spec.trainer.seed)  # the learner's initial weights
     learner = build(spec.learner.to_json(), LEARNER_FACTORIES, factories)
     made: list[EnvBase] = []
+    try:
+        trainer = _build(spec, learner, made, teaching, explorers, factories, extra)
+    except BaseException:  # nothing made here is left open (simulators, worker processes)
+        for env in made:
+            if not env.is_closed:
+                env.close()
+        raise
+    return BuiltRun(spec, trainer, made)
+
+
+def _build(
+    spec: RunSpec,
+    learner: Any,
+    made: list[EnvBase],
+    teaching: Any,
+    explorers: Mapping[str, Callable] | None,
+    factories: Mapping[str, Callable] | None,
+    extra: dict[str, Any],
+) -> InteractiveTrainer:
+    """:func:`build_trainer`'s parts after the learner; each env made is added to ``made``."""
+    assert spec.env is not None and spec.teacher is not None  # build_trainer checked them
+    seed, kind = spec.trainer.seed, spec.teacher.kind
     here = kind != "script" or not spec.backend.remote  # the env in this process
     person = spec.teacher.person_env if kind == "human" else {}
     env = make_env(spec.env, seed, factories=factories, instance=here, **person)
@@ -202,8 +223,7 @@ def build_trainer(
         demonstrations=load_rows(spec, learner),
     )
     parts.run_settings = run_config(algorithm=parts.algorithm, spec=spec, **extra)  # config.json
-    trainer = InteractiveTrainer.from_parts(parts)
-    return BuiltRun(spec, trainer, made)
+    return InteractiveTrainer.from_parts(parts)
 
 
 def load_rows(spec: RunSpec, learner: Any):
