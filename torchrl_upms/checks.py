@@ -50,9 +50,6 @@ def describe_range(low, high, low_open: bool = False, high_open: bool = False) -
     return ""
 
 
-_range = describe_range
-
-
 def _type_error(name: str, value: Any, what: str, optional: bool) -> TypeError:
     none = " (or None)" if optional else ""
     return TypeError(f"{name} must be {what}{none}, got {value!r} ({type(value).__name__}).")
@@ -81,14 +78,15 @@ def check_real(
     ``optional``."""
     if value is None and optional:
         return value
-    what = ("a finite number" if finite else "a number") + _range(low, high, low_open, high_open)
+    bound = describe_range(low, high, low_open, high_open)
+    what = ("a finite number" if finite else "a number") + bound
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise _type_error(name, value, what, optional)
     x = float(value)
     if math.isnan(x) or (finite and math.isinf(x)):
         raise ValueError(f"{name} must be {what}, got {value!r}.")
     if not in_range(x, low, high, low_open, high_open):
-        raise ValueError(f"{name} must be{_range(low, high, low_open, high_open)}, got {value!r}.")
+        raise ValueError(f"{name} must be{bound}, got {value!r}.")
     return value
 
 
@@ -114,11 +112,12 @@ def check_int(
     None passes when ``optional``."""
     if value is None and optional:
         return value
-    what = "an int" + _range(low, high, False, False)
+    bound = describe_range(low, high)
+    what = "an int" + bound
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise _type_error(name, value, what, optional)
     if not in_range(int(value), low, high, False, False):
-        raise ValueError(f"{name} must be{_range(low, high, False, False)}, got {value!r}.")
+        raise ValueError(f"{name} must be{bound}, got {value!r}.")
     return value
 
 

@@ -22,11 +22,8 @@ from tensordict import NestedKey
 from torchrl.envs import EnvBase
 
 from torchrl_upms.fleet import FleetTeacher, with_fleet_state
-from torchrl_upms.human.flaws import HumanFlaws
 from torchrl_upms.human.fleet_session import FleetTeachingSession
-from torchrl_upms.human.pacing import env_frame_rate
-from torchrl_upms.human.simulated import SimulatedHuman
-from torchrl_upms.human.teaching import Teaching, person_mapping
+from torchrl_upms.human.teaching import Teaching, simulated_person
 from torchrl_upms.run_spec import RunSpec
 
 PERSON_SLOT = 0  # the person is teacher 0 (fleet_utilisation_teacher0 is theirs)
@@ -51,27 +48,10 @@ class FleetTeaching(Teaching):
         if teacher.kind == "script":
             return [script] * m
         if teacher.kind == "simulated-human":
-            rate = env_frame_rate(env)
-            if rate is None:
-                name = type(env).__name__
-                raise ValueError(f"{name} tells no frame rate for the simulated human's delays.")
-            person = SimulatedHuman.from_flaws(
-                script,
-                HumanFlaws(**teacher.flaws),
-                frame_rate=rate,
-                action_spec=env.action_spec_unbatched,
-                seed=spec.trainer.seed,
-            )
-            return [person] * m
-        options = self._session(
-            teacher,
-            person_mapping(teacher.mapping, env, script),
-            spec.name,
-            spec.trainer.horizon,
-            live_slot=PERSON_SLOT,
-            pose_key=self.pose_key,
+            return [simulated_person(spec, env, script, env.action_spec_unbatched)] * m
+        self.session = self.open_session(
+            FleetTeachingSession, spec, env, script, live_slot=PERSON_SLOT, pose_key=self.pose_key
         )
-        self.session = FleetTeachingSession(options.pop("device"), **options)
         return [self.session.teacher] + [script] * (m - 1)
 
     def setup(self, spec: RunSpec, env: EnvBase, script):

@@ -48,6 +48,24 @@ def person_mapping(name: str | None, env: EnvBase, script: Any) -> CommandMappin
     return CommandMapping.for_box(env.action_spec)  # right: a positive action
 
 
+def simulated_person(spec: RunSpec, env: EnvBase, script: Any, action_spec) -> SimulatedHuman:
+    """The script with the flaws of the spec's teacher, its delays in the env's steps (an env
+    that tells no frame rate is a ``ValueError``), seeded with the run's seed."""
+    assert spec.teacher is not None
+    rate = env_frame_rate(env)
+    if rate is None:
+        raise ValueError(
+            f"{type(env).__name__} tells no frame rate for the simulated human's delays."
+        )
+    return SimulatedHuman.from_flaws(
+        script,
+        HumanFlaws(**spec.teacher.flaws),
+        frame_rate=rate,
+        action_spec=action_spec,
+        seed=spec.trainer.seed,
+    )
+
+
 class Teaching:
     """Who teaches each run of a recipe, as its spec's teacher says
     (:class:`~torchrl_upms.run_spec.TeacherSpec`): one input device (and one window)
@@ -75,16 +93,22 @@ class Teaching:
             self.device = make_input(teacher.input)
         return self.device
 
-    def _session(self, teacher: TeacherSpec, mapping, run: str, horizon: int, **extra):
+    def open_session(self, session_cls: type, spec: RunSpec, env: EnvBase, script, **extra):
+        """The person's session of the run ``spec`` (``session_cls``: a
+        :class:`~torchrl_upms.human.session.TeachingSession` or a fleet's): its device, the
+        recording of its polls (not of a replay), the live view and the pace of a live person,
+        the mapping the spec's teacher names (``extra``: the session class's own options)."""
+        teacher = spec.teacher
+        assert teacher is not None
         live = teacher.input != "replay"
-        return dict(
-            device=self._device(teacher, run),
-            mapping=mapping,
-            record_to=None if not live else self.recording(run),
+        return session_cls(
+            self._device(teacher, spec.name),
+            person_mapping(teacher.mapping, env, script),
+            record_to=None if not live else self.recording(spec.name),
             takeover=teacher.takeover,
             view=live and teacher.view,
             pace=live,
-            horizon=horizon,
+            horizon=spec.trainer.horizon,
             screenshot=teacher.screenshot,
             **extra,
         )
@@ -97,23 +121,10 @@ class Teaching:
         if teacher.kind == "script":
             return env, script
         if teacher.kind == "simulated-human":
-            rate = env_frame_rate(env)
-            if rate is None:
-                raise ValueError(
-                    f"{type(env).__name__} tells no frame rate for the human's delays."
-                )
-            person = SimulatedHuman.from_flaws(
-                script,
-                HumanFlaws(**teacher.flaws),
-                frame_rate=rate,
-                action_spec=env.action_spec,
-                seed=spec.trainer.seed,
-            )
+            person = simulated_person(spec, env, script, env.action_spec)
             env.append_transform(person.make_tensordict_primer())
             return env, person
-        mapping = person_mapping(teacher.mapping, env, script)
-        options = self._session(teacher, mapping, spec.name, spec.trainer.horizon)
-        self.session = TeachingSession(options.pop("device"), **options)
+        self.session = self.open_session(TeachingSession, spec, env, script)
         return self.session.attach_env(env), self.session.teacher
 
     def attach(self, trainer) -> None:

@@ -99,17 +99,20 @@ class GymTask(TrainingRecipe):
         observation's size, from one env."""
         probe = self.make_env(num_envs=1, **self.env_kwargs(args))
         spec = probe.action_spec_unbatched
+        obs_dim = int(probe.observation_spec_unbatched[keys.OBSERVATION].shape[-1])
         probe.close()
         return {
             "action_spec": spec,
             "discrete": DiscreteActions.from_spec(spec),
-            "obs_dim": int(probe.observation_spec_unbatched[keys.OBSERVATION].shape[-1]),
+            "obs_dim": obs_dim,
         }
 
-    def teacher_alone(self, args) -> dict:
-        """The teacher, always attending, on the held-out seeds."""
+    def teacher_alone(self, args, action_spec=None) -> dict:
+        """The teacher, always attending, on the held-out seeds (``action_spec``: the env's
+        unbatched one, read from an env when not given)."""
         factory = resolve(self.teacher_factory, (self.teacher_factory,))
-        action_spec = self.specs(args)["action_spec"]
+        if action_spec is None:
+            action_spec = self.specs(args)["action_spec"]
         return self.score_of(factory(action_spec, always=True), args, keys.TEACHER_ACTION)
 
     def probe_of(self, args) -> dict:
@@ -120,8 +123,7 @@ class GymTask(TrainingRecipe):
 
     def begin(self, args, out) -> None:
         super().begin(args, out)
-        self.probe_of(args)
-        self.teacher_score = self.teacher_alone(args)
+        self.teacher_score = self.teacher_alone(args, self.probe_of(args)["action_spec"])
 
     def spec(self, args, algorithm, seed, out):
         probe = self.probe_of(args)
