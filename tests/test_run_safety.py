@@ -172,9 +172,9 @@ class TestTrainKeepsRuns:
     @pytest.mark.parametrize(
         "flags,message",
         [
-            (["--horizon", "16"], "--horizon 16 differs from the run's 8"),
-            (["--map", "loop_empty"], "--map 'loop_empty' differs from the run's 'udem1'"),
-            (["--obs", "camera"], "--obs 'camera' differs from the run's 'state'"),
+            (["--horizon", "16"], "trainer.horizon: 8 -> 16"),
+            (["--map", "loop_empty"], "env.kwargs.map_name: 'udem1' -> 'loop_empty'"),
+            (["--obs", "camera"], "env.kwargs.obs: 'state' -> 'camera'"),
         ],
     )
     def test_resume_with_another_protocol_is_refused(self, base, tmp_path, capsys, flags, message):

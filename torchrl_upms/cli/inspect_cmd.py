@@ -12,7 +12,6 @@ With ``--trajectory N``, one trajectory of the run's episode record instead, dra
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 from torchrl_upms.cli import inspect_trajectory
@@ -20,32 +19,9 @@ from torchrl_upms.cli.flag_types import EXISTING_PATH
 from torchrl_upms.cli.flags import command_parser
 from torchrl_upms.data.record import load_record, record_dir
 from torchrl_upms.data.run_check import check_run
+from torchrl_upms.record.reports import read_metrics_csv, run_table
 from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
 from torchrl_upms.trainers.run_files import read_run_config, read_run_spec
-
-# (metrics.csv column, table header); the steps of who drove first.
-COLUMNS = (
-    ("episode", "episode"),
-    ("steps", "steps"),
-    ("teacher_steps", "teacher"),
-    ("learner_steps", "learner"),
-    ("explorer_steps", "explorer"),
-    ("interventions", "interventions"),
-    ("safety_violations", "violations"),
-    ("penalties", "penalties"),
-    ("dataset_size", "aggregated"),
-    ("eval_return", "eval return"),
-)
-DROVE = ("teacher_steps", "learner_steps", "explorer_steps")
-TOTALS = (
-    "steps",
-    "teacher_steps",
-    "learner_steps",
-    "explorer_steps",
-    "interventions",
-    "safety_violations",
-    "penalties",
-)
 
 
 def read_rows(run_dir: Path) -> list[dict]:
@@ -53,31 +29,7 @@ def read_rows(run_dir: Path) -> list[dict]:
     path = run_dir / "metrics.csv"
     if not path.is_file():
         raise FileNotFoundError(f"No metrics.csv in {run_dir}: the run did not finish ({path}).")
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    for row in rows:  # every step was driven by one of them
-        row["steps"] = str(sum(int(row[name]) for name in DROVE))
-    return rows
-
-
-def cell(value: str | None, name: str) -> str:
-    """A table cell: ``n/a`` where the env has no such signal, floats rounded."""
-    if value in (None, ""):
-        return "n/a"
-    return f"{float(value):.1f}" if name == "eval_return" else value
-
-
-def table(rows: list[dict]) -> str:
-    """The episodes as a Markdown table, with a totals row."""
-    lines = ["| " + " | ".join(h for _, h in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(cell(r.get(c), c) for c, _ in COLUMNS) + " |" for r in rows]
-    totals = []
-    for name, _ in COLUMNS:
-        values: list = [r.get(name) for r in rows]
-        known = name in TOTALS and all(v not in (None, "") for v in values)
-        totals.append(str(sum(int(v) for v in values)) if known else "")
-    totals[0] = "total"
-    return "\n".join([*lines, "| " + " | ".join(totals) + " |"])
+    return read_metrics_csv(path)
 
 
 def check_record(parser: argparse.ArgumentParser, run_dir: Path) -> None:
@@ -129,4 +81,4 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
         print("env ?({})")
     print(f"{len(rows)} of {trainer.episodes} episodes x {trainer.horizon} steps")
     print(f"torchrl_upms {settings['versions']['torchrl_upms']}, commit {settings['git_commit']}\n")
-    print(table(rows))
+    print(run_table(rows))

@@ -16,14 +16,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from tensordict import TensorDictBase
-
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import ANY_INT, suffix_type
-from torchrl_upms.data.record import load_record
+from torchrl_upms.data.record import load_record, trajectory_summary
 from torchrl_upms.envs.lane.keys import ROBOT_POSE
 from torchrl_upms.record.trajectory_video import VIDEO_SUFFIXES
-from torchrl_upms.trainers.tally import EpisodeTally
 
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 # (summary field, table header).
@@ -83,36 +80,6 @@ def check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"{flag} {value}: the file must end in one of {', '.join(suffixes)}")
 
 
-def summary(trajectory: TensorDictBase) -> dict[str, Any]:
-    """Where ``trajectory`` comes from and its counts (:class:`EpisodeTally`'s, as
-    ``metrics.csv`` has them; ``None`` where the env has no such signal).
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> t = TensorDict({keys.MIX_SOURCE: torch.tensor([[0], [1], [1]]),
-        ...                 keys.TEACHER_QUERIED: torch.tensor([[True], [True], [False]]),
-        ...                 keys.RECORD_STEP: torch.tensor([[4], [5], [6]])}, [3])
-        >>> s = summary(t)
-        >>> s["steps"], s["first_step"], s["teacher_steps"], s["learner_steps"]
-        (3, 4, 1, 2)
-        >>> s["interventions"], s["safety_violations"]
-        (2, None)
-    """
-    tally = EpisodeTally.over([trajectory])
-    out: dict[str, Any] = {"steps": trajectory.shape[0], **tally}
-    for name, key in (
-        ("env", keys.RECORD_ENV),
-        ("episode", keys.RECORD_EPISODE),
-        ("first_step", keys.RECORD_STEP),
-        ("learner_version", keys.RECORD_LEARNER_VERSION),
-    ):
-        out[name] = int(trajectory.get(key)[0]) if key in trajectory.keys(True, True) else None
-    done = keys.next_key(keys.DONE)
-    out["done"] = bool(trajectory.get(done)[-1]) if done in trajectory.keys(True, True) else None
-    return out
-
-
 def cell(value: Any) -> str:
     """A table cell: ``n/a`` for a signal the env does not have, floats rounded."""
     if value is None:
@@ -121,7 +88,8 @@ def cell(value: Any) -> str:
 
 
 def origin(s: dict[str, Any]) -> str:
-    """Where a trajectory's :func:`summary` says it comes from, as one line."""
+    """Where a trajectory comes from (its
+    :func:`~torchrl_upms.data.record.trajectory_summary`), as one line."""
     last = None if s["first_step"] is None else s["first_step"] + s["steps"] - 1
     ended = {True: "done", False: "at the episode's end", None: "n/a"}[s["done"]]
     return (
@@ -163,7 +131,7 @@ def main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
             f"({keys.PIXELS!r}); it was a run without pixels"
         )
     trajectory = record.trajectory(parts[n])
-    s = summary(trajectory)
+    s = trajectory_summary(trajectory)
     meta = record.meta
     name = f"{meta.get('algorithm', '?')}, seed {meta.get('seed', '?')}"
     print(f"{record.path}: {name}; trajectory {n} of {len(parts)}")

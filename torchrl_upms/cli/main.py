@@ -10,8 +10,9 @@
     torchrl-upms export --run RUN --out lerobot-upms --format lerobot   # or --format minari
 
 Every recipe takes the flags of its example (``examples/*.py``) and writes each run's folder
-``OUT/checkpoints/<algorithm>-seed<seed>/`` (:mod:`~torchrl_upms.cli.run_folder`), which
-``eval``, ``inspect`` and ``export`` read. ``torchrl-upms COMMAND --help`` lists a command's flags.
+``OUT/checkpoints/<algorithm>-seed<seed>/``
+(:func:`~torchrl_upms.trainers.run_files.run_folder`), which ``eval``, ``inspect`` and
+``export`` read. ``torchrl-upms COMMAND --help`` lists a command's flags.
 
 Examples:
     >>> main(["inspect", "--help"])

@@ -9,8 +9,10 @@ algorithms, ``--out``, the :class:`~torchrl_upms.config.TrainerConfig` and
 :class:`~torchrl_upms.config.BackendConfig` fields, who teaches, ``--demos``, ``--replace``),
 checks every value and combination (exit 2, the flag named, nothing written), then runs each
 spec: built by :func:`~torchrl_upms.data.run_builder.build_trainer`, trained in its run folder
-``OUT/checkpoints/<algorithm>-seed<seed>/`` (:func:`~torchrl_upms.cli.run_folder.train_run`),
-scored, its ``metrics.csv`` written; then the recipe's summary and ``OUT/metrics.csv``.
+``OUT/checkpoints/<algorithm>-seed<seed>/``
+(:meth:`~torchrl_upms.data.run_builder.BuiltRun.train_in_folder`; a run refused before it
+starts exits 2, the file named), scored, its ``metrics.csv`` written; then the recipe's summary
+and ``OUT/metrics.csv``.
 
 Examples:
     >>> from torchrl_upms.cli.recipes.pendulum import RECIPE
@@ -25,10 +27,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import dataclasses
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,11 +45,10 @@ from torchrl_upms.cli.flags import (
     torchrl_messages,
 )
 from torchrl_upms.cli.run_checks import check_run_folders
-from torchrl_upms.cli.run_folder import finish_run, run_folder, train_run
 from torchrl_upms.cli.teacher_flags import add_recipe_flags, check_teacher_flags, teacher_spec
 from torchrl_upms.config import BackendConfig, TrainerConfig
 from torchrl_upms.human.teaching import Teaching
-from torchrl_upms.record.reports import write_metrics_csv
+from torchrl_upms.record.reports import Column, totals_table, write_metrics_csv
 from torchrl_upms.run_spec import (
     AlgorithmSpec,
     DemonstrationsSpec,
@@ -57,15 +56,7 @@ from torchrl_upms.run_spec import (
     Recipe,
     RunSpec,
 )
-
-
-@dataclasses.dataclass(frozen=True)
-class Column:
-    """One column of a recipe's summary table: its header and a run's cell (from the run's
-    totals, :meth:`TrainingRecipe.totals`)."""
-
-    header: str
-    cell: Callable[[dict[str, Any]], str]
+from torchrl_upms.trainers.run_files import run_folder
 
 
 class TrainingRecipe:
@@ -217,10 +208,8 @@ class TrainingRecipe:
         """After every run: ``OUT/metrics.csv`` and the summary table (:attr:`columns`)."""
         write_metrics_csv(rows, out / "metrics.csv")
         print(f"\n{self.caption(args, seconds)}\n")
-        print(table_row(["algorithm", *(c.header for c in self.columns)]))
-        print("|" + "---|" * (1 + len(self.columns)))
-        for name, totals in [*getattr(self, "summary", []), *self.extra_rows(args)]:
-            print(table_row([name, *(c.cell(totals) for c in self.columns)]))
+        runs = [*getattr(self, "summary", []), *self.extra_rows(args)]
+        print(totals_table(self.columns, runs))
         print(f"\nwrote {self.written(out)}")
 
     def end(self, args: argparse.Namespace) -> None:
@@ -280,13 +269,14 @@ def parse_args(
     check_demonstration_flags(parser, args)
     recipe.check(parser, args)
     args.algorithms = algorithms_flag(parser, args.algorithm)  # unknown or empty: exit 2
-    check_run_folders(parser, args, args.algorithms, recipe.seeds(args))
+    specs = []
     for name in args.algorithms:
         for seed in recipe.seeds(args):
             try:
-                recipe.spec(args, name, seed, Path(args.out))
+                specs.append(recipe.spec(args, name, seed, Path(args.out)))
             except (TypeError, ValueError) as err:  # a combination the spec refuses
                 parser.error(f"the run {name}-seed{seed}: {err}")
+    check_run_folders(parser, args, specs)  # none overwritten, nested, mixed or changed
     return args
 
 
@@ -307,7 +297,7 @@ def main(
 
 def run(recipe: TrainingRecipe, args: argparse.Namespace, prog: str | None) -> list[dict]:
     """Every (algorithm, seed) run of the parsed flags, then the summary; the rows."""
-    from torchrl_upms.data.run_builder import build_trainer
+    from torchrl_upms.data.run_builder import REFUSED, build_trainer
     from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
 
     keep_freed_memory()  # reuse freed activations (no page faults per step)
@@ -336,13 +326,17 @@ def run(recipe: TrainingRecipe, args: argparse.Namespace, prog: str | None) -> l
                 sys.stderr.write(f"{where}: error: --demos {args.demos}: {err}\n")
                 raise SystemExit(2) from None
             recipe.started(args, built)
-            run_dir = Path(str(spec.trainer.checkpoint_dir))
             replace = bool(getattr(args, "replace", False))
             resume = bool(getattr(args, "resume", False))
-            run_rows = train_run(run_dir, built, teaching, replace=replace, resume=resume)
+            try:
+                run_rows = built.train_in_folder(teaching, replace=replace, resume=resume)
+            except REFUSED as err:  # refused before it started, the folder as it was
+                print(f"{Path(sys.argv[0]).name}: error: {err}", file=sys.stderr)
+                raise SystemExit(2) from None
             scores = recipe.score(args, spec, built.trainer.learner)
             run_rows[-1].update(scores)
-            finish_run(run_dir, run_rows)  # the run's rows (learner.pt: the trainer's)
+            # the run's rows (learner.pt: the trainer's)
+            write_metrics_csv(run_rows, Path(str(spec.trainer.checkpoint_dir)) / "metrics.csv")
             rows += run_rows
             recipe.report(args, built, run_rows, scores)
             if teaching.stopped:  # ESC: this run is saved; the next ones are not started
@@ -370,13 +364,3 @@ def entry_points(recipe: TrainingRecipe):
         main(recipe, argv, prog=prog, defaults=defaults)
 
     return recipe_parser, recipe_main
-
-
-def table_row(cells: list[str]) -> str:
-    """A Markdown table row (an empty cell as ``| |``)."""
-    return "|" + "|".join(f" {cell} " if cell else " " for cell in cells) + "|"
-
-
-def text(value: float | None) -> str:
-    """A score as the summaries print it (``n/a`` where none)."""
-    return "n/a" if value is None else f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"

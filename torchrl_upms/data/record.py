@@ -8,7 +8,8 @@ A trajectory (:meth:`Record.trajectories`) is one env's steps of one protocol ep
 after every done step: a TensorDict ``[T]`` holding the recorded keys and, for every
 observation key ``k``, ``("next", k)`` for all ``T`` steps (the following row's observation
 inside the trajectory, the recorded next observation at its end): the ``T + 1`` observations
-an exporter needs are ``k`` and ``("next", k)[-1]``.
+an exporter needs are ``k`` and ``("next", k)[-1]``; :func:`trajectory_summary` tells where it
+comes from and tallies it as ``metrics.csv`` tallies an episode.
 
 Examples:
     >>> import tempfile, torch
@@ -44,6 +45,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl_upms import keys
 from torchrl_upms.record.episodes import FORMAT, META, ROWS_DIR, check_rows_files
 from torchrl_upms.record.record_checksums import verify_appends
+from torchrl_upms.trainers.tally import EpisodeTally
 
 
 def record_dir(path: str | Path) -> Path:
@@ -151,3 +153,33 @@ def load_record(path: str | Path) -> Record:
         )
     verify_appends(rows, meta, path)  # every committed row against its checksum
     return Record(path, meta, rows)
+
+
+def trajectory_summary(trajectory: TensorDictBase) -> dict[str, Any]:
+    """Where ``trajectory`` (one of :meth:`Record.trajectories`) comes from (env, episode,
+    first step, the learner version that acted, whether it ended done) and its counts
+    (:class:`~torchrl_upms.trainers.tally.EpisodeTally`'s, as ``metrics.csv`` has them;
+    ``None`` where the env has no such signal).
+
+    Examples:
+        >>> t = TensorDict({keys.MIX_SOURCE: torch.tensor([[0], [1], [1]]),
+        ...                 keys.TEACHER_QUERIED: torch.tensor([[True], [True], [False]]),
+        ...                 keys.RECORD_STEP: torch.tensor([[4], [5], [6]])}, [3])
+        >>> s = trajectory_summary(t)
+        >>> s["steps"], s["first_step"], s["teacher_steps"], s["learner_steps"]
+        (3, 4, 1, 2)
+        >>> s["interventions"], s["safety_violations"]
+        (2, None)
+    """
+    tally = EpisodeTally.over([trajectory])
+    out: dict[str, Any] = {"steps": trajectory.shape[0], **tally}
+    for name, key in (
+        ("env", keys.RECORD_ENV),
+        ("episode", keys.RECORD_EPISODE),
+        ("first_step", keys.RECORD_STEP),
+        ("learner_version", keys.RECORD_LEARNER_VERSION),
+    ):
+        out[name] = int(trajectory.get(key)[0]) if key in trajectory.keys(True, True) else None
+    done = keys.next_key(keys.DONE)
+    out["done"] = bool(trajectory.get(done)[-1]) if done in trajectory.keys(True, True) else None
+    return out

@@ -44,20 +44,25 @@ from __future__ import annotations
 import dataclasses
 import functools
 import inspect
+import shutil
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
 from torchrl.envs import EnvBase
 
+from torchrl_upms._utils.locks import FolderLockedError, hold_lock
 from torchrl_upms.data.learner_io import LEARNER_FACTORIES
 from torchrl_upms.data.recipes import build, resolve
 from torchrl_upms.data.scoring import ENV_FACTORIES, METRICS_FACTORIES, moved
 from torchrl_upms.modules.explorers import EXPLORERS, make_explorer
+from torchrl_upms.record.record_checksums import RecordDamagedError
 from torchrl_upms.run_spec import Recipe, RunSpec
 from torchrl_upms.trainers.algorithms import make_algorithm
+from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
 from torchrl_upms.trainers.demonstration_checks import DemonstrationsError
-from torchrl_upms.trainers.run_files import run_config
+from torchrl_upms.trainers.run_files import RunMismatchError, run_config
 from torchrl_upms.trainers.trainer import InteractiveTrainer
 from torchrl_upms.trainers.trainer_parts import make_parts
 
@@ -89,6 +94,58 @@ class BuiltRun:
         for env in self.made:
             if not env.is_closed:
                 env.close()
+
+    def train_in_folder(
+        self, teaching: Any = None, *, replace: bool = False, resume: bool = False
+    ) -> list[dict]:
+        """Trains the run in its folder (the spec's ``trainer.checkpoint_dir``) as a command
+        does; its rows.
+
+        Under the folder's lock (a second writer is refused, naming the holder), the old run
+        removed whole first with ``replace``, a folder that holds a run refused unless
+        ``resume`` continues it, the ``teaching`` session (the command's person, or None)
+        attached; the trainer, the session and the envs made for the run are closed whatever
+        happens. A run refused before it starts raises one of :data:`REFUSED`, the file named
+        and the folder as it was.
+
+        Raises:
+            ValueError: the spec has no ``checkpoint_dir``.
+            RunExistsError: the folder holds a run, and neither ``resume`` nor ``replace``.
+        """
+        if self.spec.trainer.checkpoint_dir is None:
+            raise ValueError("train_in_folder needs the spec's trainer.checkpoint_dir (None).")
+        run_dir = Path(self.spec.trainer.checkpoint_dir)
+        try:
+            with hold_lock(run_dir, f"The run folder {run_dir}"):
+                if replace and run_dir.is_dir():
+                    shutil.rmtree(run_dir)  # the old run whole: nothing of it mixes with this
+                elif not resume and run_dir.is_dir() and any(run_dir.iterdir()):
+                    raise RunExistsError(
+                        f"{run_dir} already holds a run: pass --resume to continue it, or "
+                        "--replace to remove it whole and train it anew"
+                    )
+                if teaching is not None:
+                    teaching.attach(self.trainer)  # a person's ESC stops the run
+                return self.trainer.train(resume=resume)
+        finally:
+            self.close()
+            if teaching is not None:
+                teaching.finish_run()
+
+
+class RunExistsError(FileExistsError):
+    """The run folder holds a run, and neither resume nor replace was asked for."""
+
+
+# A run refused before it starts (the folder as it was): another writer holds the folder; a
+# resumed checkpoint or record of another run, or damaged; a run in the way.
+REFUSED = (
+    FolderLockedError,
+    RunMismatchError,
+    RecordDamagedError,
+    CorruptCheckpointError,
+    RunExistsError,
+)
 
 
 def _takes(factory: Callable, name: str) -> bool:
@@ -233,7 +290,6 @@ def load_rows(spec: RunSpec, learner: Any):
     if spec.demonstrations is None:
         return None
     from torchrl_upms.data.demonstrations import load_demonstrations
-    from torchrl_upms.trainers.checkpoint import CorruptCheckpointError
 
     demos = spec.demonstrations
     try:

@@ -1,13 +1,26 @@
 """The reports of a run's metrics rows (one per algorithm, seed and episode, as the trainer
 tallies them: :class:`~torchrl_upms.trainers.tally.EpisodeTally`): the Table-I-style summary
-(mean +- std across seeds), its Markdown, the console's per-episode table and the metrics CSV.
-The paper's Fig. 3 is :func:`~torchrl_upms.record.fig3.plot_fig3`.
+(mean +- std across seeds), its Markdown, the console's per-episode table, the metrics CSV, a
+run's episodes with their totals (:func:`run_table`) and a table of several runs' totals in the
+columns a recipe declares (:func:`totals_table`). The paper's Fig. 3 is
+:func:`~torchrl_upms.record.fig3.plot_fig3`.
+
+Examples:
+    >>> columns = [Column("queries", lambda t: str(t["queries"])),
+    ...            Column("return", lambda t: score_text(t.get("return")))]
+    >>> print(totals_table(columns, [("upms", {"queries": 3, "return": 12.345}),
+    ...                              ("dagger", {"queries": 9})]))
+    | algorithm | queries | return |
+    |---|---|---|
+    | upms | 3 | 12.3 |
+    | dagger | 9 | n/a |
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -221,3 +234,78 @@ def read_metrics_csv(*paths: str | Path) -> list[dict]:
             for row in csv.DictReader(f):
                 rows.append({k: (None if v == "" else v) for k, v in row.items()})
     return rows
+
+
+@dataclasses.dataclass(frozen=True)
+class Column:
+    """One column of a table of runs' totals (:func:`totals_table`): its header and a run's
+    cell, from the run's totals."""
+
+    header: str
+    cell: Callable[[dict[str, Any]], str]
+
+
+def markdown_row(cells: Sequence[str]) -> str:
+    """A Markdown table row (an empty cell as ``| |``)."""
+    return "|" + "|".join(f" {cell} " if cell else " " for cell in cells) + "|"
+
+
+def score_text(value: float | None) -> str:
+    """A score as a summary prints it: ``n/a`` where none, three decimals below 10, else one."""
+    return "n/a" if value is None else f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"
+
+
+def totals_table(columns: Sequence[Column], runs: Iterable[tuple[str, dict]]) -> str:
+    """A Markdown table with a row per ``(name, totals)`` of ``runs``, the name first, then
+    each column's cell."""
+    lines = [markdown_row(["algorithm", *(c.header for c in columns)])]
+    lines.append("|" + "---|" * (1 + len(columns)))
+    lines += [markdown_row([name, *(c.cell(t) for c in columns)]) for name, t in runs]
+    return "\n".join(lines)
+
+
+# A run's episode table: (metrics.csv column, header), the steps of who drove first.
+RUN_COLUMNS = (
+    ("episode", "episode"),
+    ("steps", "steps"),
+    ("teacher_steps", "teacher"),
+    ("learner_steps", "learner"),
+    ("explorer_steps", "explorer"),
+    ("interventions", "interventions"),
+    ("safety_violations", "violations"),
+    ("penalties", "penalties"),
+    ("dataset_size", "aggregated"),
+    ("eval_return", "eval return"),
+)
+DROVE = ("teacher_steps", "learner_steps", "explorer_steps")  # every step, one of them
+RUN_TOTALS = ("steps", *DROVE, "interventions", "safety_violations", "penalties")
+
+
+def run_table(rows: Sequence[dict]) -> str:
+    """A run's episodes (its ``metrics.csv`` rows, :func:`read_metrics_csv`) as a Markdown
+    table: who drove each step, the interventions, violations and penalties, the aggregated
+    set and the evaluation's return, ``n/a`` where the env has no such signal; a totals row.
+
+    Examples:
+        >>> rows = [{"episode": "0", "teacher_steps": "3", "learner_steps": "5",
+        ...          "explorer_steps": "0", "interventions": "3", "safety_violations": None,
+        ...          "penalties": "0", "dataset_size": "8", "eval_return": "1.25"}]
+        >>> print(run_table(rows).splitlines()[2])
+        | 0 | 8 | 3 | 5 | 0 | 3 | n/a | 0 | 8 | 1.2 |
+    """
+    rows = [{**r, "steps": str(sum(int(r[name]) for name in DROVE))} for r in rows]
+
+    def cell(value: Any, name: str) -> str:
+        if value in (None, ""):
+            return "n/a"
+        return f"{float(value):.1f}" if name == "eval_return" else str(value)
+
+    lines = ["| " + " | ".join(h for _, h in RUN_COLUMNS) + " |", "|" + "---|" * len(RUN_COLUMNS)]
+    lines += ["| " + " | ".join(cell(r.get(c), c) for c, _ in RUN_COLUMNS) + " |" for r in rows]
+    totals = []
+    for name, _ in RUN_COLUMNS:
+        values = [r.get(name) for r in rows]
+        known = name in RUN_TOTALS and all(v not in (None, "") for v in values)
+        totals.append(str(sum(int(v) for v in values)) if known else "")
+    totals[0] = "total"
+    return "\n".join([*lines, "| " + " | ".join(totals) + " |"])

@@ -107,6 +107,7 @@ def check_same_run(ids: Mapping[str, str | None]) -> str | None:
 
 CONFIG_FILE = "config.json"
 LEARNER_FILE = "learner.pt"
+RUNS = "checkpoints"  # a command's runs: OUT/checkpoints/<algorithm>-seed<seed>/
 FORMAT_VERSION = 2  # 1: written before the run spec (no teacher, optimizer, fleet, ...)
 # The packages a run's config.json names the versions of: import name -> distribution name.
 DISTRIBUTIONS = {
@@ -238,3 +239,25 @@ def save_learner(run_dir: str | os.PathLike, learner: nn.Module) -> Path:
     torch.save(learner.state_dict(), tmp)
     os.replace(tmp, path)
     return path
+
+
+def run_folder(out: str | os.PathLike, run: str) -> Path:
+    """The folder of the run named ``run`` (``<algorithm>-seed<seed>``) under the output
+    folder ``out``: ``out/checkpoints/run``."""
+    return Path(out) / RUNS / run
+
+
+def is_run_folder(folder: str | os.PathLike) -> bool:
+    """Whether ``folder`` holds a run's ``config.json`` (its algorithm and trainer settings)."""
+    try:
+        settings = json.loads((Path(folder) / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(settings, dict) and {"algorithm", "trainer"} <= settings.keys()
+
+
+def run_folder_above(path: str | os.PathLike) -> Path | None:
+    """The run folder that is ``path`` or holds it (None: none), e.g. an output folder given
+    inside a run's, where new runs would nest."""
+    path = Path(path)
+    return next((f for f in (path, *path.resolve().parents) if is_run_folder(f)), None)

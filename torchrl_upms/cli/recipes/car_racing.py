@@ -22,9 +22,10 @@ from typing import cast
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.car_racing import make_car_racing_env, make_car_racing_teacher
+from torchrl_upms.record.reports import Column
 from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.car_racing.make_car_racing_env"

@@ -22,10 +22,11 @@ from typing import Any
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, text
+from torchrl_upms.cli.training_recipe import TrainingRecipe
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.data.recipes import resolve
 from torchrl_upms.modules.discrete_actions import DiscreteActions
+from torchrl_upms.record.reports import Column, score_text
 from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 EVAL_SEED = 100_000  # the held-out evaluation starts, far from the training seeds
@@ -157,16 +158,16 @@ class GymTask(TrainingRecipe):
     def line(self, args, name, t) -> str:
         return (
             f"{name:>18}: {t['queries']:6d} expert queries, {t['violations']:3d} training "
-            f"crashes; learner alone {text(t['eval_episode_return'])} per episode (success "
-            f"{text(t['eval_success_rate'])}) vs teacher "
-            f"{text(self.teacher_score['eval_episode_return'])}"
+            f"crashes; learner alone {score_text(t['eval_episode_return'])} per episode (success "
+            f"{score_text(t['eval_success_rate'])}) vs teacher "
+            f"{score_text(self.teacher_score['eval_episode_return'])}"
         )
 
     columns = (
         Column("expert queries", lambda t: f"{t.get('queries', '')}"),
         Column("training crashes", lambda t: f"{t.get('violations', '')}"),
-        Column("learner return", lambda t: text(t["eval_episode_return"])),
-        Column("learner success", lambda t: text(t["eval_success_rate"])),
+        Column("learner return", lambda t: score_text(t["eval_episode_return"])),
+        Column("learner success", lambda t: score_text(t["eval_success_rate"])),
     )
 
     def extra_rows(self, args) -> list:

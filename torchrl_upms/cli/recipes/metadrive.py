@@ -33,10 +33,11 @@ import time
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT, Number
-from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
 from torchrl_upms.envs.metadrive import OUT_OF_ROAD_RULES, SPLITS, STATIC_TRAFFIC_OBJECT
 from torchrl_upms.envs.metadrive_eval import evaluate_on_maps, summarize
 from torchrl_upms.envs.metadrive_expert import FREE_LEVEL, OBS_DIM, make_metadrive_teacher
+from torchrl_upms.record.reports import Column
 from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.metadrive.make_metadrive_env"

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import POSITIVE_INT
-from torchrl_upms.cli.training_recipe import Column, TrainingRecipe, entry_points
+from torchrl_upms.cli.training_recipe import TrainingRecipe, entry_points
 from torchrl_upms.collectors.evaluation import evaluate
 from torchrl_upms.envs.pendulum import make_pendulum_env, make_pendulum_teacher
+from torchrl_upms.record.reports import Column
 from torchrl_upms.run_spec import EvaluationSpec, Recipe
 
 ENV = "torchrl_upms.envs.pendulum.make_pendulum_env"
