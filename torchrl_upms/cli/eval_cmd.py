@@ -56,17 +56,10 @@ def parse_args(
     return parser.parse_args(argv), parser
 
 
-def with_changes(evaluation: dict, args: argparse.Namespace, parser) -> dict:
+def with_changes(evaluation: dict, args: argparse.Namespace) -> dict:
     """The recorded evaluation with the flags' changes (a map: the env's and the metrics')."""
     evaluation = copy.deepcopy(evaluation)
-    changes = {}
-    if args.env_kwargs is not None:
-        try:
-            changes = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as err:
-            parser.error(f"--env-kwargs is not JSON: {err}")
-        if not isinstance(changes, dict):
-            parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    changes = {} if args.env_kwargs is None else json.loads(args.env_kwargs)  # an object
     if args.num_envs is not None:
         changes["num_envs"] = args.num_envs
     if args.map is not None:
@@ -89,7 +82,7 @@ def main(argv: list[str] | None = None, *, prog: str | None = None) -> None:
     evaluation = recorded.to_json()
     if args.threads:
         torch.set_num_threads(args.threads)
-    evaluation = with_changes(evaluation, args, parser)
+    evaluation = with_changes(evaluation, args)
     scores = score(learner, evaluation, horizon=args.horizon, seeds=args.seeds)
     if args.json:
         print(json.dumps(scores))

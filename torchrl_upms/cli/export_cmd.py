@@ -14,7 +14,6 @@ record is checked whole first (its checksums, its run id, its counts against the
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from torchrl_upms._utils.locks import FolderLockedError
@@ -82,8 +81,8 @@ def parse_args(
 
 def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict:
     """The format's options from the flags; ``parser.error`` (exit 2, the flag named) for a
-    flag of the other format, a frame rate that is not a positive number, or an ``--out``
-    that is a file or not empty without ``--overwrite``."""
+    flag of the other format, or an ``--out`` that is a file or not empty without
+    ``--overwrite`` (``--fps``: its flag type checks it)."""
     options = {}
     for flag, (name, fmt) in FORMAT_FLAGS.items():
         value = getattr(args, name)
@@ -92,8 +91,6 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dic
         if fmt != args.format:
             parser.error(f"{flag} applies to --format {fmt} only, not {args.format}")
         options[name] = value
-    if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
-        parser.error(f"--fps must be a finite number > 0, got {args.fps}")
     out = Path(args.out)
     if not args.out.strip():
         parser.error("--out must name a directory, got ''")

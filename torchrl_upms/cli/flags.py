@@ -146,22 +146,13 @@ def _demo_source(text: str) -> None:
 
 
 def check_demonstration_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """``parser.error`` (exit 2) for demonstration flags that cannot work: a ``--demos`` path
-    with nothing readable, bad ``--demos-episodes``, ``--skip-first-episode`` alone."""
-    from torchrl_upms.data.demo_sources import source_format
-
+    """``parser.error`` (exit 2) for demonstration flags that cannot work together
+    (``--skip-first-episode`` or ``--demos-episodes`` without ``--demos``; each value is
+    checked by its flag's type); ``args.demos_episodes`` as a list of integers."""
     if args.demos is None:
         if getattr(args, "skip_first_episode", False):
             parser.error("--skip-first-episode needs --demos (they stand in for episode 0)")
         if args.demos_episodes is not None:
             parser.error("--demos-episodes is read with --demos only")
-        return
-    try:
-        source_format(Path(args.demos))
-    except FileNotFoundError as err:
-        parser.error(f"--demos: {err}")
-    if args.demos_episodes is not None:
-        try:
-            args.demos_episodes = [int(e) for e in str(args.demos_episodes).split(",")]
-        except ValueError:
-            parser.error(f"--demos-episodes must be integers, got {args.demos_episodes!r}")
+    elif args.demos_episodes is not None:
+        args.demos_episodes = [int(e) for e in str(args.demos_episodes).split(",")]

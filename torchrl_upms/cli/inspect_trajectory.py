@@ -13,7 +13,6 @@ violations, penalties, reward); ``--plot`` draws it and ``--video`` writes its c
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from torchrl_upms import keys
@@ -66,18 +65,11 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """``parser.error`` (exit 2, the flag named) for a file flag without ``--trajectory`` or
-    with an unknown suffix."""
-    for flag, value, suffixes in (
-        ("--plot", args.plot, PLOT_SUFFIXES),
-        ("--video", args.video, VIDEO_SUFFIXES),
-    ):
-        if value is None:
-            continue
-        if args.trajectory is None:
+    """``parser.error`` (exit 2, the flag named) for a file flag without ``--trajectory``
+    (a suffix: the flag's type checks it)."""
+    for flag, value in (("--plot", args.plot), ("--video", args.video)):
+        if value is not None and args.trajectory is None:
             parser.error(f"{flag} needs --trajectory N (which trajectory to draw)")
-        if Path(value).suffix not in suffixes:
-            parser.error(f"{flag} {value}: the file must end in one of {', '.join(suffixes)}")
 
 
 def cell(value: Any) -> str:
