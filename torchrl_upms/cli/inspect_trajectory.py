@@ -19,20 +19,10 @@ from torchrl_upms import keys
 from torchrl_upms.cli.flag_types import ANY_INT, suffix_type
 from torchrl_upms.data.record import load_record, trajectory_summary
 from torchrl_upms.envs.lane.keys import ROBOT_POSE
+from torchrl_upms.record.reports import trajectory_table
 from torchrl_upms.record.trajectory_video import VIDEO_SUFFIXES
 
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
-# (summary field, table header).
-COLUMNS = (
-    ("steps", "steps"),
-    ("teacher_steps", "teacher"),
-    ("learner_steps", "learner"),
-    ("explorer_steps", "explorer"),
-    ("interventions", "interventions"),
-    ("safety_violations", "violations"),
-    ("penalties", "penalties"),
-    ("reward", "reward"),
-)
 # Positions a path is drawn from, where the record has them (the lane envs' robot pose).
 POSITION_KEYS = (ROBOT_POSE,)
 
@@ -72,13 +62,6 @@ def check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             parser.error(f"{flag} needs --trajectory N (which trajectory to draw)")
 
 
-def cell(value: Any) -> str:
-    """A table cell: ``n/a`` for a signal the env does not have, floats rounded."""
-    if value is None:
-        return "n/a"
-    return f"{value:.2f}" if isinstance(value, float) else str(value)
-
-
 def origin(s: dict[str, Any]) -> str:
     """Where a trajectory comes from (its
     :func:`~torchrl_upms.data.record.trajectory_summary`), as one line."""
@@ -87,17 +70,6 @@ def origin(s: dict[str, Any]) -> str:
     return (
         f"env {s['env']}, episode {s['episode']}, steps {s['first_step']}..{last} "
         f"({s['steps']} steps, ended {ended}), learner version {s['learner_version']}"
-    )
-
-
-def table(counts: dict[str, Any]) -> str:
-    """The counts as a one-row Markdown table."""
-    return "\n".join(
-        [
-            "| " + " | ".join(h for _, h in COLUMNS) + " |",
-            "|" + "---|" * len(COLUMNS),
-            "| " + " | ".join(cell(counts[c]) for c, _ in COLUMNS) + " |",
-        ]
     )
 
 
@@ -128,7 +100,7 @@ def main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     name = f"{meta.get('algorithm', '?')}, seed {meta.get('seed', '?')}"
     print(f"{record.path}: {name}; trajectory {n} of {len(parts)}")
     print(origin(s) + "\n")
-    print(table(s))
+    print(trajectory_table(s))
     title = f"{name}: trajectory {n} (env {s['env']}, episode {s['episode']})"
     if args.plot is not None:
         from torchrl_upms.record.trajectory_plot import plot_trajectory

@@ -264,19 +264,25 @@ def totals_table(columns: Sequence[Column], runs: Iterable[tuple[str, dict]]) ->
     return "\n".join(lines)
 
 
-# A run's episode table: (metrics.csv column, header), the steps of who drove first.
-RUN_COLUMNS = (
-    ("episode", "episode"),
-    ("steps", "steps"),
+# An episode's or a trajectory's counts, (field, header): who drove, what was asked, what
+# went wrong.
+COUNT_COLUMNS = (
     ("teacher_steps", "teacher"),
     ("learner_steps", "learner"),
     ("explorer_steps", "explorer"),
     ("interventions", "interventions"),
     ("safety_violations", "violations"),
     ("penalties", "penalties"),
+)
+# A run's episode table (metrics.csv columns), and one trajectory's (its summary's fields).
+RUN_COLUMNS = (
+    ("episode", "episode"),
+    ("steps", "steps"),
+    *COUNT_COLUMNS,
     ("dataset_size", "aggregated"),
     ("eval_return", "eval return"),
 )
+TRAJECTORY_COLUMNS = (("steps", "steps"), *COUNT_COLUMNS, ("reward", "reward"))
 DROVE = ("teacher_steps", "learner_steps", "explorer_steps")  # every step, one of them
 RUN_TOTALS = ("steps", *DROVE, "interventions", "safety_violations", "penalties")
 
@@ -304,8 +310,34 @@ def run_table(rows: Sequence[dict]) -> str:
     lines += ["| " + " | ".join(cell(r.get(c), c) for c, _ in RUN_COLUMNS) + " |" for r in rows]
     totals = []
     for name, _ in RUN_COLUMNS:
-        values = [r.get(name) for r in rows]
+        values: list[Any] = [r.get(name) for r in rows]
         known = name in RUN_TOTALS and all(v not in (None, "") for v in values)
         totals.append(str(sum(int(v) for v in values)) if known else "")
     totals[0] = "total"
     return "\n".join([*lines, "| " + " | ".join(totals) + " |"])
+
+
+def trajectory_table(summary: dict[str, Any]) -> str:
+    """One trajectory's counts (its
+    :func:`~torchrl_upms.data.record.trajectory_summary`) as a one-row Markdown table,
+    ``n/a`` for a signal the env does not have, floats to two decimals.
+
+    Examples:
+        >>> print(trajectory_table({"steps": 3, "teacher_steps": 1, "learner_steps": 2,
+        ...     "explorer_steps": 0, "interventions": 2, "safety_violations": None,
+        ...     "penalties": 0, "reward": 1.5}).splitlines()[2])
+        | 3 | 1 | 2 | 0 | 2 | n/a | 0 | 1.50 |
+    """
+
+    def cell(value: Any) -> str:
+        if value is None:
+            return "n/a"
+        return f"{value:.2f}" if isinstance(value, float) else str(value)
+
+    return "\n".join(
+        [
+            "| " + " | ".join(h for _, h in TRAJECTORY_COLUMNS) + " |",
+            "|" + "---|" * len(TRAJECTORY_COLUMNS),
+            "| " + " | ".join(cell(summary[c]) for c, _ in TRAJECTORY_COLUMNS) + " |",
+        ]
+    )
