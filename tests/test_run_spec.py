@@ -14,7 +14,7 @@ import torch
 from torchrl_upms.cli.recipes import cart_pole, lane, pendulum
 from torchrl_upms.cli.training_recipe import make_parser
 from torchrl_upms.config import TrainerConfig
-from torchrl_upms.data.run_builder import build_trainer
+from torchrl_upms.data.run_builder import RunExistsError, build_trainer
 from torchrl_upms.data.scoring import score
 from torchrl_upms.envs import make_env, make_teacher
 from torchrl_upms.modules.models import make_state_learner
@@ -280,6 +280,29 @@ class TestTheBuilder:
         data["fleet"] = FleetSpec(robots=2)
         with pytest.raises(ValueError, match="needs its teaching"):
             build_trainer(RunSpec(**data))
+
+
+class TestTrainedInItsFolder:
+    """``BuiltRun.train_in_folder``: a spec's run trained in its folder as the command trains it."""
+
+    def test_a_folder_that_holds_a_run_is_kept_unless_resumed_or_replaced(self, tmp_path):
+        spec = small_spec(tmp_path, episodes=1, horizon=8)
+        first = build_trainer(spec).train_in_folder()
+        run_dir = tmp_path / "run"
+        before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+        built = build_trainer(spec)
+        with pytest.raises(RunExistsError, match="already holds a run"):
+            built.train_in_folder()
+        assert all(e.is_closed for e in built.made)  # closed, though refused
+        assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+        again = build_trainer(spec).train_in_folder(replace=True)  # removed whole, trained anew
+        assert [r["interventions"] for r in again] == [r["interventions"] for r in first]
+
+    def test_a_spec_without_a_folder_is_refused(self, tmp_path):
+        built = build_trainer(small_spec(tmp_path, checkpoint_dir=None))
+        with pytest.raises(ValueError, match="checkpoint_dir"):
+            built.train_in_folder()
+        built.close()
 
 
 class TestOverBuiltParts:

@@ -121,8 +121,9 @@ class BuiltRun:
                     shutil.rmtree(run_dir)  # the old run whole: nothing of it mixes with this
                 elif not resume and run_dir.is_dir() and any(run_dir.iterdir()):
                     raise RunExistsError(
-                        f"{run_dir} already holds a run: pass --resume to continue it, or "
-                        "--replace to remove it whole and train it anew"
+                        f"{run_dir} already holds a run: pass --resume (resume=True) to "
+                        "continue it, or --replace (replace=True) to remove it whole and train "
+                        "it anew"
                     )
                 if teaching is not None:
                     teaching.attach(self.trainer)  # a person's ESC stops the run
