@@ -1,8 +1,9 @@
 """The reports of a run's metrics rows (one per algorithm, seed and episode, as the trainer
 tallies them: :class:`~torchrl_upms.trainers.tally.EpisodeTally`): the Table-I-style summary
 (mean +- std across seeds), its Markdown, the console's per-episode table, the metrics CSV, a
-run's episodes with their totals (:func:`run_table`) and a table of several runs' totals in the
-columns a recipe declares (:func:`totals_table`). The paper's Fig. 3 is
+run's episodes with their totals (:func:`run_table`), one trajectory's counts
+(:func:`trajectory_table`) and a table of several runs' totals in the columns a recipe declares
+(:func:`totals_table`). The paper's Fig. 3 is
 :func:`~torchrl_upms.record.fig3.plot_fig3`.
 
 Examples:
